@@ -1,0 +1,309 @@
+//! The built-in greedy heuristic: workers head for the nearest uncovered area and, when exhausted, for the
+//! nearest station; stations head for the nearest exhausted worker (and otherwise shadow the worker with the
+//! lowest charge). Paths come from breadth-first search on navigation grids, re-planned every few steps.
+
+use tender_world::{Action, World};
+
+use crate::Planner;
+use crate::control::steer_to;
+use crate::nav::NavGrid;
+
+/// Navigation cell side, metres.
+const NAV_RESOLUTION: f32 = 0.5;
+/// Clearance kept from walls beyond the body radius, metres.
+const WALL_MARGIN: f32 = 0.05;
+/// Steps between re-plans.
+const REPLAN_INTERVAL: u32 = 10;
+/// A navigation cell is a coverage target when uncovered points lie within this fraction of the cover radius.
+const TARGET_REACH: f32 = 0.7;
+/// Path cells ahead of the nearest one that the controller aims at.
+const LOOKAHEAD: usize = 3;
+/// A station waits this far (metres) from the low-charge worker it shadows.
+const SHADOW_DISTANCE: f32 = 3.0;
+
+struct Track {
+    path: Vec<usize>,
+    goal: Option<usize>,
+}
+
+/// See the module documentation.
+#[derive(Default)]
+pub struct GreedyPlanner {
+    worker_nav: Option<NavGrid>,
+    station_nav: Option<NavGrid>,
+    tracks: Vec<Track>,
+    /// Per navigation cell: uncovered coverable points inside it.
+    uncovered: Vec<u32>,
+    /// Per navigation cell: uncovered points within reach (a square window of cells).
+    target: Vec<bool>,
+    last_plan_step: Option<u32>,
+}
+
+impl GreedyPlanner {
+    fn refresh_targets(&mut self, world: &World) {
+        let nav = self.worker_nav.as_ref().expect("reset first");
+        let g = nav.grid;
+        let map = world.map();
+        let raster = &map.raster;
+        self.uncovered.clear();
+        self.uncovered.resize(g.len(), 0);
+        for row in 0..raster.rows {
+            let y = raster.centre(0, row)[1];
+            let nr = (((y - g.origin[1]) / g.resolution) as usize).min(g.rows - 1);
+            let wpr = map.coverable.words_per_row;
+            for word in 0..wpr {
+                let mut bits = map.coverable.words[row * wpr + word]
+                    & !world.covered().words[row * wpr + word];
+                while bits != 0 {
+                    let col = word * 64 + bits.trailing_zeros() as usize;
+                    bits &= bits - 1;
+                    let x = raster.centre(col, row)[0];
+                    let nc = (((x - g.origin[0]) / g.resolution) as usize).min(g.cols - 1);
+                    self.uncovered[nr * g.cols + nc] += 1;
+                }
+            }
+        }
+        // Window sums by a 2-D prefix sum.
+        let reach =
+            ((TARGET_REACH * world.scenario().workers.cover_radius / g.resolution) as usize).max(1);
+        let (cols, rows) = (g.cols, g.rows);
+        let mut prefix = vec![0u32; (cols + 1) * (rows + 1)];
+        for r in 0..rows {
+            for c in 0..cols {
+                prefix[(r + 1) * (cols + 1) + c + 1] = self.uncovered[r * cols + c]
+                    + prefix[r * (cols + 1) + c + 1]
+                    + prefix[(r + 1) * (cols + 1) + c]
+                    - prefix[r * (cols + 1) + c];
+            }
+        }
+        self.target.clear();
+        self.target.resize(g.len(), false);
+        for r in 0..rows {
+            for c in 0..cols {
+                if !nav.free[r * cols + c] {
+                    continue;
+                }
+                let (r0, r1) = (r.saturating_sub(reach), (r + reach + 1).min(rows));
+                let (c0, c1) = (c.saturating_sub(reach), (c + reach + 1).min(cols));
+                let sum = prefix[r1 * (cols + 1) + c1] + prefix[r0 * (cols + 1) + c0]
+                    - prefix[r0 * (cols + 1) + c1]
+                    - prefix[r1 * (cols + 1) + c0];
+                self.target[r * cols + c] = sum > 0;
+            }
+        }
+    }
+
+    fn plan_worker(&mut self, world: &World, worker: usize, claimed: &[[f32; 2]]) {
+        let nav = self.worker_nav.as_mut().expect("reset first");
+        let p = world.position(worker);
+        let Some(start) = nav.nearest_free(p) else {
+            self.tracks[worker] = Track {
+                path: Vec::new(),
+                goal: None,
+            };
+            return;
+        };
+        let limit = nav.grid.len();
+        let path = if world.is_exhausted(worker) {
+            let stations: Vec<usize> = (0..world.station_count())
+                .filter_map(|s| nav.nearest_free(world.position(world.worker_count() + s)))
+                .collect();
+            nav.search(start, |c| stations.contains(&c), limit)
+        } else {
+            let spacing = world.scenario().workers.cover_radius * 1.5;
+            let target = &self.target;
+            let grid = nav.grid;
+            let unclaimed = |c: usize| {
+                let q = grid.centre(c % grid.cols, c / grid.cols);
+                claimed
+                    .iter()
+                    .all(|o| (o[0] - q[0]).powi(2) + (o[1] - q[1]).powi(2) > spacing * spacing)
+            };
+            nav.search(start, |c| target[c] && unclaimed(c), limit)
+                .or_else(|| nav.search(start, |c| target[c], limit))
+        };
+        let goal = path.as_ref().and_then(|p| p.last().copied());
+        self.tracks[worker] = Track {
+            path: path.unwrap_or_default(),
+            goal,
+        };
+    }
+
+    fn plan_station(&mut self, world: &World, station: usize, target_worker: Option<usize>) {
+        let body = world.worker_count() + station;
+        let nav = self.station_nav.as_mut().expect("reset first");
+        let track = &mut self.tracks[body];
+        let (Some(start), Some(worker)) = (nav.nearest_free(world.position(body)), target_worker)
+        else {
+            *track = Track {
+                path: Vec::new(),
+                goal: None,
+            };
+            return;
+        };
+        let Some(goal) = nav.nearest_free(world.position(worker)) else {
+            *track = Track {
+                path: Vec::new(),
+                goal: None,
+            };
+            return;
+        };
+        let path = nav.search(start, |c| c == goal, nav.grid.len());
+        *track = Track {
+            goal: path.as_ref().map(|_| goal),
+            path: path.unwrap_or_default(),
+        };
+    }
+
+    /// Next waypoint along a body's path: a few cells past the path cell nearest to it.
+    fn waypoint(&self, world: &World, body: usize, nav: &NavGrid) -> Option<[f32; 2]> {
+        let path = &self.tracks[body].path;
+        if path.is_empty() {
+            return None;
+        }
+        let p = world.position(body);
+        let nearest = path
+            .iter()
+            .enumerate()
+            .take(LOOKAHEAD * 4)
+            .min_by(|a, b| {
+                let da = dist2(nav.centre_of(*a.1), p);
+                let db = dist2(nav.centre_of(*b.1), p);
+                da.total_cmp(&db)
+            })
+            .map_or(0, |(i, _)| i);
+        Some(nav.centre_of(path[(nearest + LOOKAHEAD).min(path.len() - 1)]))
+    }
+
+    /// Station assignments: each station, in order, takes the nearest unserved exhausted worker; a station
+    /// with none shadows the lowest-charge released worker.
+    fn station_targets(world: &World) -> Vec<(Option<usize>, bool)> {
+        let m = world.worker_count();
+        let mut taken = vec![false; m];
+        (0..world.station_count())
+            .map(|s| {
+                let sp = world.position(m + s);
+                let exhausted = (0..m)
+                    .filter(|&w| !taken[w] && world.is_exhausted(w) && world.docked_on(w).is_none())
+                    .min_by(|&a, &b| {
+                        dist2(world.position(a), sp).total_cmp(&dist2(world.position(b), sp))
+                    });
+                if let Some(w) = exhausted {
+                    taken[w] = true;
+                    return (Some(w), true);
+                }
+                let neediest = (0..m)
+                    .filter(|&w| world.docked_on(w).is_none())
+                    .min_by(|&a, &b| world.charge(a).total_cmp(&world.charge(b)));
+                (neediest, false)
+            })
+            .collect()
+    }
+}
+
+fn dist2(a: [f32; 2], b: [f32; 2]) -> f32 {
+    (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)
+}
+
+impl Planner for GreedyPlanner {
+    fn name(&self) -> &'static str {
+        "greedy"
+    }
+
+    fn reset(&mut self, world: &World) {
+        let s = world.scenario();
+        self.worker_nav = Some(NavGrid::new(
+            world.map(),
+            NAV_RESOLUTION,
+            s.workers.body_radius,
+            WALL_MARGIN,
+        ));
+        self.station_nav = Some(NavGrid::new(
+            world.map(),
+            NAV_RESOLUTION,
+            s.stations.body_radius,
+            WALL_MARGIN,
+        ));
+        self.tracks = (0..world.agent_count())
+            .map(|_| Track {
+                path: Vec::new(),
+                goal: None,
+            })
+            .collect();
+        self.last_plan_step = None;
+    }
+
+    fn act(&mut self, world: &World, actions: &mut [Action]) {
+        let m = world.worker_count();
+        let step = world.steps();
+        let due = self
+            .last_plan_step
+            .is_none_or(|last| step >= last + REPLAN_INTERVAL);
+        let assignments = GreedyPlanner::station_targets(world);
+        if due {
+            self.last_plan_step = Some(step);
+            self.refresh_targets(world);
+            let mut claimed: Vec<[f32; 2]> = Vec::new();
+            for w in 0..m {
+                if world.docked_on(w).is_some() {
+                    continue;
+                }
+                self.plan_worker(world, w, &claimed);
+                if let Some(goal) = self.tracks[w].goal
+                    && !world.is_exhausted(w)
+                {
+                    claimed.push(self.worker_nav.as_ref().expect("reset").centre_of(goal));
+                }
+            }
+            for (s, &(target, _)) in assignments.iter().enumerate() {
+                self.plan_station(world, s, target);
+            }
+        }
+        let eps = world.scenario().workers.rendezvous_radius;
+        for w in 0..m {
+            actions[w] = if world.docked_on(w).is_some() {
+                [0.0, 0.0]
+            } else {
+                let nav = self.worker_nav.as_ref().expect("reset first");
+                let stations: Vec<usize> = (m..m + world.station_count()).collect();
+                let near_station = world.is_exhausted(w)
+                    && stations.iter().any(|&s| {
+                        dist2(world.position(s), world.position(w)) < (eps * 0.9).powi(2)
+                    });
+                match self.waypoint(world, w, nav) {
+                    Some(_) if near_station => [0.0, 0.0],
+                    Some(target) => {
+                        // Heading for a station, the station itself is not something to avoid.
+                        let ignore: &[usize] = if world.is_exhausted(w) {
+                            &stations
+                        } else {
+                            &[]
+                        };
+                        steer_to(world, w, target, 0.0, ignore)
+                    }
+                    None => [0.0, 0.0],
+                }
+            };
+        }
+        for (s, &(target, serving)) in assignments.iter().enumerate() {
+            let body = m + s;
+            let nav = self.station_nav.as_ref().expect("reset first");
+            actions[body] = match (target, self.waypoint(world, body, nav)) {
+                (Some(worker), Some(waypoint)) => {
+                    let d2 = dist2(world.position(worker), world.position(body));
+                    let stop = if serving { eps * 0.8 } else { SHADOW_DISTANCE };
+                    if d2 < stop * stop {
+                        [0.0, 0.0]
+                    } else if serving && d2 < 9.0 {
+                        // Close to the exhausted worker: drive straight at it, not along the grid.
+                        steer_to(world, body, world.position(worker), eps * 0.8, &[worker])
+                    } else {
+                        let ignore: &[usize] = if serving { &[worker] } else { &[] };
+                        steer_to(world, body, waypoint, 0.0, ignore)
+                    }
+                }
+                _ => [0.0, 0.0],
+            };
+        }
+    }
+}

@@ -1,0 +1,173 @@
+//! `tender`: run, measure and (later) train worker-station coverage planners.
+
+mod bench;
+mod render;
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand, ValueEnum};
+
+use tender_agents::planner_by_name;
+use tender_world::{Action, EnergyMode, Scenario, World};
+
+#[derive(Parser)]
+#[command(
+    name = "tender",
+    version,
+    about = "Worker-station multi-robot coverage: run, measure, train."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run one episode with a planner and draw it.
+    Run(RunArgs),
+    /// Print throughput figures.
+    Bench {
+        #[command(subcommand)]
+        what: BenchWhat,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchWhat {
+    /// Environment and agent steps per second for each test case, with and without observations.
+    World(bench::WorldBenchArgs),
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum EnergyArg {
+    Hard,
+    Soft,
+}
+
+#[derive(clap::Args)]
+struct RunArgs {
+    /// Test-case name (star, corridor, cuhksz-1, cuhksz-2) or path to a scenario TOML file.
+    #[arg(long, default_value = "star")]
+    scenario: String,
+    /// Planner name.
+    #[arg(long, default_value = "greedy")]
+    planner: String,
+    /// Episode seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Where to write the PNG picture of the episode.
+    #[arg(long, default_value = "tender-run.png")]
+    out: PathBuf,
+    /// Energy model: hard (planning) or soft (training).
+    #[arg(long, value_enum, default_value_t = EnergyArg::Hard)]
+    energy: EnergyArg,
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command.unwrap_or(Command::Run(RunArgs {
+        scenario: "star".into(),
+        planner: "greedy".into(),
+        seed: 0,
+        out: "tender-run.png".into(),
+        energy: EnergyArg::Hard,
+    })) {
+        Command::Run(args) => run(args),
+        Command::Bench {
+            what: BenchWhat::World(args),
+        } => bench::world(args),
+    };
+    if let Err(err) = result {
+        eprintln!("error: {err:#}");
+        std::process::exit(1);
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same folder and a rename, so that a reader
+/// never sees half a file.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .with_context(|| format!("{}: not a file path", path.display()))?;
+    let tmp = dir.join(format!(
+        ".{}.tmp-{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    let write = || -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    };
+    write().map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        anyhow::anyhow!("{}: cannot write: {e}", path.display())
+    })
+}
+
+fn run(args: RunArgs) -> Result<()> {
+    let scenario = Scenario::load(&args.scenario)?;
+    if let Some(ext) = args.out.extension()
+        && !ext.eq_ignore_ascii_case("png")
+    {
+        bail!(
+            "--out {}: the picture is a PNG; give a path ending in .png",
+            args.out.display()
+        );
+    }
+    let mut planner =
+        planner_by_name(&args.planner).map_err(|e| anyhow::anyhow!("--planner: {e}"))?;
+    let mode = match args.energy {
+        EnergyArg::Hard => EnergyMode::Hard,
+        EnergyArg::Soft => EnergyMode::Soft,
+    };
+    let name = scenario.name.clone();
+    let mut world = World::new(scenario, mode);
+    world.reset(args.seed);
+    let map = world.map();
+    println!(
+        "scenario {name}: {} coverable sample points ({:.1} m2), {} dropped as unreachable; {} workers, {} stations, {} interferers",
+        map.coverable_count,
+        map.coverable_count as f32 * map.point_area,
+        map.dropped_count,
+        world.worker_count(),
+        world.station_count(),
+        world.interferer_count()
+    );
+    planner.reset(&world);
+    let mut trails = render::Trails::new(&world, 5);
+    let mut actions: Vec<Action> = vec![[0.0, 0.0]; world.agent_count()];
+    while !world.terminated() && !world.truncated() {
+        planner.act(&world, &mut actions);
+        world.step(&actions);
+        trails.record(&world, false);
+    }
+    trails.record(&world, true);
+    let t_finish = match world.t_finish() {
+        Some(t) => format!("{t:.1} s"),
+        None => format!("unfinished (truncated at {:.1} s)", world.time()),
+    };
+    println!(
+        "planner {} seed {} energy {}: T_finish {t_finish} | coverage {:.2}% | recharges {} | collisions {} | steps {}",
+        planner.name(),
+        args.seed,
+        match mode {
+            EnergyMode::Hard => "hard",
+            EnergyMode::Soft => "soft",
+        },
+        world.coverage() * 100.0,
+        world.total_recharges(),
+        world.total_collisions(),
+        world.steps()
+    );
+    render::write_png(&world, &trails, &args.out)?;
+    println!("wrote {}", args.out.display());
+    Ok(())
+}

@@ -1,0 +1,19 @@
+//! The worker-station coverage world: scenarios, coverage raster, energy, motion and collisions,
+//! interferers, observations and rewards. Plain data, no IPC, no learning.
+//!
+//! The API follows PettingZoo's parallel API: [`World::reset`] with a seed, [`World::step`] with one action
+//! per agent returning the shared reward and the end flags, [`World::observe`] writing each agent's
+//! observation into a caller's buffer, and [`WorldBatch`] for many worlds at once.
+
+pub mod batch;
+pub mod geometry;
+pub mod map;
+pub mod observe;
+pub mod scenario;
+pub mod world;
+
+pub use batch::WorldBatch;
+pub use map::Map;
+pub use observe::{COMMUNICATION_SIZE, ObservationLayout, PERCEPTION_SIZE, ZERO_RANGE_LEN};
+pub use scenario::{Scenario, ScenarioError};
+pub use world::{Action, BodyKind, EnergyMode, RewardParts, Role, StepResult, World};

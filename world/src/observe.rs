@@ -1,0 +1,367 @@
+//! Observations (paper Sec. IV-B, Table I) written into caller-provided buffers, and the global state for a
+//! centralized critic.
+//!
+//! One agent's observation is a flat `f32` slice: the zero-range vector, then the perception image, then the
+//! communication image, each image channel-major (`[channel][row][col]`). Images are centred on the ego agent
+//! and rotated with it: row 0 is the farthest ahead, column 0 the farthest to the left. Pixel `(row, col)` of an
+//! image of `size` pixels at `res` metres per pixel has its centre at `forward = (size/2 - row - 0.5) * res`,
+//! `right = (col + 0.5 - size/2) * res` in the ego frame.
+
+use crate::world::{BodyKind, Role, World};
+
+/// Side of the perception image in pixels.
+pub const PERCEPTION_SIZE: usize = 20;
+/// Side of the communication image in pixels.
+pub const COMMUNICATION_SIZE: usize = 30;
+/// Length of the zero-range vector: `[x, y, cos(heading), sin(heading), v / v_max, w / w_max, charge, docked]`,
+/// with `x`, `y` scaled to [0, 1] over the area's bounding box; a station's charge is 1 and docked 0.
+pub const ZERO_RANGE_LEN: usize = 8;
+/// Features per body in the global state: `[x, y, cos, sin, v / v_max, w / w_max, charge, docked,
+/// is_worker, is_station, is_interferer]`.
+pub const GLOBAL_BODY_FEATURES: usize = 11;
+/// Trailing global features: `[coverage fraction, elapsed fraction of max_steps]`.
+pub const GLOBAL_TAIL: usize = 2;
+
+/// Channel indices of each image (paper Table I).
+pub mod channel {
+    /// Worker perception image.
+    pub mod worker_perception {
+        pub const WORKER: usize = 0;
+        pub const STATION: usize = 1;
+        /// Walls, obstacles, outside the area, interferers.
+        pub const OBSTACLE: usize = 2;
+        pub const UNCOVERED: usize = 3;
+        pub const COUNT: usize = 4;
+    }
+    /// Worker communication image.
+    pub mod worker_communication {
+        pub const WORKER: usize = 0;
+        pub const STATION: usize = 1;
+        /// Uncovered fraction of the coarse cell under the pixel.
+        pub const UNCOVERED: usize = 2;
+        pub const COUNT: usize = 3;
+    }
+    /// Station perception image.
+    pub mod station_perception {
+        /// Walls, obstacles, outside the area, interferers, other stations.
+        pub const OBSTACLE: usize = 0;
+        pub const NORMAL_WORKER: usize = 1;
+        pub const EXHAUSTED_WORKER: usize = 2;
+        pub const COUNT: usize = 3;
+    }
+    /// Station communication image.
+    pub mod station_communication {
+        pub const STATION: usize = 0;
+        pub const NORMAL_WORKER: usize = 1;
+        pub const EXHAUSTED_WORKER: usize = 2;
+        pub const COUNT: usize = 3;
+    }
+}
+
+/// Sizes and offsets of one role's observation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ObservationLayout {
+    pub perception_channels: usize,
+    pub communication_channels: usize,
+}
+
+impl ObservationLayout {
+    pub const fn for_role(role: Role) -> ObservationLayout {
+        match role {
+            Role::Worker => ObservationLayout {
+                perception_channels: channel::worker_perception::COUNT,
+                communication_channels: channel::worker_communication::COUNT,
+            },
+            Role::Station => ObservationLayout {
+                perception_channels: channel::station_perception::COUNT,
+                communication_channels: channel::station_communication::COUNT,
+            },
+        }
+    }
+    pub const fn perception_offset(&self) -> usize {
+        ZERO_RANGE_LEN
+    }
+    pub const fn perception_len(&self) -> usize {
+        self.perception_channels * PERCEPTION_SIZE * PERCEPTION_SIZE
+    }
+    pub const fn communication_offset(&self) -> usize {
+        ZERO_RANGE_LEN + self.perception_len()
+    }
+    pub const fn communication_len(&self) -> usize {
+        self.communication_channels * COMMUNICATION_SIZE * COMMUNICATION_SIZE
+    }
+    /// Total floats of one observation.
+    pub const fn len(&self) -> usize {
+        self.communication_offset() + self.communication_len()
+    }
+    pub const fn is_empty(&self) -> bool {
+        false
+    }
+}
+
+/// The image pixel `(row, col)` holding ego-frame point `(forward, right)`, if inside the image.
+#[inline]
+pub fn pixel_of(forward: f32, right: f32, size: usize, res: f32) -> Option<(usize, usize)> {
+    let half = size as f32 * 0.5;
+    let row = (half - forward / res).floor();
+    let col = (right / res + half).floor();
+    if row >= 0.0 && col >= 0.0 && (row as usize) < size && (col as usize) < size {
+        Some((row as usize, col as usize))
+    } else {
+        None
+    }
+}
+
+impl World {
+    /// The observation layout of an agent.
+    pub fn observation_layout(&self, agent: usize) -> ObservationLayout {
+        ObservationLayout::for_role(self.role(agent))
+    }
+
+    /// Total floats of all agents' observations, back to back in agent order.
+    pub fn observations_len(&self) -> usize {
+        (0..self.agent_count())
+            .map(|a| self.observation_layout(a).len())
+            .sum()
+    }
+
+    /// Writes every agent's observation back to back, in agent order, into `out`.
+    pub fn observe_all(&self, out: &mut [f32]) {
+        let mut offset = 0;
+        for agent in 0..self.agent_count() {
+            let len = self.observation_layout(agent).len();
+            self.observe(agent, &mut out[offset..offset + len]);
+            offset += len;
+        }
+    }
+
+    /// Writes one agent's observation into `out` (length `observation_layout(agent).len()`). Allocation-free.
+    pub fn observe(&self, agent: usize, out: &mut [f32]) {
+        let layout = self.observation_layout(agent);
+        assert_eq!(out.len(), layout.len(), "observation buffer length");
+        let (zero, rest) = out.split_at_mut(ZERO_RANGE_LEN);
+        let (perception, communication) = rest.split_at_mut(layout.perception_len());
+        self.write_zero_range(agent, zero);
+        self.write_perception(agent, perception);
+        self.write_communication(agent, communication);
+    }
+
+    fn normalized_pose(&self, body: usize, out: &mut [f32]) {
+        let raster = &self.map().raster;
+        let width = raster.cols as f32 * raster.resolution;
+        let height = raster.rows as f32 * raster.resolution;
+        let p = self.pos[body];
+        let h = self.heading[body];
+        out[0] = (p[0] - raster.origin[0]) / width;
+        out[1] = (p[1] - raster.origin[1]) / height;
+        out[2] = h.cos();
+        out[3] = h.sin();
+        out[4] = self.linear[body] / self.max_linear_speed(body);
+        let max_w = self.max_angular_speed(body);
+        out[5] = if max_w > 0.0 {
+            self.angular[body] / max_w
+        } else {
+            0.0
+        };
+        let worker = body < self.worker_count();
+        out[6] = if worker { self.charge(body) } else { 1.0 };
+        out[7] = if worker && self.docked_on(body).is_some() {
+            1.0
+        } else {
+            0.0
+        };
+    }
+
+    fn write_zero_range(&self, agent: usize, out: &mut [f32]) {
+        self.normalized_pose(agent, out);
+    }
+
+    fn write_perception(&self, ego: usize, out: &mut [f32]) {
+        out.fill(0.0);
+        let size = PERCEPTION_SIZE;
+        let plane = size * size;
+        let res = self.scenario().observation.perception_resolution;
+        let role = self.role(ego);
+        let (obstacle_ch, uncovered_ch) = match role {
+            Role::Worker => (
+                channel::worker_perception::OBSTACLE,
+                Some(channel::worker_perception::UNCOVERED),
+            ),
+            Role::Station => (channel::station_perception::OBSTACLE, None),
+        };
+        let map = self.map();
+        let raster = &map.raster;
+        let p = self.pos[ego];
+        let (sin, cos) = self.heading[ego].sin_cos();
+        let forward_dir = [cos, sin];
+        let right_dir = [sin, -cos];
+        let inv = 1.0 / raster.resolution;
+        let step = [right_dir[0] * res * inv, right_dir[1] * res * inv];
+        let half = size as f32 * 0.5;
+        let wpr = map.inside.words_per_row;
+        let (cols, rows) = (raster.cols as i64, raster.rows as i64);
+        for row in 0..size {
+            let f = (half - row as f32 - 0.5) * res;
+            let u0 = (0.5 - half) * res;
+            // Fractional raster coordinates of this row's first pixel centre; then one `step` per pixel.
+            let mut gx = (p[0] + f * forward_dir[0] + u0 * right_dir[0] - raster.origin[0]) * inv;
+            let mut gy = (p[1] + f * forward_dir[1] + u0 * right_dir[1] - raster.origin[1]) * inv;
+            for col in 0..size {
+                let c = gx.floor() as i64;
+                let r = gy.floor() as i64;
+                let pixel = row * size + col;
+                if c >= 0 && r >= 0 && c < cols && r < rows {
+                    let word = r as usize * wpr + c as usize / 64;
+                    let bit = c as usize % 64;
+                    if (map.inside.words[word] >> bit) & 1 == 0 {
+                        out[obstacle_ch * plane + pixel] = 1.0;
+                    } else if let Some(ch) = uncovered_ch
+                        && (map.coverable.words[word] & !self.covered.words[word]) >> bit & 1 == 1
+                    {
+                        out[ch * plane + pixel] = 1.0;
+                    }
+                } else {
+                    out[obstacle_ch * plane + pixel] = 1.0;
+                }
+                gx += step[0];
+                gy += step[1];
+            }
+        }
+        // Bodies, as their footprints.
+        for body in 0..self.body_count() {
+            if body == ego {
+                continue;
+            }
+            let ch = match (role, self.kind(body)) {
+                (Role::Worker, BodyKind::Worker) => channel::worker_perception::WORKER,
+                (Role::Worker, BodyKind::Station) => channel::worker_perception::STATION,
+                (Role::Worker, BodyKind::Interferer) => channel::worker_perception::OBSTACLE,
+                (Role::Station, BodyKind::Worker) => {
+                    if self.is_exhausted(body) {
+                        channel::station_perception::EXHAUSTED_WORKER
+                    } else {
+                        channel::station_perception::NORMAL_WORKER
+                    }
+                }
+                (Role::Station, _) => channel::station_perception::OBSTACLE,
+            };
+            let q = self.pos[body];
+            let rel = [q[0] - p[0], q[1] - p[1]];
+            let fwd = rel[0] * forward_dir[0] + rel[1] * forward_dir[1];
+            let right = rel[0] * right_dir[0] + rel[1] * right_dir[1];
+            let radius = self.radius[body];
+            let reach = half * res + radius;
+            if fwd.abs() > reach || right.abs() > reach {
+                continue;
+            }
+            let target = &mut out[ch * plane..(ch + 1) * plane];
+            if let Some((r, c)) = pixel_of(fwd, right, size, res) {
+                target[r * size + c] = 1.0;
+            }
+            let span = (radius / res).ceil() as i64;
+            let row0 = (half - fwd / res).floor() as i64;
+            let col0 = (right / res + half).floor() as i64;
+            for r in (row0 - span).max(0)..=(row0 + span).min(size as i64 - 1) {
+                for c in (col0 - span).max(0)..=(col0 + span).min(size as i64 - 1) {
+                    let pf = (half - r as f32 - 0.5) * res;
+                    let pr = (c as f32 + 0.5 - half) * res;
+                    if (pf - fwd).powi(2) + (pr - right).powi(2) <= radius * radius {
+                        target[r as usize * size + c as usize] = 1.0;
+                    }
+                }
+            }
+        }
+    }
+
+    fn write_communication(&self, ego: usize, out: &mut [f32]) {
+        out.fill(0.0);
+        let size = COMMUNICATION_SIZE;
+        let plane = size * size;
+        let res = self.scenario().observation.communication_resolution;
+        let range = self.scenario().observation.communication_range;
+        let role = self.role(ego);
+        let p = self.pos[ego];
+        let (sin, cos) = self.heading[ego].sin_cos();
+        let forward_dir = [cos, sin];
+        let right_dir = [sin, -cos];
+        let half = size as f32 * 0.5;
+        if role == Role::Worker {
+            let map = self.map();
+            let comm = &map.comm;
+            let inv = 1.0 / comm.resolution;
+            let step = [right_dir[0] * res * inv, right_dir[1] * res * inv];
+            let fractions = self.uncovered_fraction_grid();
+            let target = &mut out[channel::worker_communication::UNCOVERED * plane..][..plane];
+            let (cols, rows) = (comm.cols as i64, comm.rows as i64);
+            for row in 0..size {
+                let f = (half - row as f32 - 0.5) * res;
+                let u0 = (0.5 - half) * res;
+                let mut gx = (p[0] + f * forward_dir[0] + u0 * right_dir[0] - comm.origin[0]) * inv;
+                let mut gy = (p[1] + f * forward_dir[1] + u0 * right_dir[1] - comm.origin[1]) * inv;
+                for col in 0..size {
+                    let c = gx.floor() as i64;
+                    let r = gy.floor() as i64;
+                    if c >= 0 && r >= 0 && c < cols && r < rows {
+                        target[row * size + col] = fractions[r as usize * comm.cols + c as usize];
+                    }
+                    gx += step[0];
+                    gy += step[1];
+                }
+            }
+        }
+        for body in 0..self.agent_count() {
+            if body == ego {
+                continue;
+            }
+            let q = self.pos[body];
+            let rel = [q[0] - p[0], q[1] - p[1]];
+            if rel[0] * rel[0] + rel[1] * rel[1] > range * range {
+                continue;
+            }
+            let ch = match (role, self.kind(body)) {
+                (Role::Worker, BodyKind::Worker) => channel::worker_communication::WORKER,
+                (Role::Worker, _) => channel::worker_communication::STATION,
+                (Role::Station, BodyKind::Worker) => {
+                    if self.is_exhausted(body) {
+                        channel::station_communication::EXHAUSTED_WORKER
+                    } else {
+                        channel::station_communication::NORMAL_WORKER
+                    }
+                }
+                (Role::Station, _) => channel::station_communication::STATION,
+            };
+            let fwd = rel[0] * forward_dir[0] + rel[1] * forward_dir[1];
+            let right = rel[0] * right_dir[0] + rel[1] * right_dir[1];
+            if let Some((r, c)) = pixel_of(fwd, right, size, res) {
+                out[ch * plane + r * size + c] = 1.0;
+            }
+        }
+    }
+
+    /// Length of the global state vector.
+    pub fn global_state_len(&self) -> usize {
+        self.body_count() * GLOBAL_BODY_FEATURES + GLOBAL_TAIL
+    }
+
+    /// Writes the global state a centralized critic sees (see [`GLOBAL_BODY_FEATURES`], [`GLOBAL_TAIL`]):
+    /// every body in index order, then coverage and elapsed time. The coarse uncovered map is
+    /// [`World::uncovered_fraction_grid`].
+    pub fn global_state(&self, out: &mut [f32]) {
+        assert_eq!(
+            out.len(),
+            self.global_state_len(),
+            "global state buffer length"
+        );
+        for body in 0..self.body_count() {
+            let o = &mut out[body * GLOBAL_BODY_FEATURES..(body + 1) * GLOBAL_BODY_FEATURES];
+            self.normalized_pose(body, o);
+            let kind = self.kind(body);
+            o[8] = (kind == BodyKind::Worker) as u8 as f32;
+            o[9] = (kind == BodyKind::Station) as u8 as f32;
+            o[10] = (kind == BodyKind::Interferer) as u8 as f32;
+        }
+        let tail = self.body_count() * GLOBAL_BODY_FEATURES;
+        out[tail] = self.coverage() as f32;
+        out[tail + 1] = self.steps() as f32 / self.scenario().sim.max_steps as f32;
+    }
+}
