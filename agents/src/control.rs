@@ -6,7 +6,7 @@ use tender_world::{Action, World};
 /// Gain from heading error (radians) to the angular action.
 const TURN_GAIN: f32 = 2.0;
 /// Heading errors above this turn in place.
-const TURN_IN_PLACE: f32 = 1.0;
+const TURN_IN_PLACE: f32 = 0.6;
 /// Extra gap (metres) within which other bodies push the robot away.
 const AVOID_GAP: f32 = 0.8;
 
@@ -56,11 +56,17 @@ pub fn steer_to(
     let wanted = dir[1].atan2(dir[0]);
     let error = wrap_angle(wanted - heading);
     let a_w = (TURN_GAIN * error).clamp(-1.0, 1.0);
-    let a_v = if blocked_ahead || error.abs() > TURN_IN_PLACE {
+    let mut a_v = if blocked_ahead || error.abs() > TURN_IN_PLACE {
         0.0
     } else {
         let slow = (dist / 1.0).min(1.0);
         error.cos() * slow
     };
+    // A wall right ahead: turn in place rather than push against it.
+    let step = (a_v * world.max_linear_speed(body) * world.scenario().sim.dt).max(0.05);
+    let next = [p[0] + facing[0] * step, p[1] + facing[1] * step];
+    if a_v > 0.0 && !world.map().disc_is_free(next, radius + 0.01) {
+        a_v = 0.0;
+    }
     [a_v, a_w]
 }

@@ -17,7 +17,7 @@ const REPLAN_INTERVAL: u32 = 10;
 /// A navigation cell is a coverage target when uncovered points lie within this fraction of the cover radius.
 const TARGET_REACH: f32 = 0.7;
 /// Path cells ahead of the nearest one that the controller aims at.
-const LOOKAHEAD: usize = 3;
+const LOOKAHEAD: usize = 8;
 /// A station waits this far (metres) from the low-charge worker it shadows.
 const SHADOW_DISTANCE: f32 = 3.0;
 
@@ -155,7 +155,8 @@ impl GreedyPlanner {
         };
     }
 
-    /// Next waypoint along a body's path: a few cells past the path cell nearest to it.
+    /// Next waypoint along a body's path: the farthest of the next few path cells that the body can reach
+    /// in a straight line without touching a wall.
     fn waypoint(&self, world: &World, body: usize, nav: &NavGrid) -> Option<[f32; 2]> {
         let path = &self.tracks[body].path;
         if path.is_empty() {
@@ -172,7 +173,15 @@ impl GreedyPlanner {
                 da.total_cmp(&db)
             })
             .map_or(0, |(i, _)| i);
-        Some(nav.centre_of(path[(nearest + LOOKAHEAD).min(path.len() - 1)]))
+        let radius = world.body_radius(body) + WALL_MARGIN;
+        let last = (nearest + LOOKAHEAD).min(path.len() - 1);
+        for k in (nearest + 1..=last).rev() {
+            let q = nav.centre_of(path[k]);
+            if straight_line_clear(world, p, q, radius) {
+                return Some(q);
+            }
+        }
+        Some(nav.centre_of(path[(nearest + 1).min(path.len() - 1)]))
     }
 
     /// Station assignments: each station, in order, takes the nearest unserved exhausted worker; a station
@@ -199,6 +208,18 @@ impl GreedyPlanner {
             })
             .collect()
     }
+}
+
+/// Whether a disc of `radius` can slide from `a` to `b` without touching a wall (sampled every 0.1 m).
+fn straight_line_clear(world: &World, a: [f32; 2], b: [f32; 2], radius: f32) -> bool {
+    let d = dist2(a, b).sqrt();
+    let samples = (d / 0.1).ceil().max(1.0) as usize;
+    (1..=samples).all(|i| {
+        let t = i as f32 / samples as f32;
+        world
+            .map()
+            .disc_is_free([a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t], radius)
+    })
 }
 
 fn dist2(a: [f32; 2], b: [f32; 2]) -> f32 {
@@ -260,8 +281,8 @@ impl Planner for GreedyPlanner {
             }
         }
         let eps = world.scenario().workers.rendezvous_radius;
-        for w in 0..m {
-            actions[w] = if world.docked_on(w).is_some() {
+        for (w, action) in actions.iter_mut().enumerate().take(m) {
+            *action = if world.docked_on(w).is_some() {
                 [0.0, 0.0]
             } else {
                 let nav = self.worker_nav.as_ref().expect("reset first");

@@ -16,7 +16,7 @@ pub struct WorldBenchArgs {
     #[arg(long, default_value_t = 1.0)]
     seconds: f64,
     /// Worlds per batch.
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = 256)]
     worlds: usize,
     /// Only these test cases (comma separated); all by default.
     #[arg(long, value_delimiter = ',')]
@@ -94,7 +94,7 @@ pub fn world(args: WorldBenchArgs) -> Result<()> {
     };
     let threads = rayon::current_num_threads();
     println!(
-        "tender bench world: {} worlds per batch, {:.1} s per configuration, random actions, hard energy; {} threads for 'all cores'",
+        "tender bench world: {} worlds per batch, {:.1} s per configuration, random actions, soft energy (as in training, so workers keep moving); {} threads for 'all cores'",
         args.worlds, args.seconds, threads
     );
     println!();
@@ -102,7 +102,7 @@ pub fn world(args: WorldBenchArgs) -> Result<()> {
     println!("|---|---|---|---|---|---|");
     for name in names {
         let scenario = Scenario::load(&name)?;
-        let mut batch = WorldBatch::new(scenario, EnergyMode::Hard, args.worlds, 0);
+        let mut batch = WorldBatch::new(scenario, EnergyMode::Soft, args.worlds, 0);
         let agents = batch.agents_per_world();
         for observe in [false, true] {
             for parallel in [false, true] {

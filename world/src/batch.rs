@@ -8,6 +8,10 @@ use crate::map::Map;
 use crate::scenario::Scenario;
 use crate::world::{Action, EnergyMode, StepResult, World};
 
+/// Worlds per rayon task: a star step takes well under a microsecond, so finer splitting costs more than
+/// it gains.
+const MIN_WORLDS_PER_TASK: usize = 16;
+
 /// `B` worlds of one scenario. Actions and observations are laid out world-major, then agent order.
 pub struct WorldBatch {
     worlds: Vec<World>,
@@ -64,6 +68,7 @@ impl WorldBatch {
             .par_iter_mut()
             .zip(actions.par_chunks(agents))
             .zip(results.par_iter_mut())
+            .with_min_len(MIN_WORLDS_PER_TASK)
             .for_each(|((w, a), r)| *r = w.step(a));
     }
 
@@ -81,6 +86,7 @@ impl WorldBatch {
         self.worlds
             .par_iter()
             .zip(out.par_chunks_mut(per))
+            .with_min_len(MIN_WORLDS_PER_TASK)
             .for_each(|(w, o)| w.observe_all(o));
     }
 }

@@ -206,11 +206,11 @@ impl Map {
         let mut reached = vec![false; raster.len()];
         let mut stack = Vec::new();
         for start in &scenario.workers.start {
-            if let Some(seed) = nearest_free_cell(&raster, [start[0], start[1]], &free) {
-                if !reached[seed.1 * raster.cols + seed.0] {
-                    reached[seed.1 * raster.cols + seed.0] = true;
-                    stack.push(seed);
-                }
+            if let Some(seed) = nearest_free_cell(&raster, [start[0], start[1]], &free)
+                && !reached[seed.1 * raster.cols + seed.0]
+            {
+                reached[seed.1 * raster.cols + seed.0] = true;
+                stack.push(seed);
             }
         }
         let mut coverable = RowBits::new(&raster);

@@ -99,6 +99,12 @@ impl ObservationLayout {
     }
 }
 
+/// 32.32 fixed point of a grid coordinate (far-off coordinates saturate, which stays out of bounds).
+#[inline]
+fn to_fixed(x: f32) -> i64 {
+    (x as f64 * 4_294_967_296.0) as i64
+}
+
 /// The image pixel `(row, col)` holding ego-frame point `(forward, right)`, if inside the image.
 #[inline]
 pub fn pixel_of(forward: f32, right: f32, size: usize, res: f32) -> Option<(usize, usize)> {
@@ -196,23 +202,28 @@ impl World {
         let forward_dir = [cos, sin];
         let right_dir = [sin, -cos];
         let inv = 1.0 / raster.resolution;
-        let step = [right_dir[0] * res * inv, right_dir[1] * res * inv];
+        let (step_x, step_y) = (
+            to_fixed(right_dir[0] * res * inv),
+            to_fixed(right_dir[1] * res * inv),
+        );
         let half = size as f32 * 0.5;
         let wpr = map.inside.words_per_row;
-        let (cols, rows) = (raster.cols as i64, raster.rows as i64);
+        let (cols, rows) = (raster.cols, raster.rows);
         for row in 0..size {
             let f = (half - row as f32 - 0.5) * res;
             let u0 = (0.5 - half) * res;
             // Fractional raster coordinates of this row's first pixel centre; then one `step` per pixel.
-            let mut gx = (p[0] + f * forward_dir[0] + u0 * right_dir[0] - raster.origin[0]) * inv;
-            let mut gy = (p[1] + f * forward_dir[1] + u0 * right_dir[1] - raster.origin[1]) * inv;
+            let gx = (p[0] + f * forward_dir[0] + u0 * right_dir[0] - raster.origin[0]) * inv;
+            let gy = (p[1] + f * forward_dir[1] + u0 * right_dir[1] - raster.origin[1]) * inv;
+            // 32.32 fixed point: one add and one shift per pixel; a negative coordinate becomes a huge
+            // usize and fails the bounds test.
+            let (mut fx, mut fy) = (to_fixed(gx), to_fixed(gy));
             for col in 0..size {
-                let c = gx.floor() as i64;
-                let r = gy.floor() as i64;
+                let (c, r) = ((fx >> 32) as usize, (fy >> 32) as usize);
                 let pixel = row * size + col;
-                if c >= 0 && r >= 0 && c < cols && r < rows {
-                    let word = r as usize * wpr + c as usize / 64;
-                    let bit = c as usize % 64;
+                if c < cols && r < rows {
+                    let word = r * wpr + c / 64;
+                    let bit = c % 64;
                     if (map.inside.words[word] >> bit) & 1 == 0 {
                         out[obstacle_ch * plane + pixel] = 1.0;
                     } else if let Some(ch) = uncovered_ch
@@ -223,8 +234,8 @@ impl World {
                 } else {
                     out[obstacle_ch * plane + pixel] = 1.0;
                 }
-                gx += step[0];
-                gy += step[1];
+                fx += step_x;
+                fy += step_y;
             }
         }
         // Bodies, as their footprints.
@@ -289,23 +300,26 @@ impl World {
             let map = self.map();
             let comm = &map.comm;
             let inv = 1.0 / comm.resolution;
-            let step = [right_dir[0] * res * inv, right_dir[1] * res * inv];
+            let (step_x, step_y) = (
+                to_fixed(right_dir[0] * res * inv),
+                to_fixed(right_dir[1] * res * inv),
+            );
             let fractions = self.uncovered_fraction_grid();
             let target = &mut out[channel::worker_communication::UNCOVERED * plane..][..plane];
-            let (cols, rows) = (comm.cols as i64, comm.rows as i64);
+            let (cols, rows) = (comm.cols, comm.rows);
             for row in 0..size {
                 let f = (half - row as f32 - 0.5) * res;
                 let u0 = (0.5 - half) * res;
-                let mut gx = (p[0] + f * forward_dir[0] + u0 * right_dir[0] - comm.origin[0]) * inv;
-                let mut gy = (p[1] + f * forward_dir[1] + u0 * right_dir[1] - comm.origin[1]) * inv;
+                let gx = (p[0] + f * forward_dir[0] + u0 * right_dir[0] - comm.origin[0]) * inv;
+                let gy = (p[1] + f * forward_dir[1] + u0 * right_dir[1] - comm.origin[1]) * inv;
+                let (mut fx, mut fy) = (to_fixed(gx), to_fixed(gy));
                 for col in 0..size {
-                    let c = gx.floor() as i64;
-                    let r = gy.floor() as i64;
-                    if c >= 0 && r >= 0 && c < cols && r < rows {
-                        target[row * size + col] = fractions[r as usize * comm.cols + c as usize];
+                    let (c, r) = ((fx >> 32) as usize, (fy >> 32) as usize);
+                    if c < cols && r < rows {
+                        target[row * size + col] = fractions[r * comm.cols + c];
                     }
-                    gx += step[0];
-                    gy += step[1];
+                    fx += step_x;
+                    fy += step_y;
                 }
             }
         }

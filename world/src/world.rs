@@ -253,8 +253,7 @@ impl World {
         let mut collisions = 0u32;
 
         // 1. Agents move, in index order.
-        for agent in 0..m + n {
-            let [a_v, a_w] = actions[agent];
+        for (agent, &[a_v, a_w]) in actions.iter().enumerate() {
             let a_v = if a_v.is_finite() {
                 a_v.clamp(-1.0, 1.0)
             } else {
