@@ -148,32 +148,6 @@ fn run(args: RunArgs) -> Result<()> {
         planner.act(&world, &mut actions);
         world.step(&actions);
         trails.record(&world, false);
-        if std::env::var_os("TENDER_DEBUG").is_some() && world.steps() % 500 == 0 {
-            for a in 0..world.agent_count() {
-                let p = world.position(a);
-                eprintln!(
-                    "t{} a{a} ({:.1},{:.1}) h{:.2} v{:.2} act[{:.2},{:.2}] e{:.2} dock{:?} coll{}",
-                    world.steps(),
-                    p[0],
-                    p[1],
-                    world.heading(a),
-                    world.linear_velocity(a),
-                    actions[a][0],
-                    actions[a][1],
-                    if a < world.worker_count() {
-                        world.charge(a)
-                    } else {
-                        1.0
-                    },
-                    if a < world.worker_count() {
-                        world.docked_on(a)
-                    } else {
-                        None
-                    },
-                    world.collisions(a)
-                );
-            }
-        }
     }
     trails.record(&world, true);
     let t_finish = match world.t_finish() {

@@ -30,7 +30,7 @@ impl Trails {
 
     /// Records the world's positions if this step is sampled (or `force`).
     pub fn record(&mut self, world: &World, force: bool) {
-        if force || world.steps() % self.stride == 0 {
+        if force || world.steps().is_multiple_of(self.stride) {
             for (b, trail) in self.points.iter_mut().enumerate() {
                 trail.push(world.position(b));
             }
