@@ -77,9 +77,6 @@ pub fn polygon_problem(polygon: &[[f32; 2]]) -> Option<PolygonProblem> {
     if !polygon.iter().all(|p| p[0].is_finite() && p[1].is_finite()) {
         return Some(PolygonProblem::NotFinite);
     }
-    if signed_area(polygon).abs() < 1e-9 {
-        return Some(PolygonProblem::ZeroArea);
-    }
     for i in 0..n {
         let (a, b) = (polygon[i], polygon[(i + 1) % n]);
         if a == b {
@@ -101,6 +98,9 @@ pub fn polygon_problem(polygon: &[[f32; 2]]) -> Option<PolygonProblem> {
                 });
             }
         }
+    }
+    if signed_area(polygon).abs() < 1e-9 {
+        return Some(PolygonProblem::ZeroArea);
     }
     None
 }

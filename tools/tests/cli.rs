@@ -1,0 +1,127 @@
+//! The `tender` binary as a user runs it: results, pictures, and clear errors with a non-zero exit.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn tender(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_tender"))
+        .args(args)
+        .output()
+        .expect("run tender");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("tender-cli-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn run_star_prints_t_finish_and_writes_a_png() {
+    let dir = temp_dir("run");
+    let png = dir.join("star.png");
+    let (ok, stdout, stderr) = tender(&[
+        "run",
+        "--scenario",
+        "star",
+        "--planner",
+        "greedy",
+        "--seed",
+        "0",
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("coverage 100.00%"), "{stdout}");
+    let t: f32 = stdout
+        .split("T_finish ")
+        .nth(1)
+        .and_then(|rest| rest.split(' ').next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no T_finish in {stdout}"));
+    assert!(t > 0.0);
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    // No temporary file is left beside it.
+    let leftovers: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .collect();
+    assert_eq!(leftovers.len(), 1, "{leftovers:?}");
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn bad_scenario_file_is_named_with_key_and_value() {
+    let dir = temp_dir("bad");
+    let path = dir.join("bad.toml");
+    let good = include_str!("../../scenarios/star.toml");
+    std::fs::write(
+        &path,
+        good.replace("cover_radius = 4.0", "cover_radius = -1.0"),
+    )
+    .unwrap();
+    let png = dir.join("x.png");
+    let (ok, _, stderr) = tender(&[
+        "run",
+        "--scenario",
+        path.to_str().unwrap(),
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(!ok);
+    assert!(
+        stderr.contains("bad.toml")
+            && stderr.contains("workers.cover_radius")
+            && stderr.contains("-1"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(!png.exists(), "no picture for a failed run");
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn bad_flags_fail_clearly() {
+    let (ok, _, stderr) = tender(&["run", "--planner", "nope"]);
+    assert!(
+        !ok && stderr.contains("nope") && stderr.contains("greedy"),
+        "{stderr}"
+    );
+    let (ok, _, stderr) = tender(&["run", "--scenario", "nowhere"]);
+    assert!(!ok && stderr.contains("nowhere"), "{stderr}");
+    let (ok, _, stderr) = tender(&["run", "--seed", "minus-one"]);
+    assert!(!ok && stderr.contains("--seed"), "{stderr}");
+    let (ok, _, stderr) = tender(&["run", "--out", "picture.jpg"]);
+    assert!(!ok && stderr.contains("picture.jpg"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
+fn bench_world_prints_figures() {
+    let (ok, stdout, stderr) = tender(&[
+        "bench",
+        "world",
+        "--seconds",
+        "0.05",
+        "--worlds",
+        "4",
+        "--scenarios",
+        "star",
+    ]);
+    assert!(ok, "{stderr}");
+    let rows: Vec<&str> = stdout
+        .lines()
+        .filter(|l| l.starts_with("| star |"))
+        .collect();
+    assert_eq!(rows.len(), 4, "{stdout}");
+    for row in rows {
+        let rate: f64 = row.split('|').nth(6).unwrap().trim().parse().unwrap();
+        assert!(rate > 0.0, "{row}");
+    }
+}

@@ -1,0 +1,129 @@
+//! Motion and collisions: in a long random-action run no body ever overlaps a wall, an obstacle or another
+//! body, interferers stay inside, collisions are counted; same seed and actions give the same trajectory.
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tender_world::{Action, EnergyMode, Scenario, World};
+
+fn assert_no_overlap(world: &World, step: u32) {
+    let walls = &world.map().walls;
+    for b in 0..world.body_count() {
+        let p = world.position(b);
+        let r = world.body_radius(b);
+        assert!(
+            walls.inside(p),
+            "step {step}: body {b} at {p:?} left the area"
+        );
+        let d = walls.distance(p);
+        assert!(
+            d >= r - 1e-4,
+            "step {step}: body {b} at {p:?} overlaps a wall: clearance {d} < {r}"
+        );
+        for o in 0..b {
+            let q = world.position(o);
+            let dist = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt();
+            let reach = r + world.body_radius(o);
+            assert!(
+                dist >= reach - 1e-4,
+                "step {step}: bodies {o} and {b} overlap: {dist} < {reach}"
+            );
+        }
+    }
+}
+
+fn random_run(name: &str, steps: u32, seed: u64) -> World {
+    let mut world = World::new(Scenario::load(name).unwrap(), EnergyMode::Soft);
+    world.reset(seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut actions: Vec<Action> = vec![[0.0, 0.0]; world.agent_count()];
+    for step in 0..steps {
+        // Mostly forward, so that bodies reach the walls and each other.
+        for a in actions.iter_mut() {
+            *a = [rng.random_range(-0.2..1.0), rng.random_range(-1.0..1.0)];
+        }
+        world.step(&actions);
+        assert_no_overlap(&world, step);
+    }
+    world
+}
+
+#[test]
+fn random_actions_never_penetrate_on_star() {
+    let world = random_run("star", 6000, 3);
+    assert!(
+        world.total_collisions() > 0,
+        "a long random run should bump into something"
+    );
+}
+
+#[test]
+fn random_actions_never_penetrate_on_the_campus_with_two_teams() {
+    random_run("cuhksz-2", 3000, 5);
+}
+
+#[test]
+fn interferers_stay_inside_and_keep_moving() {
+    let mut world = World::new(Scenario::load("corridor").unwrap(), EnergyMode::Hard);
+    world.reset(11);
+    let agents = world.agent_count();
+    let first = agents;
+    let start = world.position(first);
+    let mut travelled = 0.0;
+    let mut last = start;
+    for step in 0..20_000 {
+        world.step(&vec![[0.0, 0.0]; agents]);
+        if world.truncated() {
+            break;
+        }
+        if step % 10 == 0 {
+            assert_no_overlap(&world, step);
+        }
+        let p = world.position(first);
+        travelled += ((p[0] - last[0]).powi(2) + (p[1] - last[1]).powi(2)).sqrt();
+        last = p;
+    }
+    // 0.6 m/s for up to 2000 s: it must have covered a good distance, not be stuck on a wall.
+    assert!(travelled > 300.0, "interferer travelled only {travelled} m");
+}
+
+fn trajectory(seed: u64) -> Vec<[f32; 2]> {
+    let mut world = World::new(Scenario::load("star").unwrap(), EnergyMode::Hard);
+    world.reset(seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(99);
+    let mut out = Vec::new();
+    for _ in 0..600 {
+        let actions: Vec<Action> = (0..world.agent_count())
+            .map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)])
+            .collect();
+        world.step(&actions);
+        out.extend((0..world.body_count()).map(|b| world.position(b)));
+    }
+    out.push([
+        world.covered_count() as f32,
+        world.total_collisions() as f32,
+    ]);
+    out
+}
+
+#[test]
+fn same_seed_same_trajectory_other_seed_other_interferers() {
+    let a = trajectory(4);
+    assert_eq!(a, trajectory(4));
+    assert_ne!(a, trajectory(5));
+}
+
+#[test]
+fn reset_restores_the_start() {
+    let mut world = World::new(Scenario::load("star").unwrap(), EnergyMode::Hard);
+    world.reset(1);
+    let start: Vec<[f32; 2]> = (0..world.body_count()).map(|b| world.position(b)).collect();
+    let covered = world.covered_count();
+    for _ in 0..100 {
+        world.step(&[[1.0, 0.3], [1.0, -0.3], [1.0, 0.0]]);
+    }
+    world.reset(1);
+    let again: Vec<[f32; 2]> = (0..world.body_count()).map(|b| world.position(b)).collect();
+    assert_eq!(start, again);
+    assert_eq!(world.covered_count(), covered);
+    assert_eq!(world.steps(), 0);
+}

@@ -1,0 +1,246 @@
+//! Observations: a station placed at a known offset from a rotated ego worker shows at the predicted pixel.
+
+mod common;
+
+use tender_world::observe::channel::{station_perception, worker_communication, worker_perception};
+use tender_world::{COMMUNICATION_SIZE, EnergyMode, PERCEPTION_SIZE, World, ZERO_RANGE_LEN};
+
+fn world_with(worker: [f32; 3], station: [f32; 2], tail: &str) -> World {
+    let text = common::square(
+        &format!("[[{}, {}, {}]]", worker[0], worker[1], worker[2]),
+        &format!("[[{}, {}, 0.0]]", station[0], station[1]),
+        "",
+        tail,
+    );
+    World::new(common::load(&text), EnergyMode::Hard)
+}
+
+fn pixel(obs: &[f32], offset: usize, size: usize, channel: usize, row: usize, col: usize) -> f32 {
+    obs[offset + channel * size * size + row * size + col]
+}
+
+/// Perception at 0.5 m per pixel, communication at 1 m per pixel.
+const TAIL: &str = "[observation]\nperception_resolution = 0.5\ncommunication_resolution = 1.0\ncommunication_range = 30.0\n";
+
+#[test]
+fn station_ahead_and_to_the_right_of_a_worker_facing_north() {
+    // Facing +y (90 degrees): ahead is +y, right is +x. Station 3 m ahead, 2 m right.
+    let world = world_with([10.0, 10.0, 90.0], [12.0, 13.0], TAIL);
+    let layout = world.observation_layout(0);
+    let mut obs = vec![0.0; layout.len()];
+    world.observe(0, &mut obs);
+    // Perception: row = 10 - 3 / 0.5 = 4, col = 10 + 2 / 0.5 = 14.
+    let p = layout.perception_offset();
+    assert_eq!(
+        pixel(&obs, p, PERCEPTION_SIZE, worker_perception::STATION, 4, 14),
+        1.0
+    );
+    // Mirror images of that offset must be empty: the rotation and handedness are right.
+    assert_eq!(
+        pixel(&obs, p, PERCEPTION_SIZE, worker_perception::STATION, 4, 5),
+        0.0
+    );
+    assert_eq!(
+        pixel(&obs, p, PERCEPTION_SIZE, worker_perception::STATION, 15, 14),
+        0.0
+    );
+    let station_pixels: f32 = obs[p + worker_perception::STATION * 400..][..400]
+        .iter()
+        .sum();
+    assert!(
+        (1.0..=9.0).contains(&station_pixels),
+        "footprint of {station_pixels} pixels"
+    );
+    // Communication: row = 15 - 3 = 12, col = 15 + 2 = 17.
+    let c = layout.communication_offset();
+    assert_eq!(
+        pixel(
+            &obs,
+            c,
+            COMMUNICATION_SIZE,
+            worker_communication::STATION,
+            12,
+            17
+        ),
+        1.0
+    );
+    let comm_station: f32 = obs[c + worker_communication::STATION * 900..][..900]
+        .iter()
+        .sum();
+    assert_eq!(comm_station, 1.0);
+    // Zero-range vector: position scaled to the 40 m box, heading (cos, sin), full charge.
+    assert_eq!(ZERO_RANGE_LEN, 8);
+    assert!((obs[0] - 0.25).abs() < 1e-6 && (obs[1] - 0.25).abs() < 1e-6);
+    assert!(obs[2].abs() < 1e-6 && (obs[3] - 1.0).abs() < 1e-6);
+    assert_eq!(obs[6], 1.0);
+}
+
+#[test]
+fn the_same_offset_in_the_ego_frame_moves_with_the_heading() {
+    // Facing +x (0 degrees): ahead is +x, right is -y. Station 3 m ahead, 2 m right = (13, 8).
+    let world = world_with([10.0, 10.0, 0.0], [13.0, 8.0], TAIL);
+    let layout = world.observation_layout(0);
+    let mut obs = vec![0.0; layout.len()];
+    world.observe(0, &mut obs);
+    let p = layout.perception_offset();
+    assert_eq!(
+        pixel(&obs, p, PERCEPTION_SIZE, worker_perception::STATION, 4, 14),
+        1.0
+    );
+}
+
+#[test]
+fn walls_uncovered_area_and_communication_range() {
+    // Worker 1 m from the west wall, facing north: the wall is on the left, at columns 0..8.
+    let tail = "[observation]\nperception_resolution = 0.5\ncommunication_resolution = 1.0\ncommunication_range = 5.0\n";
+    let world = world_with([1.0, 20.0, 90.0], [30.0, 20.0], tail);
+    let layout = world.observation_layout(0);
+    let mut obs = vec![0.0; layout.len()];
+    world.observe(0, &mut obs);
+    let p = layout.perception_offset();
+    // Column 0 is 5 m left of the worker: outside the area.
+    assert_eq!(
+        pixel(&obs, p, PERCEPTION_SIZE, worker_perception::OBSTACLE, 10, 0),
+        1.0
+    );
+    assert_eq!(
+        pixel(
+            &obs,
+            p,
+            PERCEPTION_SIZE,
+            worker_perception::OBSTACLE,
+            10,
+            12
+        ),
+        0.0
+    );
+    // Next to the worker is covered (cover radius 2); 4.5 m ahead is not yet.
+    assert_eq!(
+        pixel(
+            &obs,
+            p,
+            PERCEPTION_SIZE,
+            worker_perception::UNCOVERED,
+            9,
+            11
+        ),
+        0.0
+    );
+    assert_eq!(
+        pixel(
+            &obs,
+            p,
+            PERCEPTION_SIZE,
+            worker_perception::UNCOVERED,
+            1,
+            11
+        ),
+        1.0
+    );
+    // The station, 29 m away, is beyond the 5 m communication range: not in the communication image.
+    let c = layout.communication_offset();
+    let comm_station: f32 = obs[c + worker_communication::STATION * 900..][..900]
+        .iter()
+        .sum();
+    assert_eq!(comm_station, 0.0);
+    // The uncovered fraction far ahead is 1, under the worker below 1.
+    assert_eq!(
+        pixel(
+            &obs,
+            c,
+            COMMUNICATION_SIZE,
+            worker_communication::UNCOVERED,
+            2,
+            16
+        ),
+        1.0
+    );
+    assert!(
+        pixel(
+            &obs,
+            c,
+            COMMUNICATION_SIZE,
+            worker_communication::UNCOVERED,
+            15,
+            15
+        ) < 1.0
+    );
+}
+
+#[test]
+fn station_sees_normal_and_exhausted_workers_in_their_channels() {
+    let text = common::square(
+        "[[10.0, 12.0, 0.0], [10.0, 8.0, 0.0]]",
+        "[[10.0, 10.0, 90.0]]",
+        "",
+        TAIL,
+    );
+    let mut world = World::new(common::load(&text), EnergyMode::Hard);
+    let station = 2;
+    let layout = world.observation_layout(station);
+    let mut obs = vec![0.0; layout.len()];
+    world.observe(station, &mut obs);
+    let p = layout.perception_offset();
+    // Facing north: worker 0 is 2 m ahead (row 6), worker 1 2 m behind (row 14), both at column 10.
+    assert_eq!(
+        pixel(
+            &obs,
+            p,
+            PERCEPTION_SIZE,
+            station_perception::NORMAL_WORKER,
+            6,
+            10
+        ),
+        1.0
+    );
+    assert_eq!(
+        pixel(
+            &obs,
+            p,
+            PERCEPTION_SIZE,
+            station_perception::NORMAL_WORKER,
+            14,
+            10
+        ),
+        1.0
+    );
+    // Drain both below p_e = 0.5 (5 s): they turn exhausted. They are 2 m away, beyond eps, so not docked.
+    for _ in 0..60 {
+        world.step(&[[0.0, 0.0]; 3]);
+    }
+    assert!(world.is_exhausted(0) && world.docked_on(0).is_none());
+    world.observe(station, &mut obs);
+    assert_eq!(
+        pixel(
+            &obs,
+            p,
+            PERCEPTION_SIZE,
+            station_perception::NORMAL_WORKER,
+            6,
+            10
+        ),
+        0.0
+    );
+    assert_eq!(
+        pixel(
+            &obs,
+            p,
+            PERCEPTION_SIZE,
+            station_perception::EXHAUSTED_WORKER,
+            6,
+            10
+        ),
+        1.0
+    );
+}
+
+#[test]
+fn global_state_lists_every_body() {
+    let world = world_with([10.0, 10.0, 90.0], [12.0, 13.0], TAIL);
+    let mut state = vec![0.0; world.global_state_len()];
+    world.global_state(&mut state);
+    assert_eq!(state.len(), 2 * 11 + 2);
+    assert_eq!(&state[8..11], &[1.0, 0.0, 0.0]);
+    assert_eq!(&state[19..22], &[0.0, 1.0, 0.0]);
+    assert!((state[22] as f64 - world.coverage()).abs() < 1e-6);
+}
