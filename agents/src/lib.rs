@@ -3,7 +3,10 @@
 
 pub mod control;
 pub mod greedy;
+pub mod grid;
+pub mod mstc;
 pub mod nav;
+pub mod stc;
 
 pub use greedy::GreedyPlanner;
 use tender_world::{Action, World};

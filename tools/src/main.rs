@@ -1,6 +1,7 @@
 //! `tender`: run, measure and (later) train worker-station coverage planners.
 
 mod bench;
+mod plan;
 mod render;
 
 use std::io::Write;
@@ -27,6 +28,11 @@ struct Cli {
 enum Command {
     /// Run one episode with a planner and draw it.
     Run(RunArgs),
+    /// Plan directly on a grid map.
+    Plan {
+        #[command(subcommand)]
+        what: PlanWhat,
+    },
     /// Print throughput figures.
     Bench {
         #[command(subcommand)]
@@ -38,6 +44,14 @@ enum Command {
 enum BenchWhat {
     /// Environment and agent steps per second for each test case, with and without observations.
     World(bench::WorldBenchArgs),
+    /// Planning time of Naive and Balanced MSTC* on a 128x128 fine grid with 8 robots.
+    Plan(bench::PlanBenchArgs),
+}
+
+#[derive(Subcommand)]
+enum PlanWhat {
+    /// MSTC* on a MovingAI `.map` grid; robot i starts at depot i.
+    MstcStar(plan::MstcStarArgs),
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -78,6 +92,12 @@ fn main() {
         Command::Bench {
             what: BenchWhat::World(args),
         } => bench::world(args),
+        Command::Bench {
+            what: BenchWhat::Plan(args),
+        } => bench::plan(args),
+        Command::Plan {
+            what: PlanWhat::MstcStar(args),
+        } => plan::mstc_star(args),
     };
     if let Err(err) = result {
         eprintln!("error: {err:#}");

@@ -125,3 +125,79 @@ fn bench_world_prints_figures() {
         assert!(rate > 0.0, "{row}");
     }
 }
+
+#[test]
+fn plan_mstc_star_prints_json_with_consistent_costs() {
+    let dir = temp_dir("plan");
+    let map = dir.join("t.map");
+    std::fs::write(
+        &map,
+        "........\n........\n..@@....\n..@@....\n........\n........\n",
+    )
+    .unwrap();
+    let (ok, stdout, stderr) = tender(&[
+        "plan",
+        "mstc-star",
+        "--map",
+        map.to_str().unwrap(),
+        "--depots",
+        "0,0;4,6",
+        "--json",
+    ]);
+    assert!(ok, "{stderr}");
+    let json: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    let robots = json["robots"].as_array().unwrap();
+    assert_eq!(robots.len(), 2);
+    let mut max: f64 = 0.0;
+    let mut visited = std::collections::HashSet::new();
+    for (robot, depot) in robots.iter().zip([[0, 0], [4, 6]]) {
+        assert_eq!(robot["depot"], serde_json::json!(depot));
+        let path: Vec<(i64, i64)> = robot["path"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| (p[0].as_i64().unwrap(), p[1].as_i64().unwrap()))
+            .collect();
+        assert_eq!(path.first(), Some(&(depot[0], depot[1])));
+        assert_eq!(path.last(), path.first());
+        let mut cost = 0.0;
+        for w in path.windows(2) {
+            let (dr, dc) = ((w[0].0 - w[1].0).abs(), (w[0].1 - w[1].1).abs());
+            cost += match (dr, dc) {
+                (0, 1) | (1, 0) => 1.0,
+                (1, 1) => std::f64::consts::SQRT_2,
+                other => panic!("not a neighbour step: {other:?}"),
+            };
+        }
+        visited.extend(path);
+        assert!((cost - robot["cost"].as_f64().unwrap()).abs() < 1e-9);
+        max = max.max(cost);
+    }
+    assert!((json["max_cost"].as_f64().unwrap() - max).abs() < 1e-9);
+    // Every cell of every free 2x2 block (all but the obstacle's four blocks' cells) is visited.
+    assert_eq!(visited.len(), 48 - 4);
+    for (args, needle) in [
+        (vec!["--depots", "0,1"], "even row"),
+        (vec!["--depots", "2,2"], "not entirely free"),
+        (vec!["--depots", "0,0;0,0"], "duplicate"),
+    ] {
+        let mut all = vec!["plan", "mstc-star", "--map", map.to_str().unwrap()];
+        all.extend(args);
+        let (ok, _, stderr) = tender(&all);
+        assert!(!ok && stderr.contains(needle), "{stderr}");
+    }
+    std::fs::write(&map, "..x.\n").unwrap();
+    let (ok, _, stderr) = tender(&[
+        "plan",
+        "mstc-star",
+        "--map",
+        map.to_str().unwrap(),
+        "--depots",
+        "0,0",
+    ]);
+    assert!(
+        !ok && stderr.contains("t.map") && stderr.contains("`x`"),
+        "{stderr}"
+    );
+    std::fs::remove_dir_all(dir).unwrap();
+}

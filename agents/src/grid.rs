@@ -1,0 +1,443 @@
+//! The grid core shared by the graph baselines (spec `baselines.md` section 0): a fine grid of free and
+//! blocked cells (row 0 at the top, as in MovingAI maps), its 2x2 coarse blocks, and 8-connected shortest
+//! transfers (a 4-neighbour step costs 1, a diagonal step sqrt(2), no corner cutting).
+
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
+/// Why a grid map or a depot list was rejected.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum GridError {
+    #[error("{file}: line {line}: unknown map character `{ch}` (only `.` free and `@` blocked)")]
+    UnknownCharacter { file: String, line: usize, ch: char },
+    #[error("{file}: line {line}: row has {got} cells, expected {expected}")]
+    RaggedRow {
+        file: String,
+        line: usize,
+        got: usize,
+        expected: usize,
+    },
+    #[error("{file}: the map has no rows")]
+    Empty { file: String },
+    #[error("{file}: header `{key}` = {value}: {reason}")]
+    Header {
+        file: String,
+        key: String,
+        value: String,
+        reason: String,
+    },
+    #[error("--depots `{0}`: expected `r,c;r,c;...` with whole numbers")]
+    DepotSyntax(String),
+    #[error("depot {index} [{row}, {col}]: {reason}")]
+    BadDepot {
+        index: usize,
+        row: usize,
+        col: usize,
+        reason: String,
+    },
+}
+
+/// A fine grid: `free[row * cols + col]`, row 0 at the top.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FineGrid {
+    pub rows: usize,
+    pub cols: usize,
+    pub free: Vec<bool>,
+}
+
+impl FineGrid {
+    /// Parses a MovingAI `.map` (an optional `type/height/width/map` header, then rows of `.` and `@`).
+    pub fn parse_map(text: &str, file: &str) -> Result<FineGrid, GridError> {
+        let mut lines = text.lines().enumerate().peekable();
+        let mut header_size: Option<(usize, usize)> = None;
+        if lines
+            .peek()
+            .is_some_and(|(_, l)| l.trim_start().starts_with("type"))
+        {
+            let (mut height, mut width) = (None, None);
+            for (_, line) in lines.by_ref() {
+                let line = line.trim();
+                if line == "map" {
+                    break;
+                }
+                let mut parts = line.split_whitespace();
+                let (key, value) = (parts.next().unwrap_or(""), parts.next().unwrap_or(""));
+                let parse = |v: &str| {
+                    v.parse::<usize>().map_err(|_| GridError::Header {
+                        file: file.into(),
+                        key: key.into(),
+                        value: v.into(),
+                        reason: "not a whole number".into(),
+                    })
+                };
+                match key {
+                    "height" => height = Some(parse(value)?),
+                    "width" => width = Some(parse(value)?),
+                    _ => {}
+                }
+            }
+            if let (Some(h), Some(w)) = (height, width) {
+                header_size = Some((h, w));
+            }
+        }
+        let mut free = Vec::new();
+        let mut cols = None;
+        let mut rows = 0;
+        for (index, line) in lines {
+            let line = line.trim_end_matches('\r');
+            if line.is_empty() {
+                continue;
+            }
+            let mut count = 0;
+            for ch in line.chars() {
+                match ch {
+                    '.' => free.push(true),
+                    '@' => free.push(false),
+                    other => {
+                        return Err(GridError::UnknownCharacter {
+                            file: file.into(),
+                            line: index + 1,
+                            ch: other,
+                        });
+                    }
+                }
+                count += 1;
+            }
+            match cols {
+                None => cols = Some(count),
+                Some(expected) if expected != count => {
+                    return Err(GridError::RaggedRow {
+                        file: file.into(),
+                        line: index + 1,
+                        got: count,
+                        expected,
+                    });
+                }
+                _ => {}
+            }
+            rows += 1;
+        }
+        let Some(cols) = cols else {
+            return Err(GridError::Empty { file: file.into() });
+        };
+        if let Some((h, w)) = header_size
+            && (h != rows || w != cols)
+        {
+            return Err(GridError::Header {
+                file: file.into(),
+                key: "height/width".into(),
+                value: format!("{h}/{w}"),
+                reason: format!("the map has {rows} rows of {cols} cells"),
+            });
+        }
+        Ok(FineGrid { rows, cols, free })
+    }
+
+    pub fn index(&self, row: usize, col: usize) -> usize {
+        row * self.cols + col
+    }
+
+    pub fn row_col(&self, index: usize) -> (usize, usize) {
+        (index / self.cols, index % self.cols)
+    }
+
+    pub fn is_free(&self, row: usize, col: usize) -> bool {
+        row < self.rows && col < self.cols && self.free[row * self.cols + col]
+    }
+
+    /// Coarse blocks: `(rows/2) x (cols/2)`; a block exists when all four of its fine cells are free.
+    pub fn coarse(&self) -> CoarseGrid {
+        let (rows, cols) = (self.rows / 2, self.cols / 2);
+        let mut present = vec![false; rows * cols];
+        for r in 0..rows {
+            for c in 0..cols {
+                present[r * cols + c] = self.is_free(2 * r, 2 * c)
+                    && self.is_free(2 * r, 2 * c + 1)
+                    && self.is_free(2 * r + 1, 2 * c)
+                    && self.is_free(2 * r + 1, 2 * c + 1);
+            }
+        }
+        CoarseGrid {
+            rows,
+            cols,
+            present,
+        }
+    }
+
+    /// Parses `--depots "r,c;r,c"` and checks each depot: inside, even row and column (the top-left fine
+    /// cell of its 2x2 block), the block free, no duplicates.
+    pub fn parse_depots(&self, text: &str) -> Result<Vec<usize>, GridError> {
+        let coarse = self.coarse();
+        let mut depots = Vec::new();
+        for (index, part) in text
+            .split(';')
+            .map(str::trim)
+            .filter(|p| !p.is_empty())
+            .enumerate()
+        {
+            let mut it = part.split(',').map(|v| v.trim().parse::<usize>());
+            let (Some(Ok(row)), Some(Ok(col)), None) = (it.next(), it.next(), it.next()) else {
+                return Err(GridError::DepotSyntax(text.into()));
+            };
+            let bad = |reason: &str| GridError::BadDepot {
+                index,
+                row,
+                col,
+                reason: reason.into(),
+            };
+            if row >= self.rows || col >= self.cols {
+                return Err(bad(&format!("outside the {}x{} map", self.rows, self.cols)));
+            }
+            if row % 2 != 0 || col % 2 != 0 {
+                return Err(bad(
+                    "must be the top-left fine cell of a 2x2 block: even row and even column",
+                ));
+            }
+            if row / 2 >= coarse.rows
+                || col / 2 >= coarse.cols
+                || !coarse.present[(row / 2) * coarse.cols + col / 2]
+            {
+                return Err(bad("its 2x2 block is not entirely free"));
+            }
+            let cell = self.index(row, col);
+            if depots.contains(&cell) {
+                return Err(bad("duplicate depot"));
+            }
+            depots.push(cell);
+        }
+        if depots.is_empty() {
+            return Err(GridError::DepotSyntax(text.into()));
+        }
+        Ok(depots)
+    }
+}
+
+/// 2x2 blocks of a fine grid.
+#[derive(Debug, Clone)]
+pub struct CoarseGrid {
+    pub rows: usize,
+    pub cols: usize,
+    pub present: Vec<bool>,
+}
+
+impl CoarseGrid {
+    /// The 4-connected component of present blocks containing `start` (block index), as a mask.
+    pub fn component(&self, start: usize) -> Vec<bool> {
+        let mut seen = vec![false; self.present.len()];
+        if !self.present[start] {
+            return seen;
+        }
+        let mut stack = vec![start];
+        seen[start] = true;
+        while let Some(b) = stack.pop() {
+            let (r, c) = (b / self.cols, b % self.cols);
+            let mut visit = |nr: usize, nc: usize| {
+                let n = nr * self.cols + nc;
+                if self.present[n] && !seen[n] {
+                    seen[n] = true;
+                    stack.push(n);
+                }
+            };
+            if r > 0 {
+                visit(r - 1, c);
+            }
+            if r + 1 < self.rows {
+                visit(r + 1, c);
+            }
+            if c > 0 {
+                visit(r, c - 1);
+            }
+            if c + 1 < self.cols {
+                visit(r, c + 1);
+            }
+        }
+        seen
+    }
+}
+
+/// Shortest transfer distances from one source over free fine cells, with parents to rebuild paths.
+pub struct DistanceField {
+    pub dist: Vec<f64>,
+    parent: Vec<u32>,
+}
+
+const NO_PARENT: u32 = u32::MAX;
+
+#[derive(PartialEq)]
+struct Entry(f64, u32);
+impl Eq for Entry {}
+impl PartialOrd for Entry {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for Entry {
+    fn cmp(&self, other: &Self) -> Ordering {
+        // Min-heap on distance, then on cell index for deterministic ties.
+        other
+            .0
+            .total_cmp(&self.0)
+            .then_with(|| other.1.cmp(&self.1))
+    }
+}
+
+impl DistanceField {
+    /// Dijkstra from `source` (8-connected; a diagonal needs both side cells free).
+    pub fn from(grid: &FineGrid, source: usize) -> DistanceField {
+        let n = grid.rows * grid.cols;
+        let mut dist = vec![f64::INFINITY; n];
+        let mut parent = vec![NO_PARENT; n];
+        let mut heap = BinaryHeap::new();
+        dist[source] = 0.0;
+        heap.push(Entry(0.0, source as u32));
+        let (rows, cols) = (grid.rows as i64, grid.cols as i64);
+        while let Some(Entry(d, cell)) = heap.pop() {
+            let cell = cell as usize;
+            if d > dist[cell] {
+                continue;
+            }
+            let (r, c) = ((cell / grid.cols) as i64, (cell % grid.cols) as i64);
+            for (dr, dc) in [
+                (0, 1),
+                (0, -1),
+                (1, 0),
+                (-1, 0),
+                (1, 1),
+                (1, -1),
+                (-1, 1),
+                (-1, -1),
+            ] {
+                let (nr, nc) = (r + dr, c + dc);
+                if nr < 0 || nc < 0 || nr >= rows || nc >= cols {
+                    continue;
+                }
+                let next = (nr * cols + nc) as usize;
+                if !grid.free[next] {
+                    continue;
+                }
+                let step = if dr != 0 && dc != 0 {
+                    if !grid.free[(r * cols + nc) as usize] || !grid.free[(nr * cols + c) as usize]
+                    {
+                        continue;
+                    }
+                    std::f64::consts::SQRT_2
+                } else {
+                    1.0
+                };
+                let nd = d + step;
+                if nd < dist[next] {
+                    dist[next] = nd;
+                    parent[next] = cell as u32;
+                    heap.push(Entry(nd, next as u32));
+                }
+            }
+        }
+        DistanceField { dist, parent }
+    }
+
+    /// The cells from the source to `target`, both included (empty if unreachable).
+    pub fn path_to(&self, target: usize) -> Vec<usize> {
+        if !self.dist[target].is_finite() {
+            return Vec::new();
+        }
+        let mut path = vec![target];
+        let mut c = target;
+        while self.parent[c] != NO_PARENT {
+            c = self.parent[c] as usize;
+            path.push(c);
+        }
+        path.reverse();
+        path
+    }
+}
+
+/// Cost of a walk: 1 per 4-neighbour step, sqrt(2) per diagonal step; `None` if a step is not a move to a
+/// neighbour or the walk visits a blocked cell.
+pub fn walk_cost(grid: &FineGrid, path: &[usize]) -> Option<f64> {
+    let mut cost = 0.0;
+    for pair in path.windows(2) {
+        let (a, b) = (grid.row_col(pair[0]), grid.row_col(pair[1]));
+        if !grid.free[pair[0]] || !grid.free[pair[1]] {
+            return None;
+        }
+        let dr = a.0.abs_diff(b.0);
+        let dc = a.1.abs_diff(b.1);
+        cost += match (dr, dc) {
+            (0, 1) | (1, 0) => 1.0,
+            (1, 1) => std::f64::consts::SQRT_2,
+            _ => return None,
+        };
+    }
+    Some(cost)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_maps_with_and_without_header() {
+        let g = FineGrid::parse_map("type octile\nheight 2\nwidth 3\nmap\n.@.\n...\n", "m.map")
+            .unwrap();
+        assert_eq!((g.rows, g.cols), (2, 3));
+        assert!(!g.is_free(0, 1) && g.is_free(1, 1));
+        let g2 = FineGrid::parse_map(".@.\n...\n", "m.map").unwrap();
+        assert_eq!(g, g2);
+        assert!(matches!(
+            FineGrid::parse_map("..\n.x\n", "m.map"),
+            Err(GridError::UnknownCharacter {
+                line: 2,
+                ch: 'x',
+                ..
+            })
+        ));
+        assert!(matches!(
+            FineGrid::parse_map("...\n..\n", "m.map"),
+            Err(GridError::RaggedRow { .. })
+        ));
+        assert!(matches!(
+            FineGrid::parse_map("type octile\nheight 3\nwidth 3\nmap\n...\n", "m.map"),
+            Err(GridError::Header { .. })
+        ));
+    }
+
+    #[test]
+    fn depots_are_checked() {
+        let g = FineGrid::parse_map("....\n....\n..@.\n....\n", "m.map").unwrap();
+        assert_eq!(g.parse_depots("0,0;0,2").unwrap(), vec![0, 2]);
+        assert!(matches!(
+            g.parse_depots("0,1"),
+            Err(GridError::BadDepot { .. })
+        ));
+        assert!(matches!(
+            g.parse_depots("2,2"),
+            Err(GridError::BadDepot { .. })
+        ));
+        assert!(matches!(
+            g.parse_depots("0,0;0,0"),
+            Err(GridError::BadDepot { .. })
+        ));
+        assert!(matches!(
+            g.parse_depots("8,0"),
+            Err(GridError::BadDepot { .. })
+        ));
+        assert!(matches!(
+            g.parse_depots("a,b"),
+            Err(GridError::DepotSyntax(_))
+        ));
+    }
+
+    #[test]
+    fn transfers_take_diagonals_but_do_not_cut_corners() {
+        let g = FineGrid::parse_map("...\n.@.\n...\n", "m.map").unwrap();
+        let field = DistanceField::from(&g, g.index(0, 0));
+        // Around the blocked centre: (0,0) -> (2,2) cannot cut through, so 1 + sqrt2 + 1 is impossible too;
+        // the best is 4 straight steps.
+        assert!((field.dist[g.index(2, 2)] - 4.0).abs() < 1e-9);
+        let path = field.path_to(g.index(2, 2));
+        assert_eq!(walk_cost(&g, &path), Some(4.0));
+        let open = FineGrid::parse_map("...\n...\n...\n", "m.map").unwrap();
+        let f2 = DistanceField::from(&open, 0);
+        assert!((f2.dist[open.index(2, 2)] - 2.0 * std::f64::consts::SQRT_2).abs() < 1e-9);
+    }
+}
