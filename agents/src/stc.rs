@@ -192,7 +192,11 @@ mod tests {
                     state = state
                         .wrapping_mul(6364136223846793005)
                         .wrapping_add(1442695040888963407);
-                    map.push(if (state >> 33) % 7 == 0 { '@' } else { '.' });
+                    map.push(if (state >> 33).is_multiple_of(7) {
+                        '@'
+                    } else {
+                        '.'
+                    });
                 }
                 map.push('\n');
             }
