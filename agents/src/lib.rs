@@ -1,11 +1,14 @@
 //! Planners: everything that turns a world's state into one (linear, angular) action per agent, behind the
 //! one [`Planner`] interface that heuristics, baselines and learned policies share.
 
+pub mod baselines;
+pub mod bcd;
 pub mod control;
 pub mod greedy;
 pub mod grid;
 pub mod mstc;
 pub mod nav;
+pub mod route;
 pub mod stc;
 
 pub use greedy::GreedyPlanner;
@@ -19,15 +22,21 @@ pub trait Planner: Send {
     fn reset(&mut self, world: &World);
     /// Writes one action per agent into `actions` (length `world.agent_count()`).
     fn act(&mut self, world: &World, actions: &mut [Action]);
+    /// Wait events so far (wait-and-move planners), for reports.
+    fn waits(&self) -> u32 {
+        0
+    }
 }
 
 /// Planner names accepted by [`planner_by_name`].
-pub const PLANNER_NAMES: [&str; 1] = ["greedy"];
+pub const PLANNER_NAMES: [&str; 3] = ["greedy", "mobile-bcd", "static-mstc"];
 
 /// Builds a planner by name, or says which names exist.
 pub fn planner_by_name(name: &str) -> Result<Box<dyn Planner>, String> {
     match name {
         "greedy" => Ok(Box::new(GreedyPlanner::default())),
+        "mobile-bcd" => Ok(Box::new(baselines::MobileBcd::default())),
+        "static-mstc" => Ok(Box::new(baselines::StaticMstc::default())),
         other => Err(format!(
             "unknown planner `{other}`; available: {}",
             PLANNER_NAMES.join(", ")

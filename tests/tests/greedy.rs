@@ -28,8 +28,8 @@ fn greedy_finishes_star_in_hard_energy_mode_with_recharges() {
     assert_eq!(coverage, 1.0);
     let t = t_finish.expect("finished");
     assert!(t > 20.0 && t < 600.0, "T_finish {t}");
-    // The star's batteries last 12.5 s of work before p_e: stations must matter.
-    assert!(recharges >= 4, "only {recharges} recharges");
+    // The star's batteries last 50 s of work before p_e: stations must matter.
+    assert!(recharges >= 2, "only {recharges} recharges");
 }
 
 #[test]

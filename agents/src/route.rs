@@ -1,0 +1,232 @@
+//! Shared execution machinery of the baselines: driving a body to a target (straight when the line is clear,
+//! otherwise along a breadth-first path), wait-and-move around other bodies, and the energy rule that sends a
+//! worker back to a station early enough to get there.
+
+use tender_world::{Action, World};
+
+use crate::control::steer_to;
+use crate::nav::NavGrid;
+
+/// Navigation cell side, metres.
+pub const NAV_RESOLUTION: f32 = 0.5;
+/// Clearance kept from walls beyond the body radius, metres.
+pub const WALL_MARGIN: f32 = 0.05;
+/// Another body closer than this gap (metres), roughly ahead, blocks the way: wait.
+const WAIT_GAP: f32 = 0.6;
+/// Steps a robot waits before it tries to edge around (deadlock breaker).
+const MAX_WAIT_STEPS: u32 = 30;
+/// How far (metres) and for how many steps a long-blocked robot steps aside.
+const DODGE: f32 = 1.2;
+const DODGE_STEPS: u32 = 25;
+/// Steps between re-plans of a cached path.
+const REPLAN_STEPS: u32 = 20;
+/// A waypoint counts as reached within this distance, metres.
+pub const REACHED: f32 = 0.4;
+
+struct CachedPath {
+    goal: usize,
+    cells: Vec<usize>,
+    made_at: u32,
+}
+
+/// Drives bodies of one radius over one navigation grid.
+pub struct Mover {
+    pub nav: NavGrid,
+    paths: Vec<Option<CachedPath>>,
+    waiting: Vec<u32>,
+    /// A sideways point a long-blocked robot steps to, and until which step.
+    dodge: Vec<Option<([f32; 2], u32)>>,
+    /// Wait events: a robot stopped because another body blocked its way.
+    pub waits: u32,
+}
+
+/// Whether a disc of `radius` can move straight from `a` to `b` without touching a wall (sampled every 0.1 m).
+pub fn straight_line_clear(world: &World, a: [f32; 2], b: [f32; 2], radius: f32) -> bool {
+    let d = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
+    let samples = (d / 0.1).ceil().max(1.0) as usize;
+    (1..=samples).all(|i| {
+        let t = i as f32 / samples as f32;
+        world
+            .map()
+            .disc_is_free([a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t], radius)
+    })
+}
+
+pub fn dist(a: [f32; 2], b: [f32; 2]) -> f32 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+}
+
+impl Mover {
+    pub fn new(world: &World, radius: f32) -> Mover {
+        Mover {
+            nav: NavGrid::new(world.map(), NAV_RESOLUTION, radius, WALL_MARGIN),
+            paths: (0..world.body_count()).map(|_| None).collect(),
+            waiting: vec![0; world.body_count()],
+            dodge: vec![None; world.body_count()],
+            waits: 0,
+        }
+    }
+
+    /// Length (metres) of the navigation path from `from` to `to`, if one exists.
+    pub fn path_length(&mut self, from: [f32; 2], to: [f32; 2]) -> Option<f32> {
+        let (start, goal) = (self.nav.nearest_free(from)?, self.nav.nearest_free(to)?);
+        let cells = self.nav.search(start, |c| c == goal, usize::MAX)?;
+        let mut length = dist(from, self.nav.centre_of(cells[0]));
+        for pair in cells.windows(2) {
+            length += dist(self.nav.centre_of(pair[0]), self.nav.centre_of(pair[1]));
+        }
+        Some(length + dist(self.nav.centre_of(*cells.last()?), to))
+    }
+
+    /// The point to head for now on the way from `body`'s position to `target`.
+    fn next_point(&mut self, world: &World, body: usize, target: [f32; 2]) -> [f32; 2] {
+        let p = world.position(body);
+        let radius = world.body_radius(body) + WALL_MARGIN;
+        if straight_line_clear(world, p, target, radius) {
+            return target;
+        }
+        let Some(goal) = self.nav.nearest_free(target) else {
+            return target;
+        };
+        let stale = match &self.paths[body] {
+            Some(c) => {
+                c.goal != goal || world.steps() >= c.made_at + REPLAN_STEPS || c.cells.is_empty()
+            }
+            None => true,
+        };
+        if stale {
+            let cells = self
+                .nav
+                .nearest_free(p)
+                .and_then(|start| self.nav.search(start, |c| c == goal, usize::MAX))
+                .unwrap_or_default();
+            self.paths[body] = Some(CachedPath {
+                goal,
+                cells,
+                made_at: world.steps(),
+            });
+        }
+        let cells = &self.paths[body].as_ref().expect("just made").cells;
+        if cells.is_empty() {
+            return target;
+        }
+        let nearest = cells
+            .iter()
+            .enumerate()
+            .take(40)
+            .min_by(|a, b| {
+                dist(self.nav.centre_of(*a.1), p).total_cmp(&dist(self.nav.centre_of(*b.1), p))
+            })
+            .map_or(0, |(i, _)| i);
+        let last = (nearest + 8).min(cells.len() - 1);
+        for k in (nearest + 1..=last).rev() {
+            let q = self.nav.centre_of(cells[k]);
+            if straight_line_clear(world, p, q, radius) {
+                return q;
+            }
+        }
+        self.nav
+            .centre_of(cells[(nearest + 1).min(cells.len() - 1)])
+    }
+
+    /// Action driving `body` towards `target` (stopping within `stop`), with wait-and-move: while another
+    /// body (not in `ignore`) blocks the way ahead, the robot stops and only turns; after a long wait it
+    /// edges around with local avoidance.
+    pub fn drive(
+        &mut self,
+        world: &World,
+        body: usize,
+        target: [f32; 2],
+        stop: f32,
+        ignore: &[usize],
+    ) -> Action {
+        let p = world.position(body);
+        if dist(p, target) <= stop {
+            self.waiting[body] = 0;
+            return [0.0, 0.0];
+        }
+        if let Some((aside, until)) = self.dodge[body] {
+            if world.steps() < until && dist(p, aside) > 0.2 {
+                return steer_to(world, body, aside, 0.0, ignore);
+            }
+            self.dodge[body] = None;
+        }
+        let point = self.next_point(world, body, target);
+        let to = [point[0] - p[0], point[1] - p[1]];
+        let len = (to[0] * to[0] + to[1] * to[1]).sqrt().max(1e-6);
+        let station = body
+            .checked_sub(world.worker_count())
+            .filter(|&s| s < world.station_count());
+        let blocker = (0..world.body_count()).find(|&o| {
+            if o == body || ignore.contains(&o) {
+                return false;
+            }
+            if o < world.worker_count() && station.is_some() && world.docked_on(o) == station {
+                return false;
+            }
+            let q = world.position(o);
+            let rel = [q[0] - p[0], q[1] - p[1]];
+            let d = (rel[0] * rel[0] + rel[1] * rel[1]).sqrt().max(1e-6);
+            let gap = d - world.body_radius(body) - world.body_radius(o);
+            gap < WAIT_GAP && (rel[0] * to[0] + rel[1] * to[1]) / (d * len) > 0.5
+        });
+        let Some(blocker) = blocker else {
+            self.waiting[body] = 0;
+            return steer_to(world, body, point, 0.0, ignore);
+        };
+        if self.waiting[body] < MAX_WAIT_STEPS {
+            if self.waiting[body] == 0 {
+                self.waits += 1;
+            }
+            self.waiting[body] += 1;
+            let [_, turn] = steer_to(world, body, point, 0.0, ignore);
+            return [0.0, turn];
+        }
+        // Waited long enough (two robots may be waiting for each other): step aside, away from the blocker,
+        // to whichever side is free, then resume.
+        self.waiting[body] = 0;
+        let q = world.position(blocker);
+        let away = [p[0] - q[0], p[1] - q[1]];
+        let norm = (away[0] * away[0] + away[1] * away[1]).sqrt().max(1e-6);
+        let side = [-to[1] / len, to[0] / len];
+        let radius = world.body_radius(body) + WALL_MARGIN;
+        let candidates = [
+            [p[0] + side[0] * DODGE, p[1] + side[1] * DODGE],
+            [p[0] - side[0] * DODGE, p[1] - side[1] * DODGE],
+            [p[0] + away[0] / norm * DODGE, p[1] + away[1] / norm * DODGE],
+        ];
+        let best = candidates
+            .iter()
+            .filter(|c| straight_line_clear(world, p, **c, radius))
+            .max_by(|a, b| dist(**a, q).total_cmp(&dist(**b, q)));
+        if let Some(&aside) = best {
+            self.dodge[body] = Some((aside, world.steps() + DODGE_STEPS));
+            return steer_to(world, body, aside, 0.0, ignore);
+        }
+        steer_to(world, body, point, 0.0, ignore)
+    }
+}
+
+/// Whether worker `w` must head for a station now: exhausted, or its charge less what a trip of `trip`
+/// metres costs (with slack for turns and waits) would fall to the exhaustion threshold.
+pub fn must_return(world: &World, w: usize, trip: f32) -> bool {
+    let s = world.scenario();
+    let capacity = s.workers.energy_capacity;
+    if world.is_exhausted(w) {
+        return true;
+    }
+    if world.station_count() == 0 || !trip.is_finite() {
+        return false;
+    }
+    let trip_energy = trip / s.workers.max_linear_speed * s.workers.discharge_rate * 1.3;
+    world.energy(w) <= s.workers.exhausted_threshold * capacity + trip_energy + 0.02 * capacity
+}
+
+/// The station nearest to a worker (body index).
+pub fn nearest_station(world: &World, w: usize) -> Option<usize> {
+    let m = world.worker_count();
+    (m..m + world.station_count()).min_by(|&a, &b| {
+        dist(world.position(a), world.position(w))
+            .total_cmp(&dist(world.position(b), world.position(w)))
+    })
+}
