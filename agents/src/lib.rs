@@ -29,13 +29,14 @@ pub trait Planner: Send {
 }
 
 /// Planner names accepted by [`planner_by_name`].
-pub const PLANNER_NAMES: [&str; 3] = ["greedy", "mobile-bcd", "static-mstc"];
+pub const PLANNER_NAMES: [&str; 4] = ["greedy", "mobile-bcd", "static-mstc", "mobile-mstc"];
 
 /// Builds a planner by name, or says which names exist.
 pub fn planner_by_name(name: &str) -> Result<Box<dyn Planner>, String> {
     match name {
         "greedy" => Ok(Box::new(GreedyPlanner::default())),
         "mobile-bcd" => Ok(Box::new(baselines::MobileBcd::default())),
+        "mobile-mstc" => Ok(Box::new(baselines::MobileMstc::default())),
         "static-mstc" => Ok(Box::new(baselines::StaticMstc::default())),
         other => Err(format!(
             "unknown planner `{other}`; available: {}",

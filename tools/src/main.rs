@@ -1,6 +1,7 @@
 //! `tender`: run, measure and (later) train worker-station coverage planners.
 
 mod bench;
+mod eval;
 mod plan;
 mod render;
 
@@ -28,6 +29,8 @@ struct Cli {
 enum Command {
     /// Run one episode with a planner and draw it.
     Run(RunArgs),
+    /// Every planner on every scenario over several seeds: a markdown table (and a CSV).
+    Eval(eval::EvalArgs),
     /// Plan directly on a grid map.
     Plan {
         #[command(subcommand)]
@@ -89,6 +92,7 @@ fn main() {
         energy: EnergyArg::Hard,
     })) {
         Command::Run(args) => run(args),
+        Command::Eval(args) => eval::eval(args),
         Command::Bench {
             what: BenchWhat::World(args),
         } => bench::world(args),

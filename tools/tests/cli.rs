@@ -201,3 +201,46 @@ fn plan_mstc_star_prints_json_with_consistent_costs() {
     );
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn eval_prints_a_table_and_writes_the_csv() {
+    let dir = temp_dir("eval");
+    let csv = dir.join("runs.csv");
+    let (ok, stdout, stderr) = tender(&[
+        "eval",
+        "--scenarios",
+        "star",
+        "--planners",
+        "greedy,static-mstc",
+        "--seeds",
+        "2",
+        "--csv",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    let rows: Vec<&str> = stdout
+        .lines()
+        .filter(|l| l.starts_with("| star |"))
+        .collect();
+    assert_eq!(rows.len(), 2, "{stdout}");
+    assert!(
+        rows.iter()
+            .all(|r| r.contains("2/2") && r.contains("100.00")),
+        "{stdout}"
+    );
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(
+        lines[0],
+        "scenario,planner,seed,t_finish,coverage,collisions,waits,recharges"
+    );
+    assert_eq!(lines.len(), 5);
+    for line in &lines[1..] {
+        let fields: Vec<&str> = line.split(',').collect();
+        assert_eq!(fields.len(), 8);
+        assert!(fields[3].parse::<f64>().unwrap() > 0.0);
+    }
+    let (ok, _, stderr) = tender(&["eval", "--planners", "nope"]);
+    assert!(!ok && stderr.contains("nope"), "{stderr}");
+    std::fs::remove_dir_all(dir).unwrap();
+}
