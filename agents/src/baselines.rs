@@ -539,11 +539,17 @@ enum Phase {
     Done,
 }
 
+/// A sub-region's station target and one route per group worker.
+struct RegionPlan {
+    target: [f32; 2],
+    routes: Vec<Vec<[f32; 2]>>,
+}
+
 struct Group {
     station: usize,
     workers: Vec<usize>,
-    /// Station target and one route per group worker, per sub-region, in visiting order.
-    regions: Vec<([f32; 2], Vec<Vec<[f32; 2]>>)>,
+    /// The sub-regions in visiting order.
+    regions: Vec<RegionPlan>,
     phase: Phase,
 }
 
@@ -687,7 +693,7 @@ impl MobileMstc {
                 let mask: Vec<bool> = label.iter().map(|&l| l == region).collect();
                 let depots = vec![target; group.workers.len()];
                 let routes = mstc_routes(&grid, Some(&mask), &depots);
-                group.regions.push((target, routes));
+                group.regions.push(RegionPlan { target, routes });
             }
         }
         self.groups = groups;
@@ -714,11 +720,11 @@ impl Planner for MobileMstc {
         for group in &mut self.groups {
             match group.phase {
                 Phase::Relocating(i)
-                    if dist(world.position(group.station), group.regions[i].0) < ARRIVED =>
+                    if dist(world.position(group.station), group.regions[i].target) < ARRIVED =>
                 {
                     for (slot, &w) in group.workers.iter().enumerate() {
                         let route = &mut self.routes[w];
-                        route.waypoints = group.regions[i].1[slot].clone();
+                        route.waypoints = group.regions[i].routes[slot].clone();
                         route.next = 0;
                     }
                     group.phase = Phase::Covering(i);
@@ -739,7 +745,7 @@ impl Planner for MobileMstc {
                     .iter()
                     .find(|g| g.workers.contains(&w))
                     .and_then(|g| match g.phase {
-                        Phase::Relocating(i) => Some(g.regions[i].0),
+                        Phase::Relocating(i) => Some(g.regions[i].target),
                         _ => None,
                     })
             })
@@ -801,7 +807,7 @@ impl Planner for MobileMstc {
                         Some(w) => {
                             station_mover.drive(world, body, world.position(w), eps * 0.8, &[w])
                         }
-                        None => station_mover.drive(world, body, group.regions[i].0, 0.5, &[]),
+                        None => station_mover.drive(world, body, group.regions[i].target, 0.5, &[]),
                     }
                 }
                 Phase::Covering(_) => [0.0, 0.0],
