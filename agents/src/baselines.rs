@@ -172,8 +172,21 @@ fn worker_action(
         let eps = world.scenario().workers.rendezvous_radius;
         return mover.drive(world, w, world.position(station), eps * 0.8, &[station]);
     }
-    while !route.done() && dist(p, route.waypoints[route.next]) < REACHED {
-        route.next += 1;
+    // A waypoint is passed when reached, or when close and occupied by a robot that is not moving away
+    // (a parked station): its cell is covered from nearby anyway.
+    let occupied = |q: [f32; 2]| {
+        (0..world.agent_count()).any(|o| {
+            o != w && dist(world.position(o), q) < world.body_radius(o) + world.body_radius(w) + 0.3
+        })
+    };
+    while !route.done() {
+        let q = route.waypoints[route.next];
+        let d = dist(p, q);
+        if d < REACHED || (d < world.scenario().workers.cover_radius.max(2.5) && occupied(q)) {
+            route.next += 1;
+        } else {
+            break;
+        }
     }
     if route.done() {
         return mop_up[w];

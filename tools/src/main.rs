@@ -68,7 +68,7 @@ struct RunArgs {
     /// Test-case name (star, corridor, cuhksz-1, cuhksz-2) or path to a scenario TOML file.
     #[arg(long, default_value = "star")]
     scenario: String,
-    /// Planner name.
+    /// Planner: greedy, mobile-bcd, static-mstc, mobile-mstc.
     #[arg(long, default_value = "greedy")]
     planner: String,
     /// Episode seed.
@@ -178,8 +178,9 @@ fn run(args: RunArgs) -> Result<()> {
         Some(t) => format!("{t:.1} s"),
         None => format!("unfinished (truncated at {:.1} s)", world.time()),
     };
+    let bound = tender_agents::baselines::lower_bound(world.scenario(), world.map());
     println!(
-        "planner {} seed {} energy {}: T_finish {t_finish} | coverage {:.2}% | recharges {} | collisions {} | steps {}",
+        "planner {} seed {} energy {}: T_finish {t_finish} | coverage {:.2}% | recharges {} | collisions {} | waits {} | steps {} | lower bound {:.1} s (sweep) / {:.1} s (with recharge)",
         planner.name(),
         args.seed,
         match mode {
@@ -189,7 +190,10 @@ fn run(args: RunArgs) -> Result<()> {
         world.coverage() * 100.0,
         world.total_recharges(),
         world.total_collisions(),
-        world.steps()
+        planner.waits(),
+        world.steps(),
+        bound.sweep,
+        bound.with_recharge
     );
     render::write_png(&world, &trails, &args.out)?;
     println!("wrote {}", args.out.display());
