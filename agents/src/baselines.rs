@@ -355,7 +355,7 @@ impl Planner for StaticMstc {
     }
 }
 
-/// Lane width as a fraction of the cover diameter: a little overlap absorbs path-following wobble.
+/// Lanes reach this fraction of the cover radius: a little overlap absorbs path-following wobble.
 const LANE_OVERLAP: f32 = 0.9;
 
 /// Free navigation cells reachable from `start`, as a mask.
@@ -406,7 +406,8 @@ pub struct MobileBcd {
 }
 
 impl MobileBcd {
-    fn lanes(&mut self, world: &World, nav: &crate::nav::NavGrid) -> Vec<[[f32; 2]; 2]> {
+    /// The lanes (start, end) in visiting order over the free cells of `nav` reachable from worker 0.
+    pub fn lanes(&mut self, world: &World, nav: &crate::nav::NavGrid) -> Vec<[[f32; 2]; 2]> {
         let free = reachable(nav, world.position(0));
         let (rows, cols) = (nav.grid.rows, nav.grid.cols);
         let decomposition = crate::bcd::decompose(&free, rows, cols);
@@ -418,12 +419,12 @@ impl MobileBcd {
             .nearest_free(world.position(0))
             .map_or(0, |c| decomposition.label[c] as usize);
         let cover = world.scenario().workers.cover_radius;
-        let spacing = ((2.0 * cover * LANE_OVERLAP) / nav.grid.resolution).floor() as usize;
+        let reach = cover * LANE_OVERLAP / nav.grid.resolution;
         let mut lanes = Vec::new();
         let mut last_point = world.position(0);
         for id in crate::bcd::dfs_order(&decomposition, start) {
             let cell = &decomposition.cells[id];
-            for col in crate::bcd::lane_columns(cell, spacing) {
+            for col in crate::bcd::lane_columns(cell, reach) {
                 let (lo, hi) = cell.intervals[col - cell.first_col];
                 let a = nav.grid.centre(col, lo);
                 let b = nav.grid.centre(col, hi);

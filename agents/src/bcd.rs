@@ -114,24 +114,61 @@ pub fn dfs_order(decomposition: &Decomposition, start: usize) -> Vec<usize> {
     order
 }
 
-/// Lane columns of a cell: the first `half` columns in from its left side, then every `spacing` columns,
-/// and one more `half` in from its right side if the last lane is farther than that.
-pub fn lane_columns(cell: &Cell, spacing: usize) -> Vec<usize> {
-    let spacing = spacing.max(1);
-    let half = spacing / 2;
+/// Lane columns of a cell such that every grid cell of the cell lies within `reach` (in grid cells) of the
+/// lane through its nearest lane columns. Lanes are placed left to right, each as far from the previous one as
+/// still leaves every column between them reached by one of the two (the cell's intervals vary from column to
+/// column, so a fixed spacing would leave pockets at the ends of lanes).
+pub fn lane_columns(cell: &Cell, reach: f32) -> Vec<usize> {
     let (first, last) = (cell.first_col, cell.last_col());
-    let mut columns = Vec::new();
-    let mut c = (first + half).min(last);
-    while c <= last {
-        columns.push(c);
-        c += spacing;
+    let interval = |c: usize| cell.intervals[c - first];
+    // The rows lane `lane` reaches in column `col`, as a closed interval (None if out of reach).
+    let reached = |lane: usize, col: usize| -> Option<(f32, f32)> {
+        let dx = lane.abs_diff(col) as f32;
+        if dx > reach {
+            return None;
+        }
+        let h = (reach * reach - dx * dx).sqrt();
+        let (lo, hi) = interval(lane);
+        Some((lo as f32 - h, hi as f32 + h))
+    };
+    let covered_by = |lanes: &[usize], col: usize| -> bool {
+        let (lo, hi) = interval(col);
+        let mut spans: Vec<(f32, f32)> = lanes.iter().filter_map(|&l| reached(l, col)).collect();
+        spans.sort_by(|a, b| a.0.total_cmp(&b.0));
+        // Rows are whole numbers: a span covers rows ceil(a)..=floor(b).
+        let mut need = lo as f32;
+        for (a, b) in spans {
+            if a.ceil() > need {
+                break;
+            }
+            need = need.max(b.floor() + 1.0);
+        }
+        need > hi as f32
+    };
+    let mut lanes = Vec::new();
+    // First lane: as far right as still reaches every column left of it.
+    let mut lane = first;
+    for c in first..=last {
+        if (first..c).all(|j| covered_by(&[c], j)) {
+            lane = c;
+        } else {
+            break;
+        }
     }
-    if let Some(&end) = columns.last()
-        && last.saturating_sub(end) > half
-    {
-        columns.push(last.saturating_sub(half).max(end + 1).min(last));
+    lanes.push(lane);
+    while !(lane + 1..=last).all(|j| covered_by(&[lane], j)) {
+        let mut next = lane + 1;
+        for c in lane + 1..=last {
+            if (lane + 1..c).all(|j| covered_by(&[lane, c], j)) {
+                next = c;
+            } else {
+                break;
+            }
+        }
+        lanes.push(next);
+        lane = next;
     }
-    columns
+    lanes
 }
 
 #[cfg(test)]
@@ -187,27 +224,41 @@ mod tests {
     }
 
     #[test]
-    fn lanes_reach_every_column_within_half_a_spacing() {
-        for width in 1..40 {
-            let cell = Cell {
-                first_col: 3,
-                intervals: vec![(0, 5); width],
-            };
-            for spacing in 1..9 {
-                let lanes = lane_columns(&cell, spacing);
-                for col in cell.first_col..=cell.last_col() {
-                    let nearest = lanes.iter().map(|&l| l.abs_diff(col)).min().unwrap();
-                    assert!(
-                        nearest <= spacing.div_ceil(2),
-                        "width {width} spacing {spacing} col {col}: {lanes:?}"
-                    );
+    fn lanes_reach_every_grid_cell_of_a_cell() {
+        // A cell whose intervals grow and shrink: every grid cell within reach of some lane.
+        let intervals: Vec<(usize, usize)> = (0..40).map(|c| (c % 7, 10 + (c * 3) % 11)).collect();
+        let cell = Cell {
+            first_col: 2,
+            intervals,
+        };
+        for reach in [1.5f32, 3.0, 7.6] {
+            let lanes = lane_columns(&cell, reach);
+            assert!(lanes.windows(2).all(|w| w[1] > w[0]));
+            for col in cell.first_col..=cell.last_col() {
+                let (lo, hi) = cell.intervals[col - cell.first_col];
+                for row in lo..=hi {
+                    let ok = lanes.iter().any(|&l| {
+                        let (llo, lhi) = cell.intervals[l - cell.first_col];
+                        let dy = if row < llo {
+                            llo - row
+                        } else if row > lhi {
+                            row - lhi
+                        } else {
+                            0
+                        };
+                        let dx = l.abs_diff(col);
+                        ((dx * dx + dy * dy) as f32).sqrt() <= reach
+                    });
+                    assert!(ok, "reach {reach}: ({col}, {row}) unreached by {lanes:?}");
                 }
-                assert!(
-                    lanes
-                        .windows(2)
-                        .all(|w| w[1] > w[0] && w[1] - w[0] <= spacing)
-                );
             }
         }
+        // A plain rectangle needs lanes about 2 x reach apart.
+        let rect = Cell {
+            first_col: 0,
+            intervals: vec![(0, 20); 50],
+        };
+        let lanes = lane_columns(&rect, 4.0);
+        assert!(lanes.len() <= 50 / 8 + 2, "{lanes:?}");
     }
 }
