@@ -239,13 +239,7 @@ mod tests {
                 for row in lo..=hi {
                     let ok = lanes.iter().any(|&l| {
                         let (llo, lhi) = cell.intervals[l - cell.first_col];
-                        let dy = if row < llo {
-                            llo - row
-                        } else if row > lhi {
-                            row - lhi
-                        } else {
-                            0
-                        };
+                        let dy = llo.saturating_sub(row).max(row.saturating_sub(lhi));
                         let dx = l.abs_diff(col);
                         ((dx * dx + dy * dy) as f32).sqrt() <= reach
                     });
