@@ -17,8 +17,15 @@ use crate::mstc::{self, Split};
 use crate::route::{Mover, REACHED, dist, must_return, nearest_station};
 use crate::{GreedyPlanner, Planner};
 
-/// Fine cell side over cover radius. sqrt(2) is the largest side a worker at the centre covers whole.
-const CELL_SIDE_PER_RADIUS: f32 = std::f32::consts::SQRT_2;
+/// Fine cell sides tried, over the cover radius, largest first: sqrt(2) is the largest side a worker at the
+/// centre covers whole; smaller ones fit narrow maps (star's arms) with more overlap.
+const CELL_SIDES_PER_RADIUS: [f32; 3] = [
+    std::f32::consts::SQRT_2,
+    1.0,
+    std::f32::consts::FRAC_1_SQRT_2,
+];
+/// A grid is used when its 2x2 blocks reachable from the first worker span this share of the coverable area.
+const GRID_AREA_SHARE: f32 = 0.6;
 /// Steps between refreshes of each worker's trip length to the nearest station.
 const TRIP_REFRESH_STEPS: u32 = 10;
 /// A station shadowing a worker keeps this distance, metres.
@@ -58,6 +65,36 @@ pub struct WorldGrid {
 }
 
 impl WorldGrid {
+    /// The largest cell side of [`CELL_SIDES_PER_RADIUS`] whose blocks, reachable from worker 0's nearest
+    /// block, span [`GRID_AREA_SHARE`] of the coverable area (else the side whose blocks span the most).
+    pub fn choose(world: &World) -> WorldGrid {
+        let map = world.map();
+        let area = map.coverable_count as f32 * map.point_area;
+        let mut best: Option<(f32, WorldGrid)> = None;
+        for factor in CELL_SIDES_PER_RADIUS {
+            let grid = WorldGrid::new(world, world.scenario().workers.cover_radius * factor);
+            let spanned = grid
+                .nearest_block(world.position(0), None, &[])
+                .map_or(0.0, |cell| {
+                    let coarse = grid.grid.coarse();
+                    let (r, c) = grid.grid.row_col(cell);
+                    let blocks = coarse
+                        .component((r / 2) * coarse.cols + c / 2)
+                        .iter()
+                        .filter(|&&b| b)
+                        .count();
+                    blocks as f32 * 4.0 * grid.side * grid.side
+                });
+            if spanned >= GRID_AREA_SHARE * area {
+                return grid;
+            }
+            if best.as_ref().is_none_or(|(b, _)| spanned > *b) {
+                best = Some((spanned, grid));
+            }
+        }
+        best.expect("at least one side").1
+    }
+
     pub fn new(world: &World, side: f32) -> WorldGrid {
         let raster = &world.map().raster;
         let width = raster.cols as f32 * raster.resolution;
@@ -138,6 +175,16 @@ impl WorkerRoute {
     fn done(&self) -> bool {
         self.next >= self.waypoints.len()
     }
+}
+
+/// The remaining waypoints of every worker's route.
+fn remaining(routes: &[WorkerRoute]) -> Vec<(usize, Vec<[f32; 2]>)> {
+    routes
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| !r.done())
+        .map(|(w, r)| (w, r.waypoints[r.next..].to_vec()))
+        .collect()
 }
 
 /// Worker behaviour shared by the baselines: ride when docked, return to a station in time, follow the
@@ -323,8 +370,7 @@ impl Planner for StaticMstc {
     }
 
     fn reset(&mut self, world: &World) {
-        let side = world.scenario().workers.cover_radius * CELL_SIDE_PER_RADIUS;
-        let grid = WorldGrid::new(world, side);
+        let grid = WorldGrid::choose(world);
         let starts: Vec<[f32; 2]> = (0..world.worker_count())
             .map(|w| world.position(w))
             .collect();
@@ -352,6 +398,10 @@ impl Planner for StaticMstc {
 
     fn waits(&self) -> u32 {
         StaticMstc::waits(self)
+    }
+
+    fn planned_paths(&self) -> Vec<(usize, Vec<[f32; 2]>)> {
+        remaining(&self.routes)
     }
 }
 
@@ -484,6 +534,10 @@ impl Planner for MobileBcd {
         self.worker_mover.as_ref().map_or(0, |m| m.waits)
             + self.station_mover.as_ref().map_or(0, |m| m.waits)
     }
+
+    fn planned_paths(&self) -> Vec<(usize, Vec<[f32; 2]>)> {
+        remaining(&self.routes)
+    }
 }
 
 /// Lloyd iterations of the k-means clustering.
@@ -586,8 +640,7 @@ impl MobileMstc {
     fn build_groups(&mut self, world: &World) {
         let s = world.scenario();
         let (m, n) = (world.worker_count(), world.station_count());
-        let side = s.workers.cover_radius * CELL_SIDE_PER_RADIUS;
-        let grid = WorldGrid::new(world, side);
+        let grid = WorldGrid::choose(world);
         let cells: Vec<usize> = (0..grid.grid.free.len())
             .filter(|&c| grid.grid.free[c])
             .collect();
@@ -839,5 +892,9 @@ impl Planner for MobileMstc {
     fn waits(&self) -> u32 {
         self.worker_mover.as_ref().map_or(0, |m| m.waits)
             + self.station_mover.as_ref().map_or(0, |m| m.waits)
+    }
+
+    fn planned_paths(&self) -> Vec<(usize, Vec<[f32; 2]>)> {
+        remaining(&self.routes)
     }
 }

@@ -26,6 +26,11 @@ pub trait Planner: Send {
     fn waits(&self) -> u32 {
         0
     }
+    /// The paths the planner intends each worker to follow from now on, as `(worker, points)`; empty for
+    /// planners without explicit paths.
+    fn planned_paths(&self) -> Vec<(usize, Vec<[f32; 2]>)> {
+        Vec::new()
+    }
 }
 
 /// Planner names accepted by [`planner_by_name`].

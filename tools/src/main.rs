@@ -3,7 +3,9 @@
 mod bench;
 mod eval;
 mod plan;
+mod record;
 mod render;
+mod replay;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -31,6 +33,8 @@ enum Command {
     Run(RunArgs),
     /// Every planner on every scenario over several seeds: a markdown table (and a CSV).
     Eval(eval::EvalArgs),
+    /// Re-simulate a recording: picture, animation, bit-for-bit check.
+    Replay(replay::ReplayArgs),
     /// Plan directly on a grid map.
     Plan {
         #[command(subcommand)]
@@ -80,6 +84,15 @@ struct RunArgs {
     /// Energy model: hard (planning) or soft (training).
     #[arg(long, value_enum, default_value_t = EnergyArg::Hard)]
     energy: EnergyArg,
+    /// Record the episode to this MCAP file (opens in Foxglove; `tender replay` re-simulates it).
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Steps between recorded frames (poses, scene, metrics); actions are recorded every step.
+    #[arg(long, default_value_t = 5)]
+    record_every: u32,
+    /// Stop after this many steps (default: the scenario's max_steps).
+    #[arg(long)]
+    max_steps: Option<u32>,
 }
 
 fn main() {
@@ -90,9 +103,13 @@ fn main() {
         seed: 0,
         out: "tender-run.png".into(),
         energy: EnergyArg::Hard,
+        record: None,
+        record_every: 5,
+        max_steps: None,
     })) {
         Command::Run(args) => run(args),
         Command::Eval(args) => eval::eval(args),
+        Command::Replay(args) => replay::replay(args),
         Command::Bench {
             what: BenchWhat::World(args),
         } => bench::world(args),
@@ -137,7 +154,20 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
 }
 
 fn run(args: RunArgs) -> Result<()> {
-    let scenario = Scenario::load(&args.scenario)?;
+    let mut scenario = Scenario::load(&args.scenario)?;
+    if let Some(max) = args.max_steps {
+        if max == 0 {
+            bail!("--max-steps 0: at least one step is needed");
+        }
+        // Keep the embedded scenario text consistent with the episode, for recordings.
+        scenario.sim.max_steps = max;
+        scenario.text = override_max_steps(&scenario.text, max);
+    }
+    if let Some(rec) = &args.record
+        && rec.extension().is_none_or(|e| e != "mcap")
+    {
+        bail!("--record {}: give a path ending in .mcap", rec.display());
+    }
     if let Some(ext) = args.out.extension()
         && !ext.eq_ignore_ascii_case("png")
     {
@@ -167,11 +197,23 @@ fn run(args: RunArgs) -> Result<()> {
     );
     planner.reset(&world);
     let mut trails = render::Trails::new(&world, 5);
+    let mut recorder = match &args.record {
+        Some(path) => Some(record::Recorder::create(
+            path,
+            &world,
+            planner.name(),
+            args.record_every,
+        )?),
+        None => None,
+    };
     let mut actions: Vec<Action> = vec![[0.0, 0.0]; world.agent_count()];
     while !world.terminated() && !world.truncated() {
         planner.act(&world, &mut actions);
-        world.step(&actions);
+        let result = world.step(&actions);
         trails.record(&world, false);
+        if let Some(r) = recorder.as_mut() {
+            r.record_step(&world, &actions, &result, || planner.planned_paths())?;
+        }
     }
     trails.record(&world, true);
     let t_finish = match world.t_finish() {
@@ -197,5 +239,38 @@ fn run(args: RunArgs) -> Result<()> {
     );
     render::write_png(&world, &trails, &args.out)?;
     println!("wrote {}", args.out.display());
+    if let Some(r) = recorder {
+        let path = r.finish(&world)?;
+        println!("recorded {}", path.display());
+    }
     Ok(())
+}
+
+/// The scenario text with `max_steps` set, so that a recording re-simulates the same truncation.
+fn override_max_steps(text: &str, max: u32) -> String {
+    let mut out = String::new();
+    let mut in_sim = false;
+    let mut done = false;
+    for line in text.lines() {
+        let trimmed = line.trim_start();
+        if trimmed.starts_with('[') {
+            if in_sim && !done {
+                out.push_str(&format!("max_steps = {max}\n"));
+                done = true;
+            }
+            in_sim = trimmed.starts_with("[sim]");
+        }
+        if in_sim && trimmed.starts_with("max_steps") {
+            out.push_str(&format!("max_steps = {max}\n"));
+            done = true;
+            continue;
+        }
+        out.push_str(line);
+        out.push('\n');
+    }
+    if !done {
+        let header = if in_sim { "" } else { "\n[sim]\n" };
+        out.push_str(&format!("{header}max_steps = {max}\n"));
+    }
+    out
 }

@@ -53,11 +53,18 @@ fn worker_colour(i: usize) -> Color {
 
 /// Draws the world's final state and the trails to a PNG at `path` (written atomically).
 pub fn write_png(world: &World, trails: &Trails, path: &std::path::Path) -> Result<()> {
+    let pixmap = draw(world, trails, MAX_SIDE)?;
+    let png = pixmap.encode_png().context("encoding the PNG")?;
+    crate::write_atomically(path, &png)
+}
+
+/// Draws the world's current state and the trails, the longest side `max_side` pixels.
+pub fn draw(world: &World, trails: &Trails, max_side: f32) -> Result<Pixmap> {
     let map = world.map();
     let raster = &map.raster;
     let width_m = raster.cols as f32 * raster.resolution;
     let height_m = raster.rows as f32 * raster.resolution;
-    let scale = (MAX_SIDE / width_m.max(height_m)).min(40.0);
+    let scale = (max_side / width_m.max(height_m)).min(40.0);
     let w = (width_m * scale + 2.0 * MARGIN).ceil() as u32;
     let h = (height_m * scale + 2.0 * MARGIN).ceil() as u32;
     let mut pixmap = Pixmap::new(w, h).context("picture too large")?;
@@ -192,6 +199,5 @@ pub fn write_png(world: &World, trails: &Trails, path: &std::path::Path) -> Resu
         }
     }
 
-    let png = pixmap.encode_png().context("encoding the PNG")?;
-    crate::write_atomically(path, &png)
+    Ok(pixmap)
 }

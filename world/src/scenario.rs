@@ -70,6 +70,9 @@ pub struct Scenario {
     /// Where the scenario came from (file path or `builtin:NAME`); not a TOML key.
     #[serde(skip)]
     pub source: String,
+    /// The TOML text it was read from (recordings embed it, so they replay without the file).
+    #[serde(skip)]
+    pub text: String,
 }
 
 /// The target area: an outer polygon and polygonal obstacles (holes), in metres, counter-clockwise or not.
@@ -330,6 +333,7 @@ impl Scenario {
             message: e.to_string().trim_end().replace('\n', "\n  "),
         })?;
         scenario.source = file.to_string();
+        scenario.text = text.to_string();
         scenario.validate()?;
         Ok(scenario)
     }

@@ -1,0 +1,447 @@
+//! MCAP recordings of an episode, laid out for Foxglove's 3D and Plot panels (JSON messages with JSON
+//! Schemas named after the Foxglove types), plus what `tender replay` needs to re-simulate: the scenario
+//! text, seed, energy mode and every step's actions.
+//!
+//! Channels (log time = simulation time):
+//! - `/episode` (`tender.Episode`, once): scenario name and TOML text, seed, planner, energy, version.
+//! - `/actions` (`tender.Actions`, every step): the actions the world was stepped with.
+//! - `/tf` (`foxglove.FrameTransform`, every frame): `world` -> `worker_i` / `station_j` / `interferer_k`.
+//! - `/map` (`foxglove.SceneUpdate`, once): area outline and obstacles as line loops.
+//! - `/scene` (`foxglove.SceneUpdate`, every frame): robot bodies, heading arrows, labels, trails.
+//! - `/coverage` (`foxglove.Grid`, every 10 frames and at the end): covered percentage per cell.
+//! - `/paths` (`foxglove.PosesInFrame`, every 10 frames): planned paths of planners that have them.
+//! - `/metrics` (`tender.Metrics`, every frame): coverage, charges, reward, collisions, recharges.
+//! - `/final` (`tender.FinalState`, once at the end): the exact final state as f32 bit patterns.
+//!
+//! The file is written as `F.part` and renamed to `F` when complete; a killed run leaves `F.part`, whose
+//! complete chunks replay. Chunks are flushed every [`FLUSH_STEPS`] steps.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use base64::Engine as _;
+use serde_json::{Value, json};
+
+use tender_world::{Action, BodyKind, EnergyMode, StepResult, World};
+
+/// Format version of our own channels; replay refuses other versions.
+pub const RECORDING_VERSION: u32 = 1;
+/// Steps between chunk flushes: a killed run loses at most this much.
+pub const FLUSH_STEPS: u32 = 500;
+/// Trail points kept per body in `/scene`.
+const TRAIL_POINTS: usize = 200;
+/// Largest coverage grid sent, in cells (coarser cells beyond that).
+const GRID_CELLS: usize = 60_000;
+
+fn time(world: &World) -> (u64, Value) {
+    let nanos = (world.steps() as f64 * world.scenario().sim.dt as f64 * 1e9).round() as u64;
+    (
+        nanos,
+        json!({"sec": nanos / 1_000_000_000, "nsec": nanos % 1_000_000_000}),
+    )
+}
+
+fn vec3(x: f32, y: f32, z: f32) -> Value {
+    json!({"x": x, "y": y, "z": z})
+}
+
+fn yaw(h: f32) -> Value {
+    json!({"x": 0.0, "y": 0.0, "z": (h * 0.5).sin(), "w": (h * 0.5).cos()})
+}
+
+fn pose(x: f32, y: f32, z: f32, h: f32) -> Value {
+    json!({"position": vec3(x, y, z), "orientation": yaw(h)})
+}
+
+fn colour(r: f32, g: f32, b: f32, a: f32) -> Value {
+    json!({"r": r, "g": g, "b": b, "a": a})
+}
+
+/// A body's frame name.
+pub fn frame_name(world: &World, body: usize) -> String {
+    let m = world.worker_count();
+    let n = world.station_count();
+    match world.kind(body) {
+        BodyKind::Worker => format!("worker_{body}"),
+        BodyKind::Station => format!("station_{}", body - m),
+        BodyKind::Interferer => format!("interferer_{}", body - m - n),
+    }
+}
+
+/// JSON Schemas: enough structure for Foxglove to recognise each type by name and decode base64 bytes.
+fn schema(name: &str) -> Value {
+    let num = json!({"type": "number"});
+    let time = json!({"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}});
+    let v3 = json!({"type": "object", "properties": {"x": num, "y": num, "z": num}});
+    let quat = json!({"type": "object", "properties": {"x": num, "y": num, "z": num, "w": num}});
+    let pose = json!({"type": "object", "properties": {"position": v3, "orientation": quat}});
+    let colour = json!({"type": "object", "properties": {"r": num, "g": num, "b": num, "a": num}});
+    let array = |items: Value| json!({"type": "array", "items": items});
+    let string = json!({"type": "string"});
+    let body = match name {
+        "foxglove.FrameTransform" => {
+            json!({"timestamp": time, "parent_frame_id": string, "child_frame_id": string,
+            "translation": v3, "rotation": quat})
+        }
+        "foxglove.SceneUpdate" => {
+            let line = json!({"type": "object", "properties": {"type": {"type": "integer"}, "pose": pose,
+                "thickness": num, "scale_invariant": {"type": "boolean"}, "points": array(v3.clone()),
+                "color": colour, "colors": array(colour.clone()), "indices": array(json!({"type": "integer"}))}});
+            let cylinder = json!({"type": "object", "properties": {"pose": pose, "size": v3, "bottom_scale": num,
+                "top_scale": num, "color": colour}});
+            let arrow = json!({"type": "object", "properties": {"pose": pose, "shaft_length": num,
+                "shaft_diameter": num, "head_length": num, "head_diameter": num, "color": colour}});
+            let text = json!({"type": "object", "properties": {"pose": pose, "billboard": {"type": "boolean"},
+                "font_size": num, "scale_invariant": {"type": "boolean"}, "color": colour, "text": string}});
+            let kv = json!({"type": "object", "properties": {"key": string, "value": string}});
+            let entity = json!({"type": "object", "properties": {"timestamp": time, "frame_id": string, "id": string,
+                "lifetime": time, "frame_locked": {"type": "boolean"}, "metadata": array(kv),
+                "arrows": array(arrow), "cubes": array(json!({})), "spheres": array(json!({})),
+                "cylinders": array(cylinder), "lines": array(line), "triangles": array(json!({})),
+                "texts": array(text), "models": array(json!({}))}});
+            let deletion = json!({"type": "object", "properties": {"timestamp": time, "type": {"type": "integer"},
+                "id": string}});
+            json!({"deletions": array(deletion), "entities": array(entity)})
+        }
+        "foxglove.Grid" => {
+            let field = json!({"type": "object", "properties": {"name": string, "offset": {"type": "integer"},
+                "type": {"type": "integer"}}});
+            json!({"timestamp": time, "frame_id": string, "pose": pose, "column_count": {"type": "integer"},
+                "cell_size": {"type": "object", "properties": {"x": num, "y": num}},
+                "row_stride": {"type": "integer"}, "cell_stride": {"type": "integer"}, "fields": array(field),
+                "data": {"type": "string", "contentEncoding": "base64"}})
+        }
+        "foxglove.PosesInFrame" => {
+            json!({"timestamp": time, "frame_id": string, "poses": array(pose)})
+        }
+        _ => json!({}),
+    };
+    json!({"title": name, "type": "object", "properties": body})
+}
+
+struct Channels {
+    episode: u16,
+    actions: u16,
+    tf: u16,
+    map: u16,
+    scene: u16,
+    coverage: u16,
+    paths: u16,
+    metrics: u16,
+    final_state: u16,
+}
+
+/// Writes one episode to an MCAP file.
+pub struct Recorder {
+    writer: mcap::Writer<BufWriter<File>>,
+    part: PathBuf,
+    path: PathBuf,
+    channels: Channels,
+    sequence: u32,
+    frame_every: u32,
+    frames: u32,
+    trails: Vec<VecDeque<[f32; 2]>>,
+    last_reward: f32,
+}
+
+impl Recorder {
+    /// Opens `path.part`, writes the header records, the episode description and the map.
+    pub fn create(path: &Path, world: &World, planner: &str, frame_every: u32) -> Result<Recorder> {
+        let part = PathBuf::from(format!("{}.part", path.display()));
+        let file =
+            File::create(&part).with_context(|| format!("{}: cannot create", part.display()))?;
+        let options =
+            mcap::WriteOptions::new().library(format!("tender {}", env!("CARGO_PKG_VERSION")));
+        let mut writer = options
+            .create(BufWriter::new(file))
+            .context("starting the MCAP file")?;
+        let channel = |writer: &mut mcap::Writer<BufWriter<File>>,
+                       topic: &str,
+                       schema_name: &str|
+         -> Result<u16> {
+            let data = serde_json::to_vec(&schema(schema_name))?;
+            let schema_id = writer.add_schema(schema_name, "jsonschema", &data)?;
+            Ok(writer.add_channel(schema_id, topic, "json", &BTreeMap::new())?)
+        };
+        let channels = Channels {
+            episode: channel(&mut writer, "/episode", "tender.Episode")?,
+            actions: channel(&mut writer, "/actions", "tender.Actions")?,
+            tf: channel(&mut writer, "/tf", "foxglove.FrameTransform")?,
+            map: channel(&mut writer, "/map", "foxglove.SceneUpdate")?,
+            scene: channel(&mut writer, "/scene", "foxglove.SceneUpdate")?,
+            coverage: channel(&mut writer, "/coverage", "foxglove.Grid")?,
+            paths: channel(&mut writer, "/paths", "foxglove.PosesInFrame")?,
+            metrics: channel(&mut writer, "/metrics", "tender.Metrics")?,
+            final_state: channel(&mut writer, "/final", "tender.FinalState")?,
+        };
+        let scenario = world.scenario();
+        let energy = match world.energy_mode() {
+            EnergyMode::Hard => "hard",
+            EnergyMode::Soft => "soft",
+        };
+        let mut metadata = BTreeMap::new();
+        for (k, v) in [
+            ("scenario", scenario.name.clone()),
+            ("scenario_source", scenario.source.clone()),
+            ("seed", world.seed().to_string()),
+            ("planner", planner.to_string()),
+            ("energy", energy.to_string()),
+            ("tender_version", env!("CARGO_PKG_VERSION").to_string()),
+            ("recording_version", RECORDING_VERSION.to_string()),
+        ] {
+            metadata.insert(k.to_string(), v);
+        }
+        writer.write_metadata(&mcap::records::Metadata {
+            name: "tender.episode".into(),
+            metadata,
+        })?;
+        let mut recorder = Recorder {
+            writer,
+            part,
+            path: path.to_path_buf(),
+            channels,
+            sequence: 0,
+            frame_every: frame_every.max(1),
+            frames: 0,
+            trails: vec![VecDeque::new(); world.body_count()],
+            last_reward: 0.0,
+        };
+        let episode = json!({
+            "recording_version": RECORDING_VERSION,
+            "tender_version": env!("CARGO_PKG_VERSION"),
+            "scenario": scenario.name,
+            "scenario_source": scenario.source,
+            "scenario_toml": scenario.text,
+            "seed": world.seed(),
+            "planner": planner,
+            "energy": energy,
+            "frame_every": recorder.frame_every,
+        });
+        recorder.write(world, recorder.channels.episode, &episode)?;
+        let map = recorder.map_message(world);
+        recorder.write(world, recorder.channels.map, &map)?;
+        recorder.frame(world, &[])?;
+        Ok(recorder)
+    }
+
+    fn write(&mut self, world: &World, channel: u16, message: &Value) -> Result<()> {
+        let (nanos, _) = time(world);
+        let data = serde_json::to_vec(message)?;
+        self.writer.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: self.sequence,
+                log_time: nanos,
+                publish_time: nanos,
+            },
+            &data,
+        )?;
+        self.sequence += 1;
+        Ok(())
+    }
+
+    fn map_message(&self, world: &World) -> Value {
+        let (_, stamp) = time(world);
+        let walls = &world.map().walls;
+        let lines: Vec<Value> = std::iter::once(walls.outer())
+            .chain(walls.obstacles().iter().map(|o| o.as_slice()))
+            .map(|ring| {
+                json!({"type": 1, "pose": pose(0.0, 0.0, 0.0, 0.0), "thickness": 0.15, "scale_invariant": false,
+                    "points": ring.iter().map(|p| vec3(p[0], p[1], 0.0)).collect::<Vec<_>>(),
+                    "color": colour(0.15, 0.15, 0.15, 1.0), "colors": [], "indices": []})
+            })
+            .collect();
+        json!({"deletions": [], "entities": [{"timestamp": stamp, "frame_id": "world", "id": "map",
+            "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": true, "metadata": [], "arrows": [], "cubes": [],
+            "spheres": [], "cylinders": [], "lines": lines, "triangles": [], "texts": [], "models": []}]})
+    }
+
+    fn coverage_message(&self, world: &World) -> Value {
+        let (_, stamp) = time(world);
+        let map = world.map();
+        let raster = &map.raster;
+        let factor = ((raster.len() as f64 / GRID_CELLS as f64).sqrt().ceil() as usize).max(1);
+        let (cols, rows) = (raster.cols.div_ceil(factor), raster.rows.div_ceil(factor));
+        let mut data = vec![0u8; cols * rows];
+        for (cell, value) in data.iter_mut().enumerate() {
+            let (gc, gr) = (cell % cols, cell / cols);
+            let (mut coverable, mut covered) = (0u32, 0u32);
+            for r in gr * factor..((gr + 1) * factor).min(raster.rows) {
+                for c in gc * factor..((gc + 1) * factor).min(raster.cols) {
+                    if map.coverable.get(c, r) {
+                        coverable += 1;
+                        covered += world.covered().get(c, r) as u32;
+                    }
+                }
+            }
+            // 0-100: covered percentage; 255: nothing to cover here.
+            *value = (covered * 100)
+                .checked_div(coverable)
+                .map_or(255, |p| p as u8);
+        }
+        let size = raster.resolution * factor as f32;
+        json!({"timestamp": stamp, "frame_id": "world",
+            "pose": pose(raster.origin[0], raster.origin[1], -0.05, 0.0),
+            "column_count": cols, "cell_size": {"x": size, "y": size}, "row_stride": cols, "cell_stride": 1,
+            "fields": [{"name": "covered_percent", "offset": 0, "type": 1}],
+            "data": base64::engine::general_purpose::STANDARD.encode(&data)})
+    }
+
+    fn frame(&mut self, world: &World, paths: &[(usize, Vec<[f32; 2]>)]) -> Result<()> {
+        let (_, stamp) = time(world);
+        let mut entities = Vec::new();
+        for body in 0..world.body_count() {
+            let p = world.position(body);
+            let h = world.heading(body);
+            let name = frame_name(world, body);
+            let trail = &mut self.trails[body];
+            trail.push_back(p);
+            if trail.len() > TRAIL_POINTS {
+                trail.pop_front();
+            }
+            let transform = json!({"timestamp": stamp, "parent_frame_id": "world", "child_frame_id": name,
+                "translation": vec3(p[0], p[1], 0.0), "rotation": yaw(h)});
+            self.write(world, self.channels.tf, &transform)?;
+            let r = world.body_radius(body);
+            let (state, fill, label) = match world.kind(body) {
+                BodyKind::Worker => {
+                    let state = if world.docked_on(body).is_some() {
+                        "docked"
+                    } else if world.is_exhausted(body) {
+                        "exhausted"
+                    } else {
+                        "normal"
+                    };
+                    let fill = match state {
+                        "docked" => colour(0.5, 0.3, 0.9, 1.0),
+                        "exhausted" => colour(0.9, 0.5, 0.1, 1.0),
+                        _ => colour(0.12, 0.35, 0.8, 1.0),
+                    };
+                    (
+                        state,
+                        fill,
+                        format!("W{body} {:.0}%", world.charge(body) * 100.0),
+                    )
+                }
+                BodyKind::Station => (
+                    "station",
+                    colour(0.9, 0.6, 0.1, 1.0),
+                    format!("S{}", body - world.worker_count()),
+                ),
+                BodyKind::Interferer => {
+                    ("interferer", colour(0.85, 0.15, 0.15, 0.9), String::new())
+                }
+            };
+            let trail_points: Vec<Value> = self.trails[body]
+                .iter()
+                .map(|q| vec3(q[0], q[1], 0.02))
+                .collect();
+            let mut texts = Vec::new();
+            if !label.is_empty() {
+                texts.push(
+                    json!({"pose": pose(p[0], p[1], 0.8, 0.0), "billboard": true, "font_size": 14.0,
+                    "scale_invariant": true, "color": colour(0.0, 0.0, 0.0, 1.0), "text": label}),
+                );
+            }
+            entities.push(json!({"timestamp": stamp, "frame_id": "world", "id": name,
+                "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": false,
+                "metadata": [{"key": "state", "value": state}],
+                "arrows": [{"pose": pose(p[0], p[1], 0.35, h), "shaft_length": 2.0 * r, "shaft_diameter": 0.08,
+                    "head_length": 0.3, "head_diameter": 0.25, "color": colour(0.0, 0.0, 0.0, 1.0)}],
+                "cubes": [], "spheres": [],
+                "cylinders": [{"pose": pose(p[0], p[1], 0.15, h), "size": vec3(2.0 * r, 2.0 * r, 0.3),
+                    "bottom_scale": 1.0, "top_scale": 1.0, "color": fill}],
+                "lines": [{"type": 0, "pose": pose(0.0, 0.0, 0.0, 0.0), "thickness": 0.06, "scale_invariant": false,
+                    "points": trail_points, "color": colour(0.2, 0.2, 0.2, 0.6), "colors": [], "indices": []}],
+                "triangles": [], "texts": texts, "models": []}));
+        }
+        let scene = json!({"deletions": [], "entities": entities});
+        self.write(world, self.channels.scene, &scene)?;
+        let m = world.worker_count();
+        let metrics = json!({
+            "step": world.steps(),
+            "time": world.time(),
+            "coverage_percent": world.coverage() * 100.0,
+            "charges": (0..m).map(|w| world.charge(w)).collect::<Vec<_>>(),
+            "reward": self.last_reward,
+            "collisions": world.total_collisions(),
+            "recharges": world.total_recharges(),
+        });
+        self.write(world, self.channels.metrics, &metrics)?;
+        if self.frames.is_multiple_of(10) {
+            let coverage = self.coverage_message(world);
+            self.write(world, self.channels.coverage, &coverage)?;
+            // One message per worker, tagged with an extra `worker` field.
+            for (worker, points) in paths {
+                let message = json!({"timestamp": stamp, "frame_id": "world", "worker": worker,
+                    "poses": points.iter().map(|q| pose(q[0], q[1], 0.05, 0.0)).collect::<Vec<_>>()});
+                self.write(world, self.channels.paths, &message)?;
+            }
+        }
+        self.frames += 1;
+        Ok(())
+    }
+
+    /// Records the actions the world was just stepped with (call after `World::step`).
+    pub fn record_step(
+        &mut self,
+        world: &World,
+        actions: &[Action],
+        result: &StepResult,
+        paths: impl FnOnce() -> Vec<(usize, Vec<[f32; 2]>)>,
+    ) -> Result<()> {
+        self.last_reward = result.reward;
+        let message = json!({"step": world.steps(), "actions": actions});
+        self.write(world, self.channels.actions, &message)?;
+        if world.steps().is_multiple_of(self.frame_every) {
+            let paths = if self.frames.is_multiple_of(10) {
+                paths()
+            } else {
+                Vec::new()
+            };
+            self.frame(world, &paths)?;
+        }
+        if world.steps().is_multiple_of(FLUSH_STEPS) {
+            self.writer.flush()?;
+        }
+        Ok(())
+    }
+
+    /// Writes the final state, closes the file and moves it into place.
+    pub fn finish(mut self, world: &World) -> Result<PathBuf> {
+        let coverage = self.coverage_message(world);
+        self.write(world, self.channels.coverage, &coverage)?;
+        let state = final_state(world);
+        self.write(world, self.channels.final_state, &state)?;
+        self.writer.finish()?;
+        drop(self.writer);
+        std::fs::rename(&self.part, &self.path).with_context(|| {
+            format!(
+                "{}: cannot move the finished recording into place",
+                self.path.display()
+            )
+        })?;
+        Ok(self.path)
+    }
+}
+
+/// The exact state at the end of an episode: f32 values as their bit patterns.
+pub fn final_state(world: &World) -> Value {
+    let bits = |v: f32| v.to_bits();
+    json!({
+        "steps": world.steps(),
+        "terminated": world.terminated(),
+        "truncated": world.truncated(),
+        "t_finish": world.t_finish(),
+        "covered_count": world.covered_count(),
+        "coverage": world.coverage(),
+        "collisions": world.total_collisions(),
+        "recharges": world.total_recharges(),
+        "positions": (0..world.body_count()).map(|b| [bits(world.position(b)[0]), bits(world.position(b)[1])]).collect::<Vec<_>>(),
+        "headings": (0..world.body_count()).map(|b| bits(world.heading(b))).collect::<Vec<_>>(),
+        "energies": (0..world.worker_count()).map(|w| bits(world.energy(w))).collect::<Vec<_>>(),
+    })
+}

@@ -1,0 +1,227 @@
+//! `tender replay F.mcap`: re-simulates an episode from its recording alone (the embedded scenario text,
+//! seed, energy mode and per-step actions), draws it as a PNG and optionally an animated GIF, and with
+//! `--verify` checks that the final state matches the recorded one bit for bit.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use serde_json::Value;
+
+use tender_world::{Action, EnergyMode, Scenario, World};
+
+use crate::record::{RECORDING_VERSION, final_state};
+use crate::render;
+
+#[derive(clap::Args)]
+pub struct ReplayArgs {
+    /// The recording (`.mcap`; also a `.mcap.part` left by a killed run).
+    file: PathBuf,
+    /// PNG picture of the replayed episode.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Animated GIF of the replayed episode.
+    #[arg(long)]
+    gif: Option<PathBuf>,
+    /// Re-simulate and check that the final state matches the recording bit for bit.
+    #[arg(long)]
+    verify: bool,
+}
+
+/// What a recording holds, as far as it could be read.
+pub struct Recording {
+    pub episode: Value,
+    pub actions: Vec<Vec<Action>>,
+    pub final_state: Option<Value>,
+    /// Set when the file ended early: what went wrong after the last complete message.
+    pub truncated: Option<String>,
+    pub messages: usize,
+}
+
+fn field<'a>(value: &'a Value, key: &str, file: &str) -> Result<&'a Value> {
+    value
+        .get(key)
+        .with_context(|| format!("{file}: /episode has no `{key}`"))
+}
+
+/// Reads the messages replay needs; a damaged or truncated tail is reported, not fatal.
+pub fn read(path: &Path) -> Result<Recording> {
+    let file = path.display().to_string();
+    let bytes = std::fs::read(path).with_context(|| format!("{file}: cannot read"))?;
+    let stream = mcap::MessageStream::new(&bytes)
+        .map_err(|e| anyhow::anyhow!("{file}: not an MCAP file: {e}"))?;
+    let mut recording = Recording {
+        episode: Value::Null,
+        actions: Vec::new(),
+        final_state: None,
+        truncated: None,
+        messages: 0,
+    };
+    for message in stream {
+        let message = match message {
+            Ok(m) => m,
+            Err(e) => {
+                recording.truncated = Some(e.to_string());
+                break;
+            }
+        };
+        recording.messages += 1;
+        let topic = message.channel.topic.as_str();
+        if !matches!(topic, "/episode" | "/actions" | "/final") {
+            continue;
+        }
+        let value: Value = serde_json::from_slice(&message.data).with_context(|| {
+            format!(
+                "{file}: message {} on {topic} is not JSON",
+                message.sequence
+            )
+        })?;
+        match topic {
+            "/episode" => recording.episode = value,
+            "/final" => recording.final_state = Some(value),
+            _ => {
+                let step = value.get("step").and_then(Value::as_u64);
+                let expected = recording.actions.len() as u64 + 1;
+                if step != Some(expected) {
+                    bail!(
+                        "{file}: /actions message {} has step {step:?}, expected {expected}",
+                        message.sequence
+                    );
+                }
+                let actions: Vec<Action> = serde_json::from_value(value["actions"].clone())
+                    .with_context(|| format!("{file}: /actions step {expected}: bad actions"))?;
+                recording.actions.push(actions);
+            }
+        }
+    }
+    if recording.episode.is_null() {
+        bail!("{file}: no /episode message: not a tender recording, or cut before its first chunk");
+    }
+    let version = recording
+        .episode
+        .get("recording_version")
+        .and_then(Value::as_u64);
+    if version != Some(RECORDING_VERSION as u64) {
+        bail!(
+            "{file}: recording_version {version:?}; this tender reads version {RECORDING_VERSION}"
+        );
+    }
+    Ok(recording)
+}
+
+/// Builds the recorded world, reset with the recorded seed.
+pub fn world_of(recording: &Recording, file: &str) -> Result<World> {
+    let e = &recording.episode;
+    let text = field(e, "scenario_toml", file)?
+        .as_str()
+        .context("scenario_toml is not text")?;
+    let source = format!("{file}:/episode");
+    let scenario = Scenario::from_toml(text, &source)?;
+    let seed = field(e, "seed", file)?
+        .as_u64()
+        .context("seed is not a whole number")?;
+    let mode = match field(e, "energy", file)?.as_str() {
+        Some("hard") => EnergyMode::Hard,
+        Some("soft") => EnergyMode::Soft,
+        other => bail!("{file}: /episode energy {other:?} is neither hard nor soft"),
+    };
+    let mut world = World::new(scenario, mode);
+    world.reset(seed);
+    Ok(world)
+}
+
+pub fn replay(args: ReplayArgs) -> Result<()> {
+    let file = args.file.display().to_string();
+    let recording = read(&args.file)?;
+    if let Some(problem) = &recording.truncated {
+        eprintln!(
+            "warning: {file} ends early ({problem}); replaying the {} complete steps before it",
+            recording.actions.len()
+        );
+    }
+    let mut world = world_of(&recording, &file)?;
+    let agents = world.agent_count();
+    let mut trails = render::Trails::new(&world, 5);
+    let frames_wanted = 60usize;
+    let frame_every = (recording.actions.len() / frames_wanted).max(1);
+    let mut gif_frames: Vec<tiny_skia::Pixmap> = Vec::new();
+    for (i, actions) in recording.actions.iter().enumerate() {
+        if actions.len() != agents {
+            bail!(
+                "{file}: /actions step {} has {} actions for {agents} agents",
+                i + 1,
+                actions.len()
+            );
+        }
+        world.step(actions);
+        trails.record(&world, false);
+        if args.gif.is_some() && i % frame_every == 0 {
+            gif_frames.push(render::draw(&world, &trails, 480.0)?);
+        }
+    }
+    trails.record(&world, true);
+    let e = &recording.episode;
+    println!(
+        "replayed {file}: scenario {} planner {} seed {}: {} steps | T_finish {} | coverage {:.2}% | recharges {} | collisions {}",
+        e["scenario"].as_str().unwrap_or("?"),
+        e["planner"].as_str().unwrap_or("?"),
+        e["seed"],
+        world.steps(),
+        world
+            .t_finish()
+            .map_or("unfinished".to_string(), |t| format!("{t:.1} s")),
+        world.coverage() * 100.0,
+        world.total_recharges(),
+        world.total_collisions()
+    );
+    if let Some(out) = &args.out {
+        render::write_png(&world, &trails, out)?;
+        println!("wrote {}", out.display());
+    }
+    if let Some(gif_path) = &args.gif {
+        gif_frames.push(render::draw(&world, &trails, 480.0)?);
+        write_gif(gif_path, &mut gif_frames)?;
+        println!("wrote {} ({} frames)", gif_path.display(), gif_frames.len());
+    }
+    if args.verify {
+        let Some(recorded) = &recording.final_state else {
+            bail!("{file}: cannot verify: the recording has no /final state (it was cut short)");
+        };
+        let replayed = final_state(&world);
+        if &replayed != recorded {
+            let keys = [
+                "steps",
+                "terminated",
+                "covered_count",
+                "positions",
+                "headings",
+                "energies",
+                "collisions",
+            ];
+            let first = keys
+                .iter()
+                .find(|k| replayed[**k] != recorded[**k])
+                .unwrap_or(&"state");
+            bail!("{file}: verify FAILED: the re-simulated `{first}` differs from the recording");
+        }
+        println!("verify: OK, the re-simulated final state matches the recording bit for bit");
+    }
+    Ok(())
+}
+
+fn write_gif(path: &Path, frames: &mut [tiny_skia::Pixmap]) -> Result<()> {
+    let (w, h) = (frames[0].width() as u16, frames[0].height() as u16);
+    let mut bytes = Vec::new();
+    {
+        let mut encoder = gif::Encoder::new(&mut bytes, w, h, &[]).context("starting the GIF")?;
+        encoder
+            .set_repeat(gif::Repeat::Infinite)
+            .context("GIF repeat")?;
+        for pixmap in frames.iter_mut() {
+            // tiny-skia stores premultiplied RGBA; every pixel drawn here is opaque, so it is plain RGBA.
+            let mut frame = gif::Frame::from_rgba_speed(w, h, pixmap.data_mut(), 10);
+            frame.delay = 8;
+            encoder.write_frame(&frame).context("writing a GIF frame")?;
+        }
+    }
+    crate::write_atomically(path, &bytes)
+}
