@@ -276,6 +276,21 @@ fn station_actions(
     }
 }
 
+/// Actions of every worker following its route (greedy mop-up once the route is done).
+fn route_workers(
+    world: &World,
+    routes: &mut [WorkerRoute],
+    mover: &mut Mover,
+    greedy: &mut GreedyPlanner,
+    mop_up: &mut Vec<Action>,
+    actions: &mut [Action],
+) {
+    mop_up_actions(world, routes, greedy, mop_up);
+    for (w, route) in routes.iter_mut().enumerate() {
+        actions[w] = worker_action(world, w, route, mover, mop_up);
+    }
+}
+
 /// Runs the greedy planner for mop-up when some worker has finished its route.
 fn mop_up_actions(
     world: &World,
@@ -386,11 +401,15 @@ impl Planner for StaticMstc {
     }
 
     fn act(&mut self, world: &World, actions: &mut [Action]) {
-        mop_up_actions(world, &self.routes, &mut self.greedy, &mut self.mop_up);
         let mover = self.worker_mover.as_mut().expect("reset first");
-        for (w, route) in self.routes.iter_mut().enumerate() {
-            actions[w] = worker_action(world, w, route, mover, &self.mop_up);
-        }
+        route_workers(
+            world,
+            &mut self.routes,
+            mover,
+            &mut self.greedy,
+            &mut self.mop_up,
+            actions,
+        );
         for a in &mut actions[world.worker_count()..] {
             *a = [0.0, 0.0];
         }
@@ -517,11 +536,15 @@ impl Planner for MobileBcd {
     }
 
     fn act(&mut self, world: &World, actions: &mut [Action]) {
-        mop_up_actions(world, &self.routes, &mut self.greedy, &mut self.mop_up);
         let mover = self.worker_mover.as_mut().expect("reset first");
-        for (w, route) in self.routes.iter_mut().enumerate() {
-            actions[w] = worker_action(world, w, route, mover, &self.mop_up);
-        }
+        route_workers(
+            world,
+            &mut self.routes,
+            mover,
+            &mut self.greedy,
+            &mut self.mop_up,
+            actions,
+        );
         station_actions(
             world,
             &self.routes,

@@ -7,11 +7,8 @@ use tender_world::{Action, World};
 use crate::Planner;
 use crate::control::steer_to;
 use crate::nav::NavGrid;
+use crate::route::{NAV_RESOLUTION, WALL_MARGIN, straight_line_clear};
 
-/// Navigation cell side, metres.
-const NAV_RESOLUTION: f32 = 0.5;
-/// Clearance kept from walls beyond the body radius, metres.
-const WALL_MARGIN: f32 = 0.05;
 /// Steps between re-plans.
 const REPLAN_INTERVAL: u32 = 10;
 /// A navigation cell is a coverage target when uncovered points lie within this fraction of the cover radius.
@@ -208,18 +205,6 @@ impl GreedyPlanner {
             })
             .collect()
     }
-}
-
-/// Whether a disc of `radius` can slide from `a` to `b` without touching a wall (sampled every 0.1 m).
-fn straight_line_clear(world: &World, a: [f32; 2], b: [f32; 2], radius: f32) -> bool {
-    let d = dist2(a, b).sqrt();
-    let samples = (d / 0.1).ceil().max(1.0) as usize;
-    (1..=samples).all(|i| {
-        let t = i as f32 / samples as f32;
-        world
-            .map()
-            .disc_is_free([a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t], radius)
-    })
 }
 
 fn dist2(a: [f32; 2], b: [f32; 2]) -> f32 {

@@ -1,25 +1,7 @@
 //! The `tender` binary as a user runs it: results, pictures, and clear errors with a non-zero exit.
 
-use std::path::PathBuf;
-use std::process::Command;
-
-fn tender(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_tender"))
-        .args(args)
-        .output()
-        .expect("run tender");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("tender-cli-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+mod common;
+use common::{temp_dir, tender};
 
 #[test]
 fn run_star_prints_t_finish_and_writes_a_png() {
