@@ -92,6 +92,16 @@ pub fn world(args: WorldBenchArgs) -> Result<()> {
     } else {
         args.scenarios.clone()
     };
+    if !(args.seconds.is_finite() && args.seconds > 0.0) {
+        anyhow::bail!("--seconds {}: must be a positive number", args.seconds);
+    }
+    if args.worlds == 0 {
+        anyhow::bail!("--worlds 0: at least one world is needed");
+    }
+    let scenarios = names
+        .iter()
+        .map(|n| Scenario::load(n))
+        .collect::<Result<Vec<_>, _>>()?;
     let threads = rayon::current_num_threads();
     println!(
         "tender bench world: {} worlds per batch, {:.1} s per configuration, random actions, soft energy (as in training, so workers keep moving); {} threads for 'all cores'",
@@ -100,8 +110,7 @@ pub fn world(args: WorldBenchArgs) -> Result<()> {
     println!();
     println!("| scenario | agents | threads | observations | env-steps/s | agent-steps/s |");
     println!("|---|---|---|---|---|---|");
-    for name in names {
-        let scenario = Scenario::load(&name)?;
+    for (name, scenario) in names.iter().zip(scenarios) {
         let mut batch = WorldBatch::new(scenario, EnergyMode::Soft, args.worlds, 0);
         let agents = batch.agents_per_world();
         for observe in [false, true] {
