@@ -1,6 +1,7 @@
 //! `tender`: run, measure and (later) train worker-station coverage planners.
 
 mod bench;
+mod cluster;
 mod eval;
 mod plan;
 mod record;
@@ -33,6 +34,10 @@ enum Command {
     Run(RunArgs),
     /// Every planner on every scenario over several seeds: a markdown table (and a CSV).
     Eval(eval::EvalArgs),
+    /// Step worlds for a cluster of agent processes over iceoryx2 shared memory.
+    WorldServer(cluster::WorldServerArgs),
+    /// Drive one role's agents of a cluster with a planner.
+    Agent(cluster::AgentArgs),
     /// Re-simulate a recording: picture, animation, bit-for-bit check.
     Replay(replay::ReplayArgs),
     /// Plan directly on a grid map.
@@ -62,7 +67,7 @@ enum PlanWhat {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
-enum EnergyArg {
+pub enum EnergyArg {
     Hard,
     Soft,
 }
@@ -110,6 +115,8 @@ fn main() {
         Command::Run(args) => run(args),
         Command::Eval(args) => eval::eval(args),
         Command::Replay(args) => replay::replay(args),
+        Command::WorldServer(args) => cluster::world_server(args),
+        Command::Agent(args) => cluster::agent(args),
         Command::Bench {
             what: BenchWhat::World(args),
         } => bench::world(args),

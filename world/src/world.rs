@@ -96,25 +96,25 @@ pub struct World {
     max_angular: Vec<f32>,
     // Workers.
     pub(crate) energy: Vec<f32>,
-    docked: Vec<u8>,
-    dock_offset: Vec<[f32; 2]>,
-    recharges: Vec<u32>,
-    coverage_credit: Vec<u32>,
+    pub(crate) docked: Vec<u8>,
+    pub(crate) dock_offset: Vec<[f32; 2]>,
+    pub(crate) recharges: Vec<u32>,
+    pub(crate) coverage_credit: Vec<u32>,
     // Interferers.
-    turn_timer: Vec<f32>,
+    pub(crate) turn_timer: Vec<f32>,
     // Coverage.
     pub(crate) covered: RowBits,
-    covered_count: u64,
-    comm_uncovered: Vec<u32>,
+    pub(crate) covered_count: u64,
+    pub(crate) comm_uncovered: Vec<u32>,
     pub(crate) comm_uncovered_fraction: Vec<f32>,
     // Bookkeeping.
-    collisions: Vec<u32>,
-    total_collisions: u64,
-    steps: u32,
-    terminated: bool,
-    truncated: bool,
-    rng: ChaCha8Rng,
-    seed: u64,
+    pub(crate) collisions: Vec<u32>,
+    pub(crate) total_collisions: u64,
+    pub(crate) steps: u32,
+    pub(crate) terminated: bool,
+    pub(crate) truncated: bool,
+    pub(crate) rng: ChaCha8Rng,
+    pub(crate) seed: u64,
 }
 
 impl World {

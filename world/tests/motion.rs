@@ -127,3 +127,42 @@ fn reset_restores_the_start() {
     assert_eq!(world.covered_count(), covered);
     assert_eq!(world.steps(), 0);
 }
+
+#[test]
+fn a_restored_snapshot_continues_bit_for_bit() {
+    let scenario = Scenario::load("corridor").unwrap();
+    let mut original = World::new(scenario.clone(), EnergyMode::Soft);
+    original.reset(8);
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let step = |w: &mut World, rng: &mut ChaCha8Rng| {
+        let actions: Vec<Action> = (0..w.agent_count())
+            .map(|_| [rng.random_range(-0.2..1.0), rng.random_range(-1.0..1.0)])
+            .collect();
+        w.step(&actions);
+    };
+    for _ in 0..700 {
+        step(&mut original, &mut rng);
+    }
+    let mut bytes = vec![0u8; original.snapshot_len()];
+    original.write_snapshot(&mut bytes);
+    let mut mirror = World::new(scenario, EnergyMode::Soft);
+    mirror.restore_snapshot(&bytes).unwrap();
+    let mut rng_b = rng.clone();
+    for _ in 0..700 {
+        step(&mut original, &mut rng);
+        step(&mut mirror, &mut rng_b);
+    }
+    let (mut a, mut b) = (vec![0u8; bytes.len()], vec![0u8; bytes.len()]);
+    original.write_snapshot(&mut a);
+    mirror.write_snapshot(&mut b);
+    assert_eq!(
+        a, b,
+        "the mirror diverged (interferer turns come from the restored generator)"
+    );
+    assert!(mirror.restore_snapshot(&bytes[1..]).is_err());
+    let mut bad = bytes.clone();
+    bad[0] ^= 1;
+    assert!(mirror.restore_snapshot(&bad).is_err());
+    let mut other = World::new(Scenario::load("star").unwrap(), EnergyMode::Soft);
+    assert!(other.restore_snapshot(&bytes).is_err());
+}

@@ -1,4 +1,5 @@
-//! Running the `tender` binary from tests, and scratch folders.
+//! Running the `tender` binary from tests, and scratch folders (each test file uses what it needs).
+#![allow(dead_code)]
 
 use std::path::PathBuf;
 use std::process::Command;

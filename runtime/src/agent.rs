@@ -1,0 +1,178 @@
+//! An agent process: drives every agent of one role in every world of a cluster. It mirrors the worlds from
+//! the server's snapshots, runs any planner on the mirrors, and answers each step with one action sample.
+//! It can join at any time (the scenario text and the latest state are kept for late joiners) and can be
+//! killed at any time: the server then stops its agents and counts misses until a new one attaches.
+
+use std::time::{Duration, Instant};
+
+use tender_agents::Planner;
+use tender_world::{Action, EnergyMode, Role, Scenario, World};
+
+use crate::{
+    ActionHeader, PROTOCOL_VERSION, RuntimeError, StateHeader, create_node, ipc, open_services,
+    role_index,
+};
+
+/// How an agent process runs.
+pub struct AgentConfig {
+    pub cluster: String,
+    pub role: Role,
+    /// Exit when no state arrived for this long (`None`: wait forever).
+    pub idle_exit: Option<Duration>,
+}
+
+/// Totals of an agent run.
+#[derive(Debug, Clone, Default)]
+pub struct AgentStats {
+    pub answered: u64,
+    /// State samples rejected for another protocol version or scenario shape.
+    pub rejected: u64,
+}
+
+/// Runs until the server shuts down (or `idle_exit` passes without state). `make_planner` builds one planner
+/// per world.
+pub fn run(
+    config: &AgentConfig,
+    make_planner: impl Fn() -> Result<Box<dyn Planner>, String>,
+) -> Result<AgentStats, RuntimeError> {
+    let node =
+        create_node(&format!("tender-agent-{}-{:?}", config.cluster, config.role).to_lowercase())?;
+    let services = open_services(&node, &config.cluster)?;
+    let scenario_subscriber = ipc(
+        services.scenario.subscriber_builder().create(),
+        "scenario subscriber",
+    )?;
+    let state_subscriber = ipc(
+        services.state.subscriber_builder().create(),
+        "state subscriber",
+    )?;
+    let listener = ipc(services.step.listener_builder().create(), "step listener")?;
+    let notifier = ipc(services.acted.notifier_builder().create(), "acted notifier")?;
+    let role = role_index(config.role) as usize;
+    let mut last_state = Instant::now();
+    let idle = |since: Instant| {
+        config
+            .idle_exit
+            .is_some_and(|limit| since.elapsed() > limit)
+    };
+
+    // The scenario, as published by the server (history keeps it for late joiners).
+    let scenario = loop {
+        if let Some(sample) = ipc(scenario_subscriber.receive(), "receive scenario")? {
+            let text = String::from_utf8_lossy(sample.payload()).into_owned();
+            break Scenario::from_toml(&text, &format!("cluster {}", config.cluster))?;
+        }
+        if idle(last_state) {
+            return Err(RuntimeError::Cluster(
+                config.cluster.clone(),
+                "no world-server published a scenario".into(),
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    let base = World::new(scenario, EnergyMode::Hard);
+    let (m, agents) = (base.worker_count(), base.agent_count());
+    let range = if config.role == Role::Worker {
+        0..m
+    } else {
+        m..agents
+    };
+    let snapshot_len = base.snapshot_len();
+    let mut mirrors: Vec<World> = Vec::new();
+    let mut planners: Vec<Box<dyn Planner>> = Vec::new();
+    let mut last_steps: Vec<u32> = Vec::new();
+    let mut publisher = None;
+    let mut all_actions: Vec<Action> = vec![[0.0, 0.0]; agents];
+    let mut stats = AgentStats::default();
+    let mut last_answered = 0u64;
+    loop {
+        // The newest state; older ones are stale.
+        let mut newest = None;
+        while let Some(sample) = ipc(state_subscriber.receive(), "receive state")? {
+            newest = Some(sample);
+        }
+        let Some(sample) = newest else {
+            if idle(last_state) {
+                return Ok(stats);
+            }
+            ipc(
+                listener.timed_wait(|_| {}, Duration::from_millis(50)),
+                "wait for a step",
+            )?;
+            continue;
+        };
+        last_state = Instant::now();
+        let h: StateHeader = *sample.user_header();
+        if h.protocol_version != PROTOCOL_VERSION
+            || h.header_size as usize != size_of::<StateHeader>()
+            || h.snapshot_len as usize != snapshot_len
+            || sample.payload().len() != h.worlds as usize * snapshot_len
+        {
+            stats.rejected += 1;
+            continue;
+        }
+        if h.shutdown != 0 {
+            return Ok(stats);
+        }
+        if h.server_step <= last_answered {
+            continue;
+        }
+        let worlds = h.worlds as usize;
+        while mirrors.len() < worlds {
+            mirrors.push(World::with_map(
+                base.scenario_arc().clone(),
+                base.map_arc().clone(),
+                EnergyMode::Hard,
+            ));
+            planners.push(make_planner().map_err(RuntimeError::Planner)?);
+            last_steps.push(u32::MAX);
+        }
+        if publisher.is_none() {
+            publisher = Some(ipc(
+                services.actions[role]
+                    .publisher_builder()
+                    .initial_max_slice_len(worlds * range.len() * 2)
+                    .create(),
+                "action publisher",
+            )?);
+        }
+        let publisher = publisher.as_ref().expect("just made");
+        let mut out = ipc(
+            publisher.loan_slice(worlds * range.len() * 2),
+            "loan actions",
+        )?;
+        *out.user_header_mut() = ActionHeader {
+            protocol_version: PROTOCOL_VERSION,
+            header_size: size_of::<ActionHeader>() as u32,
+            role: role as u32,
+            worlds: worlds as u32,
+            agents: range.len() as u32,
+            reserved: 0,
+            server_step: h.server_step,
+        };
+        let payload = out.payload_mut();
+        for (w, chunk) in sample.payload().chunks(snapshot_len).enumerate() {
+            let mirror = &mut mirrors[w];
+            if mirror.restore_snapshot(chunk).is_err() {
+                stats.rejected += 1;
+                continue;
+            }
+            // A new episode, or our first look at this world: plan from here.
+            if last_steps[w] == u32::MAX || mirror.steps() < last_steps[w] {
+                planners[w].reset(mirror);
+            }
+            last_steps[w] = mirror.steps();
+            planners[w].act(mirror, &mut all_actions);
+            for (k, agent) in range.clone().enumerate() {
+                let at = (w * range.len() + k) * 2;
+                payload[at] = all_actions[agent][0];
+                payload[at + 1] = all_actions[agent][1];
+            }
+        }
+        drop(sample);
+        ipc(out.send(), "send actions")?;
+        ipc(notifier.notify(), "notify acted")?;
+        last_answered = h.server_step;
+        stats.answered += 1;
+    }
+}

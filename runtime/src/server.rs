@@ -1,0 +1,313 @@
+//! The world-server: steps a batch of worlds; each step it writes every world's snapshot and every agent's
+//! observation straight into loaned iceoryx2 samples, wakes the agents, gathers one action sample per role
+//! until the deadline, stops the agents of a role that did not answer (and counts the miss), and steps.
+
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::update_connections::UpdateConnections;
+
+use tender_world::{Action, EnergyMode, Role, Scenario, World};
+
+use crate::{
+    ActionHeader, ObservationHeader, PROTOCOL_VERSION, RuntimeError, StateHeader, create_node, ipc,
+    open_services,
+};
+
+/// Longest single wait for actions, so that newly attached agents are served their history promptly.
+const CONNECT_POLL: Duration = Duration::from_millis(5);
+
+/// How a world-server runs.
+pub struct ServerConfig {
+    pub cluster: String,
+    pub scenario: Scenario,
+    pub mode: EnergyMode,
+    /// Worlds stepped together; world `i` of episode round `r` uses seed `seed + r * worlds + i`.
+    pub worlds: usize,
+    pub seed: u64,
+    /// Exit after this many finished (or truncated) episodes over all worlds.
+    pub episodes: u64,
+    /// How long to wait for each role's actions before stopping its agents for this step.
+    pub action_timeout: Duration,
+    /// How long the first step waits for the agents to attach (then `action_timeout` applies).
+    pub startup_timeout: Duration,
+}
+
+/// One finished episode.
+#[derive(Debug, Clone)]
+pub struct EpisodeReport {
+    pub world: usize,
+    pub seed: u64,
+    pub steps: u32,
+    pub t_finish: Option<f32>,
+    pub coverage: f64,
+    /// Steps in which each agent's role sent no valid action in time.
+    pub misses: Vec<u64>,
+}
+
+/// Totals of a server run.
+#[derive(Debug, Clone, Default)]
+pub struct ServerStats {
+    pub steps: u64,
+    /// Action samples rejected for another protocol version or a wrong shape.
+    pub rejected: u64,
+    pub elapsed: Duration,
+}
+
+/// Runs until `config.episodes` episodes have finished; calls `on_episode` for each.
+pub fn run(
+    config: &ServerConfig,
+    mut on_episode: impl FnMut(&EpisodeReport),
+) -> Result<ServerStats, RuntimeError> {
+    let node = create_node(&format!("tender-world-server-{}", config.cluster))?;
+    let services = open_services(&node, &config.cluster)?;
+    let worlds_n = config.worlds.max(1);
+    let mut worlds: Vec<World> = Vec::with_capacity(worlds_n);
+    let first = World::new(config.scenario.clone(), config.mode);
+    for i in 0..worlds_n {
+        let mut w = World::with_map(
+            first.scenario_arc().clone(),
+            first.map_arc().clone(),
+            config.mode,
+        );
+        w.reset(config.seed + i as u64);
+        worlds.push(w);
+    }
+    let agents = worlds[0].agent_count();
+    let m = worlds[0].worker_count();
+    let roles: Vec<(Role, std::ops::Range<usize>)> =
+        [(Role::Worker, 0..m), (Role::Station, m..agents)]
+            .into_iter()
+            .filter(|(_, r)| !r.is_empty())
+            .collect();
+    let snapshot_len = worlds[0].snapshot_len();
+    let obs_len = worlds[0].observations_len();
+
+    let scenario_publisher = ipc(
+        services
+            .scenario
+            .publisher_builder()
+            .initial_max_slice_len(config.scenario.text.len().max(1))
+            .create(),
+        "scenario publisher",
+    )?;
+    let text = config.scenario.text.as_bytes();
+    let sample = ipc(
+        scenario_publisher.loan_slice_uninit(text.len()),
+        "loan scenario",
+    )?;
+    ipc(sample.write_from_slice(text).send(), "send scenario")?;
+    let state_publisher = ipc(
+        services
+            .state
+            .publisher_builder()
+            .initial_max_slice_len(worlds_n * snapshot_len)
+            .create(),
+        "state publisher",
+    )?;
+    let obs_publisher = ipc(
+        services
+            .observations
+            .publisher_builder()
+            .initial_max_slice_len(worlds_n * obs_len)
+            .create(),
+        "observation publisher",
+    )?;
+    let action_subscribers = [
+        ipc(
+            services.actions[0].subscriber_builder().create(),
+            "worker action subscriber",
+        )?,
+        ipc(
+            services.actions[1].subscriber_builder().create(),
+            "station action subscriber",
+        )?,
+    ];
+    let notifier = ipc(services.step.notifier_builder().create(), "step notifier")?;
+    let listener = ipc(services.acted.listener_builder().create(), "acted listener")?;
+
+    let mut stats = ServerStats::default();
+    let start = Instant::now();
+    let mut misses = vec![vec![0u64; agents]; worlds_n];
+    let mut actions: Vec<Action> = vec![[0.0, 0.0]; worlds_n * agents];
+    let mut finished = 0u64;
+    let mut next_seed = config.seed + worlds_n as u64;
+    let mut server_step = 0u64;
+    loop {
+        server_step += 1;
+        // Delivers the scenario (history 1) to agents that joined since the last step.
+        ipc(
+            scenario_publisher.update_connections(),
+            "scenario connections",
+        )?;
+        publish(
+            &state_publisher,
+            &obs_publisher,
+            &worlds,
+            server_step,
+            snapshot_len,
+            obs_len,
+            false,
+        )?;
+        ipc(notifier.notify(), "notify step")?;
+
+        // Gather actions until every role answered or the deadline passed.
+        let wait = if server_step == 1 {
+            config.startup_timeout
+        } else {
+            config.action_timeout
+        };
+        let deadline = Instant::now() + wait;
+        let mut answered = [false; 2];
+        let needed: Vec<usize> = roles
+            .iter()
+            .map(|(r, _)| crate::role_index(*r) as usize)
+            .collect();
+        actions.fill([0.0, 0.0]);
+        loop {
+            for &role in &needed {
+                while let Some(sample) = ipc(action_subscribers[role].receive(), "receive actions")?
+                {
+                    let h = *sample.user_header();
+                    let range = &roles
+                        .iter()
+                        .find(|(r, _)| crate::role_index(*r) as usize == role)
+                        .expect("role")
+                        .1;
+                    let valid = h.protocol_version == PROTOCOL_VERSION
+                        && h.header_size as usize == size_of::<ActionHeader>()
+                        && h.role as usize == role
+                        && h.worlds as usize == worlds_n
+                        && h.agents as usize == range.len()
+                        && sample.payload().len() == worlds_n * range.len() * 2;
+                    if !valid {
+                        stats.rejected += 1;
+                        continue;
+                    }
+                    if h.server_step != server_step {
+                        continue; // a late answer to an earlier step
+                    }
+                    let payload = sample.payload();
+                    for w in 0..worlds_n {
+                        for (k, agent) in range.clone().enumerate() {
+                            let at = (w * range.len() + k) * 2;
+                            actions[w * agents + agent] = [payload[at], payload[at + 1]];
+                        }
+                    }
+                    answered[role] = true;
+                }
+            }
+            if needed.iter().all(|&r| answered[r]) {
+                break;
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                break;
+            }
+            ipc(
+                listener.timed_wait(|_| {}, (deadline - now).min(CONNECT_POLL)),
+                "wait for actions",
+            )?;
+            // Agents that attach now get the scenario and the latest state from the publishers' history.
+            ipc(
+                scenario_publisher.update_connections(),
+                "scenario connections",
+            )?;
+            ipc(state_publisher.update_connections(), "state connections")?;
+            ipc(
+                obs_publisher.update_connections(),
+                "observation connections",
+            )?;
+        }
+        for (role, range) in &roles {
+            if !answered[crate::role_index(*role) as usize] {
+                for per_world in misses.iter_mut() {
+                    for agent in range.clone() {
+                        per_world[agent] += 1;
+                    }
+                }
+            }
+        }
+
+        for (i, world) in worlds.iter_mut().enumerate() {
+            world.step(&actions[i * agents..(i + 1) * agents]);
+            stats.steps += 1;
+            if world.terminated() || world.truncated() {
+                on_episode(&EpisodeReport {
+                    world: i,
+                    seed: world.seed(),
+                    steps: world.steps(),
+                    t_finish: world.t_finish(),
+                    coverage: world.coverage(),
+                    misses: std::mem::replace(&mut misses[i], vec![0; agents]),
+                });
+                finished += 1;
+                world.reset(next_seed);
+                next_seed += 1;
+            }
+        }
+        if finished >= config.episodes {
+            break;
+        }
+    }
+    // Tell the agents we are done.
+    publish(
+        &state_publisher,
+        &obs_publisher,
+        &worlds,
+        server_step + 1,
+        snapshot_len,
+        obs_len,
+        true,
+    )?;
+    ipc(notifier.notify(), "notify shutdown")?;
+    stats.elapsed = start.elapsed();
+    Ok(stats)
+}
+
+type StatePublisher = iceoryx2::port::publisher::Publisher<ipc::Service, [u8], StateHeader>;
+type ObservationPublisher =
+    iceoryx2::port::publisher::Publisher<ipc::Service, [f32], ObservationHeader>;
+
+fn publish(
+    state: &StatePublisher,
+    observations: &ObservationPublisher,
+    worlds: &[World],
+    server_step: u64,
+    snapshot_len: usize,
+    obs_len: usize,
+    shutdown: bool,
+) -> Result<(), RuntimeError> {
+    let mut sample = ipc(state.loan_slice(worlds.len() * snapshot_len), "loan state")?;
+    *sample.user_header_mut() = StateHeader {
+        protocol_version: PROTOCOL_VERSION,
+        header_size: size_of::<StateHeader>() as u32,
+        worlds: worlds.len() as u32,
+        snapshot_len: snapshot_len as u32,
+        server_step,
+        shutdown: shutdown as u32,
+        reserved: 0,
+    };
+    for (world, chunk) in worlds
+        .iter()
+        .zip(sample.payload_mut().chunks_mut(snapshot_len))
+    {
+        world.write_snapshot(chunk);
+    }
+    ipc(sample.send(), "send state")?;
+    let mut sample = ipc(
+        observations.loan_slice(worlds.len() * obs_len),
+        "loan observations",
+    )?;
+    *sample.user_header_mut() = ObservationHeader {
+        protocol_version: PROTOCOL_VERSION,
+        worlds: worlds.len() as u32,
+        floats_per_world: obs_len as u32,
+        reserved: 0,
+        server_step,
+    };
+    for (world, chunk) in worlds.iter().zip(sample.payload_mut().chunks_mut(obs_len)) {
+        world.observe_all(chunk);
+    }
+    ipc(sample.send(), "send observations")?;
+    Ok(())
+}

@@ -1,0 +1,127 @@
+//! `tender world-server` and `tender agent`: the processes of a local cluster (see `tender-runtime`).
+
+use std::time::Duration;
+
+use anyhow::{Result, bail};
+use tender_agents::planner_by_name;
+use tender_runtime::agent::{self, AgentConfig};
+use tender_runtime::server::{self, ServerConfig};
+use tender_world::{EnergyMode, Role, Scenario};
+
+#[derive(clap::Args)]
+pub struct WorldServerArgs {
+    /// Test-case name or scenario TOML path.
+    #[arg(long, default_value = "star")]
+    scenario: String,
+    /// Cluster name: processes of one cluster find each other by it.
+    #[arg(long)]
+    cluster: String,
+    /// Worlds stepped together (one message per step carries all of them).
+    #[arg(long, default_value_t = 1)]
+    worlds: usize,
+    /// Exit after this many episodes (over all worlds).
+    #[arg(long, default_value_t = 1)]
+    episodes: u64,
+    /// Seed of world 0's first episode.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Milliseconds to wait for each role's actions; then its agents stop for that step (a miss).
+    #[arg(long, default_value_t = 5.0)]
+    action_timeout: f64,
+    /// Seconds the first step waits for agent processes to attach.
+    #[arg(long, default_value_t = 10.0)]
+    startup_timeout: f64,
+    /// Energy model.
+    #[arg(long, value_enum, default_value_t = crate::EnergyArg::Hard)]
+    energy: crate::EnergyArg,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum RoleArg {
+    Worker,
+    Station,
+}
+
+#[derive(clap::Args)]
+pub struct AgentArgs {
+    /// Which agents this process drives.
+    #[arg(long, value_enum)]
+    role: RoleArg,
+    /// Planner: greedy, mobile-bcd, static-mstc, mobile-mstc.
+    #[arg(long, default_value = "greedy")]
+    planner: String,
+    /// Cluster name.
+    #[arg(long)]
+    cluster: String,
+    /// Exit after this many seconds without a state from the world-server (default: wait forever).
+    #[arg(long)]
+    idle_exit: Option<f64>,
+}
+
+pub fn world_server(args: WorldServerArgs) -> Result<()> {
+    if !(args.action_timeout.is_finite() && args.action_timeout > 0.0) {
+        bail!(
+            "--action-timeout {}: must be a positive number of milliseconds",
+            args.action_timeout
+        );
+    }
+    if args.worlds == 0 || args.episodes == 0 {
+        bail!("--worlds and --episodes must be at least 1");
+    }
+    let config = ServerConfig {
+        cluster: args.cluster.clone(),
+        scenario: Scenario::load(&args.scenario)?,
+        mode: match args.energy {
+            crate::EnergyArg::Hard => EnergyMode::Hard,
+            crate::EnergyArg::Soft => EnergyMode::Soft,
+        },
+        worlds: args.worlds,
+        seed: args.seed,
+        episodes: args.episodes,
+        action_timeout: Duration::from_secs_f64(args.action_timeout / 1000.0),
+        startup_timeout: Duration::from_secs_f64(args.startup_timeout.max(0.0)),
+    };
+    println!(
+        "world-server: cluster {}, scenario {}, {} world(s)",
+        args.cluster, config.scenario.name, args.worlds
+    );
+    let stats = server::run(&config, |e| {
+        println!(
+            "episode: world {} seed {} | T_finish {} | coverage {:.2}% | steps {} | misses per agent {:?}",
+            e.world,
+            e.seed,
+            e.t_finish
+                .map_or("unfinished".to_string(), |t| format!("{t:.1} s")),
+            e.coverage * 100.0,
+            e.steps,
+            e.misses
+        );
+    })?;
+    println!(
+        "world-server: {} world-steps in {:.2} s ({:.0} per second), {} rejected action samples",
+        stats.steps,
+        stats.elapsed.as_secs_f64(),
+        stats.steps as f64 / stats.elapsed.as_secs_f64().max(1e-9),
+        stats.rejected
+    );
+    Ok(())
+}
+
+pub fn agent(args: AgentArgs) -> Result<()> {
+    planner_by_name(&args.planner).map_err(|e| anyhow::anyhow!("--planner: {e}"))?;
+    let config = AgentConfig {
+        cluster: args.cluster,
+        role: match args.role {
+            RoleArg::Worker => Role::Worker,
+            RoleArg::Station => Role::Station,
+        },
+        idle_exit: args.idle_exit.map(Duration::from_secs_f64),
+    };
+    let planner = args.planner.clone();
+    let stats = agent::run(&config, || planner_by_name(&planner))?;
+    println!(
+        "agent: answered {} steps, rejected {} state samples",
+        stats.answered, stats.rejected
+    );
+    Ok(())
+}

@@ -1,0 +1,199 @@
+//! The whole dynamic state of a world as bytes, so another process can mirror it exactly: a runtime
+//! publishes snapshots and agent processes plan on their restored copies.
+//!
+//! Layout (little endian): magic `TWS1`, body count, worker count, covered words, coarse cells, then every
+//! field in a fixed order. [`World::restore_snapshot`] checks the shape against its own map and rejects
+//! anything else with an error.
+
+use crate::world::World;
+
+const MAGIC: u32 = u32::from_le_bytes(*b"TWS1");
+
+/// Why a snapshot could not be restored.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum SnapshotError {
+    #[error("snapshot is {got} bytes, expected {expected} for this scenario")]
+    Length { got: usize, expected: usize },
+    #[error("not a world snapshot (bad magic)")]
+    Magic,
+    #[error("snapshot of another scenario shape: {0}")]
+    Shape(&'static str),
+}
+
+struct Writer<'a> {
+    out: &'a mut [u8],
+    at: usize,
+}
+
+impl Writer<'_> {
+    fn put(&mut self, bytes: &[u8]) {
+        self.out[self.at..self.at + bytes.len()].copy_from_slice(bytes);
+        self.at += bytes.len();
+    }
+    fn u32(&mut self, v: u32) {
+        self.put(&v.to_le_bytes());
+    }
+    fn u64(&mut self, v: u64) {
+        self.put(&v.to_le_bytes());
+    }
+    fn f32(&mut self, v: f32) {
+        self.put(&v.to_le_bytes());
+    }
+}
+
+struct Reader<'a> {
+    bytes: &'a [u8],
+    at: usize,
+}
+
+impl Reader<'_> {
+    fn take<const N: usize>(&mut self) -> [u8; N] {
+        let mut b = [0u8; N];
+        b.copy_from_slice(&self.bytes[self.at..self.at + N]);
+        self.at += N;
+        b
+    }
+    fn u32(&mut self) -> u32 {
+        u32::from_le_bytes(self.take())
+    }
+    fn u64(&mut self) -> u64 {
+        u64::from_le_bytes(self.take())
+    }
+    fn f32(&mut self) -> f32 {
+        f32::from_le_bytes(self.take())
+    }
+}
+
+impl World {
+    /// Bytes of a snapshot of this world.
+    pub fn snapshot_len(&self) -> usize {
+        let bodies = self.body_count();
+        let m = self.worker_count();
+        let k = self.interferer_count();
+        let agents = self.agent_count();
+        5 * 4 // header
+            + bodies * 5 * 4 // pos (2), heading, linear, angular
+            + m * (4 + 1 + 8 + 4 + 4) // energy, docked, dock offset, recharges, credit
+            + k * 4 // turn timers
+            + self.covered.words.len() * 8
+            + 8 // covered count
+            + self.comm_uncovered.len() * 4
+            + agents * 4 // collisions
+            + 8 + 4 + 1 + 1 + 8 // total collisions, steps, terminated, truncated, seed
+            + 16 + 8 // rng word position, stream
+    }
+
+    /// Writes the snapshot into `out` (length [`World::snapshot_len`]). Allocation-free.
+    pub fn write_snapshot(&self, out: &mut [u8]) {
+        assert_eq!(out.len(), self.snapshot_len(), "snapshot buffer length");
+        let mut w = Writer { out, at: 0 };
+        w.u32(MAGIC);
+        w.u32(self.body_count() as u32);
+        w.u32(self.worker_count() as u32);
+        w.u32(self.covered.words.len() as u32);
+        w.u32(self.comm_uncovered.len() as u32);
+        for b in 0..self.body_count() {
+            w.f32(self.pos[b][0]);
+            w.f32(self.pos[b][1]);
+            w.f32(self.heading[b]);
+            w.f32(self.linear[b]);
+            w.f32(self.angular[b]);
+        }
+        for i in 0..self.worker_count() {
+            w.f32(self.energy[i]);
+            w.put(&[self.docked[i]]);
+            w.f32(self.dock_offset[i][0]);
+            w.f32(self.dock_offset[i][1]);
+            w.u32(self.recharges[i]);
+            w.u32(self.coverage_credit[i]);
+        }
+        for &t in &self.turn_timer {
+            w.f32(t);
+        }
+        for &word in &self.covered.words {
+            w.u64(word);
+        }
+        w.u64(self.covered_count);
+        for &c in &self.comm_uncovered {
+            w.u32(c);
+        }
+        for &c in &self.collisions {
+            w.u32(c);
+        }
+        w.u64(self.total_collisions);
+        w.u32(self.steps);
+        w.put(&[self.terminated as u8, self.truncated as u8]);
+        w.u64(self.seed);
+        w.put(&self.rng.get_word_pos().to_le_bytes());
+        w.u64(self.rng.get_stream());
+        debug_assert_eq!(w.at, w.out.len());
+    }
+
+    /// Replaces this world's dynamic state with a snapshot of a world of the same scenario.
+    pub fn restore_snapshot(&mut self, bytes: &[u8]) -> Result<(), SnapshotError> {
+        let expected = self.snapshot_len();
+        if bytes.len() != expected {
+            return Err(SnapshotError::Length {
+                got: bytes.len(),
+                expected,
+            });
+        }
+        let mut r = Reader { bytes, at: 0 };
+        if r.u32() != MAGIC {
+            return Err(SnapshotError::Magic);
+        }
+        if r.u32() as usize != self.body_count() || r.u32() as usize != self.worker_count() {
+            return Err(SnapshotError::Shape("body counts differ"));
+        }
+        if r.u32() as usize != self.covered.words.len()
+            || r.u32() as usize != self.comm_uncovered.len()
+        {
+            return Err(SnapshotError::Shape("coverage raster differs"));
+        }
+        for b in 0..self.body_count() {
+            self.pos[b] = [r.f32(), r.f32()];
+            self.heading[b] = r.f32();
+            self.linear[b] = r.f32();
+            self.angular[b] = r.f32();
+        }
+        for i in 0..self.worker_count() {
+            self.energy[i] = r.f32();
+            self.docked[i] = r.take::<1>()[0];
+            self.dock_offset[i] = [r.f32(), r.f32()];
+            self.recharges[i] = r.u32();
+            self.coverage_credit[i] = r.u32();
+        }
+        for t in self.turn_timer.iter_mut() {
+            *t = r.f32();
+        }
+        for word in self.covered.words.iter_mut() {
+            *word = r.u64();
+        }
+        self.covered_count = r.u64();
+        let map = std::sync::Arc::clone(self.map_arc());
+        for (cell, c) in self.comm_uncovered.iter_mut().enumerate() {
+            *c = r.u32();
+            let total = map.comm_coverable[cell];
+            self.comm_uncovered_fraction[cell] = if total > 0 {
+                *c as f32 / total as f32
+            } else {
+                0.0
+            };
+        }
+        for c in self.collisions.iter_mut() {
+            *c = r.u32();
+        }
+        self.total_collisions = r.u64();
+        self.steps = r.u32();
+        let [terminated, truncated] = r.take::<2>();
+        self.terminated = terminated != 0;
+        self.truncated = truncated != 0;
+        self.seed = r.u64();
+        let word_pos = u128::from_le_bytes(r.take());
+        let stream = r.u64();
+        self.rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(self.seed);
+        self.rng.set_stream(stream);
+        self.rng.set_word_pos(word_pos);
+        Ok(())
+    }
+}
