@@ -30,6 +30,11 @@ pub struct ServerConfig {
     pub action_timeout: Duration,
     /// How long the first step waits for the agents to attach (then `action_timeout` applies).
     pub startup_timeout: Duration,
+    /// Also stop after this many steps of the batch (for benchmarks).
+    pub max_steps: Option<u64>,
+    /// Publish every agent's observation each step (learned policies need them; planners that read the
+    /// mirrored worlds do not).
+    pub publish_observations: bool,
 }
 
 /// One finished episode.
@@ -50,7 +55,18 @@ pub struct ServerStats {
     pub steps: u64,
     /// Action samples rejected for another protocol version or a wrong shape.
     pub rejected: u64,
+    /// Wall time from the first step's publication on (the wait for agents to attach excluded).
     pub elapsed: Duration,
+    /// Round trips (state published -> every role's actions in), microseconds, sorted; the first excluded.
+    pub round_trips_us: Vec<f32>,
+}
+
+impl ServerStats {
+    /// The `q`-quantile (0..1) of the round trips, microseconds.
+    pub fn round_trip_quantile(&self, q: f64) -> Option<f32> {
+        let n = self.round_trips_us.len();
+        (n > 0).then(|| self.round_trips_us[((n - 1) as f64 * q).round() as usize])
+    }
 }
 
 /// Runs until `config.episodes` episodes have finished; calls `on_episode` for each.
@@ -126,7 +142,7 @@ pub fn run(
     let listener = ipc(services.acted.listener_builder().create(), "acted listener")?;
 
     let mut stats = ServerStats::default();
-    let start = Instant::now();
+    let mut start = Instant::now();
     let mut misses = vec![vec![0u64; agents]; worlds_n];
     let mut actions: Vec<Action> = vec![[0.0, 0.0]; worlds_n * agents];
     let mut finished = 0u64;
@@ -134,6 +150,7 @@ pub fn run(
     let mut server_step = 0u64;
     loop {
         server_step += 1;
+        let step_start = Instant::now();
         // Delivers the scenario (history 1) to agents that joined since the last step.
         ipc(
             scenario_publisher.update_connections(),
@@ -147,6 +164,7 @@ pub fn run(
             snapshot_len,
             obs_len,
             false,
+            config.publish_observations,
         )?;
         ipc(notifier.notify(), "notify step")?;
 
@@ -218,6 +236,14 @@ pub fn run(
                 "observation connections",
             )?;
         }
+        if server_step == 1 {
+            // Timing starts once the agents are attached.
+            start = Instant::now();
+        } else {
+            stats
+                .round_trips_us
+                .push(step_start.elapsed().as_secs_f32() * 1e6);
+        }
         for (role, range) in &roles {
             if !answered[crate::role_index(*role) as usize] {
                 for per_world in misses.iter_mut() {
@@ -245,7 +271,7 @@ pub fn run(
                 next_seed += 1;
             }
         }
-        if finished >= config.episodes {
+        if finished >= config.episodes || config.max_steps.is_some_and(|max| server_step >= max) {
             break;
         }
     }
@@ -258,9 +284,11 @@ pub fn run(
         snapshot_len,
         obs_len,
         true,
+        config.publish_observations,
     )?;
     ipc(notifier.notify(), "notify shutdown")?;
     stats.elapsed = start.elapsed();
+    stats.round_trips_us.sort_by(f32::total_cmp);
     Ok(stats)
 }
 
@@ -268,6 +296,7 @@ type StatePublisher = iceoryx2::port::publisher::Publisher<ipc::Service, [u8], S
 type ObservationPublisher =
     iceoryx2::port::publisher::Publisher<ipc::Service, [f32], ObservationHeader>;
 
+#[allow(clippy::too_many_arguments)]
 fn publish(
     state: &StatePublisher,
     observations: &ObservationPublisher,
@@ -276,6 +305,7 @@ fn publish(
     snapshot_len: usize,
     obs_len: usize,
     shutdown: bool,
+    with_observations: bool,
 ) -> Result<(), RuntimeError> {
     let mut sample = ipc(state.loan_slice(worlds.len() * snapshot_len), "loan state")?;
     *sample.user_header_mut() = StateHeader {
@@ -294,6 +324,9 @@ fn publish(
         world.write_snapshot(chunk);
     }
     ipc(sample.send(), "send state")?;
+    if !with_observations {
+        return Ok(());
+    }
     let mut sample = ipc(
         observations.loan_slice(worlds.len() * obs_len),
         "loan observations",

@@ -20,6 +20,8 @@ fn wrong_version_and_wrong_shape_actions_are_rejected_and_counted() {
         episodes: 1,
         action_timeout: Duration::from_millis(3),
         startup_timeout: Duration::from_millis(3),
+        max_steps: None,
+        publish_observations: true,
     };
     let node = create_node("tender-protocol-test").unwrap();
     let services = open_services(&node, &cluster).unwrap();

@@ -31,6 +31,12 @@ pub struct WorldServerArgs {
     /// Seconds the first step waits for agent processes to attach.
     #[arg(long, default_value_t = 10.0)]
     startup_timeout: f64,
+    /// Also exit after this many steps of the batch.
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Do not publish observations (agents that plan on the mirrored worlds do not read them).
+    #[arg(long)]
+    no_observations: bool,
     /// Energy model.
     #[arg(long, value_enum, default_value_t = crate::EnergyArg::Hard)]
     energy: crate::EnergyArg,
@@ -80,6 +86,8 @@ pub fn world_server(args: WorldServerArgs) -> Result<()> {
         episodes: args.episodes,
         action_timeout: Duration::from_secs_f64(args.action_timeout / 1000.0),
         startup_timeout: Duration::from_secs_f64(args.startup_timeout.max(0.0)),
+        max_steps: args.steps,
+        publish_observations: !args.no_observations,
     };
     println!(
         "world-server: cluster {}, scenario {}, {} world(s)",
@@ -98,10 +106,12 @@ pub fn world_server(args: WorldServerArgs) -> Result<()> {
         );
     })?;
     println!(
-        "world-server: {} world-steps in {:.2} s ({:.0} per second), {} rejected action samples",
+        "world-server: {} world-steps in {:.3} s ({:.0} per second) | round trip p50 {:.0} us p99 {:.0} us | {} rejected action samples",
         stats.steps,
         stats.elapsed.as_secs_f64(),
         stats.steps as f64 / stats.elapsed.as_secs_f64().max(1e-9),
+        stats.round_trip_quantile(0.5).unwrap_or(f32::NAN),
+        stats.round_trip_quantile(0.99).unwrap_or(f32::NAN),
         stats.rejected
     );
     Ok(())

@@ -58,6 +58,8 @@ enum BenchWhat {
     World(bench::WorldBenchArgs),
     /// Planning time of Naive and Balanced MSTC* on a 128x128 fine grid with 8 robots.
     Plan(bench::PlanBenchArgs),
+    /// Step rate in-process versus across processes over iceoryx2, and the round-trip latency.
+    Ipc(bench::IpcBenchArgs),
 }
 
 #[derive(Subcommand)]
@@ -123,6 +125,9 @@ fn main() {
         Command::Bench {
             what: BenchWhat::Plan(args),
         } => bench::plan(args),
+        Command::Bench {
+            what: BenchWhat::Ipc(args),
+        } => bench::ipc(args),
         Command::Plan {
             what: PlanWhat::MstcStar(args),
         } => plan::mstc_star(args),
