@@ -106,7 +106,8 @@ pub fn run(
         if h.protocol_version != PROTOCOL_VERSION
             || h.header_size as usize != size_of::<StateHeader>()
             || h.snapshot_len as usize != snapshot_len
-            || sample.payload().len() != h.worlds as usize * snapshot_len
+            || h.actions_len as usize != agents * 8
+            || sample.payload().len() != h.worlds as usize * (snapshot_len + h.actions_len as usize)
         {
             stats.rejected += 1;
             continue;
@@ -151,9 +152,13 @@ pub fn run(
             server_step: h.server_step,
         };
         let payload = out.payload_mut();
-        for (w, chunk) in sample.payload().chunks(snapshot_len).enumerate() {
+        for (w, block) in sample
+            .payload()
+            .chunks(snapshot_len + h.actions_len as usize)
+            .enumerate()
+        {
             let mirror = &mut mirrors[w];
-            if mirror.restore_snapshot(chunk).is_err() {
+            if mirror.restore_snapshot(&block[..snapshot_len]).is_err() {
                 stats.rejected += 1;
                 continue;
             }

@@ -5,13 +5,15 @@
 //! Message types live here, `#[repr(C)]` with fixed iceoryx2 type names and a protocol version. Services of
 //! a cluster are named `tender/<cluster>/...`, so clusters with different names never see each other:
 //! - `scenario` (`[u8]`, history 1): the scenario TOML text, for agents that join late.
-//! - `state` (`[u8]` with [`StateHeader`]): every world's snapshot (`World::write_snapshot`).
+//! - `state` (`[u8]` with [`StateHeader`]): every world's snapshot (`World::write_snapshot`) and the actions
+//!   applied in the step that produced it (observers record them).
 //! - `observations` (`[f32]` with [`ObservationHeader`]): every agent's observation, written by the world
 //!   straight into the loaned sample.
 //! - `actions/worker`, `actions/station` (`[f32]` with [`ActionHeader`]): one role's actions for every world.
 //! - events `step` (server to agents) and `acted` (agents to server) wake the other side.
 
 pub mod agent;
+pub mod observer;
 pub mod server;
 
 use iceoryx2::prelude::*;
@@ -34,6 +36,11 @@ pub struct StateHeader {
     pub server_step: u64,
     /// 1 in the last sample before the server exits.
     pub shutdown: u32,
+    /// Bytes after each world's snapshot: the actions applied in the step that led to this state
+    /// (`agents * 2` little-endian f32); a world's block is `snapshot_len + actions_len` bytes.
+    pub actions_len: u32,
+    /// 0 hard, 1 soft energy: observers that step their own copy need it.
+    pub energy: u32,
     pub reserved: u32,
 }
 
@@ -137,6 +144,9 @@ pub struct Services {
     pub acted: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
 }
 
+/// State samples a subscriber can hold: room for an observer that is briefly slower than the server.
+pub const STATE_BUFFER: usize = 128;
+
 /// Publishers and subscribers a cluster allows (agents come and go during live swaps).
 const MAX_PORTS: usize = 8;
 
@@ -165,7 +175,7 @@ pub fn open_services(node: &Node<ipc::Service>, cluster: &str) -> Result<Service
             .publish_subscribe::<[u8]>()
             .user_header::<StateHeader>()
             .history_size(1)
-            .subscriber_max_buffer_size(2)
+            .subscriber_max_buffer_size(STATE_BUFFER)
             .max_publishers(MAX_PORTS)
             .max_subscribers(MAX_PORTS)
             .open_or_create(),

@@ -116,7 +116,7 @@ pub fn run(
         services
             .state
             .publisher_builder()
-            .initial_max_slice_len(worlds_n * snapshot_len)
+            .initial_max_slice_len(worlds_n * (snapshot_len + agents * 8))
             .create(),
         "state publisher",
     )?;
@@ -159,12 +159,15 @@ pub fn run(
         publish(
             &state_publisher,
             &obs_publisher,
-            &worlds,
-            server_step,
-            snapshot_len,
-            obs_len,
-            false,
-            config.publish_observations,
+            &Publication {
+                worlds: &worlds,
+                applied: &actions,
+                server_step,
+                snapshot_len,
+                obs_len,
+                shutdown: false,
+                with_observations: config.publish_observations,
+            },
         )?;
         ipc(notifier.notify(), "notify step")?;
 
@@ -279,12 +282,15 @@ pub fn run(
     publish(
         &state_publisher,
         &obs_publisher,
-        &worlds,
-        server_step + 1,
-        snapshot_len,
-        obs_len,
-        true,
-        config.publish_observations,
+        &Publication {
+            worlds: &worlds,
+            applied: &actions,
+            server_step: server_step + 1,
+            snapshot_len,
+            obs_len,
+            shutdown: true,
+            with_observations: config.publish_observations,
+        },
     )?;
     ipc(notifier.notify(), "notify shutdown")?;
     stats.elapsed = start.elapsed();
@@ -296,35 +302,56 @@ type StatePublisher = iceoryx2::port::publisher::Publisher<ipc::Service, [u8], S
 type ObservationPublisher =
     iceoryx2::port::publisher::Publisher<ipc::Service, [f32], ObservationHeader>;
 
-#[allow(clippy::too_many_arguments)]
-fn publish(
-    state: &StatePublisher,
-    observations: &ObservationPublisher,
-    worlds: &[World],
+/// What one publication carries.
+struct Publication<'a> {
+    worlds: &'a [World],
+    /// Actions applied in the last step, world-major.
+    applied: &'a [Action],
     server_step: u64,
     snapshot_len: usize,
     obs_len: usize,
     shutdown: bool,
     with_observations: bool,
+}
+
+fn publish(
+    state: &StatePublisher,
+    observations: &ObservationPublisher,
+    p: &Publication,
 ) -> Result<(), RuntimeError> {
-    let mut sample = ipc(state.loan_slice(worlds.len() * snapshot_len), "loan state")?;
+    let (worlds, snapshot_len, obs_len) = (p.worlds, p.snapshot_len, p.obs_len);
+    let agents = worlds[0].agent_count();
+    let actions_len = agents * 8;
+    let block = snapshot_len + actions_len;
+    let mut sample = ipc(state.loan_slice(worlds.len() * block), "loan state")?;
     *sample.user_header_mut() = StateHeader {
         protocol_version: PROTOCOL_VERSION,
         header_size: size_of::<StateHeader>() as u32,
         worlds: worlds.len() as u32,
         snapshot_len: snapshot_len as u32,
-        server_step,
-        shutdown: shutdown as u32,
+        server_step: p.server_step,
+        shutdown: p.shutdown as u32,
+        actions_len: actions_len as u32,
+        energy: match worlds[0].energy_mode() {
+            EnergyMode::Hard => 0,
+            EnergyMode::Soft => 1,
+        },
         reserved: 0,
     };
-    for (world, chunk) in worlds
+    for (i, (world, chunk)) in worlds
         .iter()
-        .zip(sample.payload_mut().chunks_mut(snapshot_len))
+        .zip(sample.payload_mut().chunks_mut(block))
+        .enumerate()
     {
-        world.write_snapshot(chunk);
+        let (snapshot, actions) = chunk.split_at_mut(snapshot_len);
+        world.write_snapshot(snapshot);
+        for (k, action) in p.applied[i * agents..(i + 1) * agents].iter().enumerate() {
+            actions[k * 8..k * 8 + 4].copy_from_slice(&action[0].to_le_bytes());
+            actions[k * 8 + 4..k * 8 + 8].copy_from_slice(&action[1].to_le_bytes());
+        }
     }
     ipc(sample.send(), "send state")?;
-    if !with_observations {
+    if !p.with_observations {
         return Ok(());
     }
     let mut sample = ipc(
@@ -336,7 +363,7 @@ fn publish(
         worlds: worlds.len() as u32,
         floats_per_world: obs_len as u32,
         reserved: 0,
-        server_step,
+        server_step: p.server_step,
     };
     for (world, chunk) in worlds.iter().zip(sample.payload_mut().chunks_mut(obs_len)) {
         world.observe_all(chunk);

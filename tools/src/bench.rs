@@ -255,6 +255,7 @@ fn cross_process_rate(
     worlds: usize,
     steps: u64,
     observations: bool,
+    recorder: bool,
 ) -> Result<(f64, f64, f64)> {
     use std::process::{Command, Stdio};
     let exe = std::env::current_exe()?;
@@ -285,6 +286,22 @@ fn cross_process_rate(
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()?;
+    let recording = std::env::temp_dir().join(format!("{cluster}.mcap"));
+    let recorder = recorder
+        .then(|| {
+            Command::new(&exe)
+                .args([
+                    "record",
+                    "--cluster",
+                    &cluster,
+                    "--out",
+                    recording.to_str().unwrap_or("bench.mcap"),
+                ])
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+        })
+        .transpose()?;
     let agents: Vec<_> = ["worker", "station"]
         .iter()
         .map(|role| {
@@ -306,9 +323,10 @@ fn cross_process_rate(
         })
         .collect::<Result<_, _>>()?;
     let out = server.wait_with_output()?;
-    for mut a in agents {
+    for mut a in agents.into_iter().chain(recorder) {
         let _ = a.wait();
     }
+    let _ = std::fs::remove_file(&recording);
     let text = String::from_utf8_lossy(&out.stdout);
     if !out.status.success() {
         anyhow::bail!(
@@ -355,14 +373,41 @@ pub fn ipc(args: IpcBenchArgs) -> Result<()> {
         for &worlds in &args.worlds {
             let inside = in_process_rate(scenario, &args.planner, worlds, args.steps)?;
             for observations in [false, true] {
-                let (across, p50, p99) =
-                    cross_process_rate(name, &args.planner, worlds, args.steps, observations)?;
+                let (across, p50, p99) = cross_process_rate(
+                    name,
+                    &args.planner,
+                    worlds,
+                    args.steps,
+                    observations,
+                    false,
+                )?;
                 println!(
                     "| {name} | {worlds} | {} | {inside:.0} | {across:.0} | {:.2} | {p50:.0} | {p99:.0} |",
                     if observations { "yes" } else { "no" },
                     across / inside
                 );
             }
+        }
+    }
+    println!();
+    println!(
+        "Live recorder (`tender record --cluster`) attached, observations not published, world 0 recorded:"
+    );
+    println!();
+    println!(
+        "| scenario | worlds per message | without recorder env-steps/s | with recorder | ratio |"
+    );
+    println!("|---|---|---|---|---|");
+    for name in &args.scenarios {
+        for &worlds in &args.worlds {
+            let (without, _, _) =
+                cross_process_rate(name, &args.planner, worlds, args.steps, false, false)?;
+            let (with, _, _) =
+                cross_process_rate(name, &args.planner, worlds, args.steps, false, true)?;
+            println!(
+                "| {name} | {worlds} | {without:.0} | {with:.0} | {:.2} |",
+                with / without
+            );
         }
     }
     Ok(())

@@ -38,6 +38,8 @@ enum Command {
     WorldServer(cluster::WorldServerArgs),
     /// Drive one role's agents of a cluster with a planner.
     Agent(cluster::AgentArgs),
+    /// Record a running cluster's episode to MCAP, as an observer that never slows the world.
+    Record(cluster::RecordArgs),
     /// Re-simulate a recording: picture, animation, bit-for-bit check.
     Replay(replay::ReplayArgs),
     /// Plan directly on a grid map.
@@ -119,6 +121,7 @@ fn main() {
         Command::Replay(args) => replay::replay(args),
         Command::WorldServer(args) => cluster::world_server(args),
         Command::Agent(args) => cluster::agent(args),
+        Command::Record(args) => cluster::record(args),
         Command::Bench {
             what: BenchWhat::World(args),
         } => bench::world(args),
@@ -215,6 +218,7 @@ fn run(args: RunArgs) -> Result<()> {
             &world,
             planner.name(),
             args.record_every,
+            None,
         )?),
         None => None,
     };
@@ -224,7 +228,7 @@ fn run(args: RunArgs) -> Result<()> {
         let result = world.step(&actions);
         trails.record(&world, false);
         if let Some(r) = recorder.as_mut() {
-            r.record_step(&world, &actions, &result, || planner.planned_paths())?;
+            r.record_step(&world, &actions, result.reward, || planner.planned_paths())?;
         }
     }
     trails.record(&world, true);

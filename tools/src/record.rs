@@ -25,7 +25,7 @@ use anyhow::{Context, Result};
 use base64::Engine as _;
 use serde_json::{Value, json};
 
-use tender_world::{Action, BodyKind, EnergyMode, StepResult, World};
+use tender_world::{Action, BodyKind, EnergyMode, World};
 
 /// Format version of our own channels; replay refuses other versions.
 pub const RECORDING_VERSION: u32 = 1;
@@ -148,8 +148,16 @@ pub struct Recorder {
 }
 
 impl Recorder {
-    /// Opens `path.part`, writes the header records, the episode description and the map.
-    pub fn create(path: &Path, world: &World, planner: &str, frame_every: u32) -> Result<Recorder> {
+    /// Opens `path.part`, writes the header records, the episode description and the map. A recording that
+    /// starts mid-episode (a live observer) passes the world's snapshot as `start`, so that replay can
+    /// restore it before applying the recorded actions.
+    pub fn create(
+        path: &Path,
+        world: &World,
+        planner: &str,
+        frame_every: u32,
+        start: Option<&[u8]>,
+    ) -> Result<Recorder> {
         let part = PathBuf::from(format!("{}.part", path.display()));
         let file =
             File::create(&part).with_context(|| format!("{}: cannot create", part.display()))?;
@@ -219,6 +227,8 @@ impl Recorder {
             "planner": planner,
             "energy": energy,
             "frame_every": recorder.frame_every,
+            "start_step": world.steps(),
+            "start_snapshot": start.map(|b| base64::engine::general_purpose::STANDARD.encode(b)),
         });
         recorder.write(world, recorder.channels.episode, &episode)?;
         let map = recorder.map_message(world);
@@ -390,10 +400,10 @@ impl Recorder {
         &mut self,
         world: &World,
         actions: &[Action],
-        result: &StepResult,
+        reward: f32,
         paths: impl FnOnce() -> Vec<(usize, Vec<[f32; 2]>)>,
     ) -> Result<()> {
-        self.last_reward = result.reward;
+        self.last_reward = reward;
         let message = json!({"step": world.steps(), "actions": actions});
         self.write(world, self.channels.actions, &message)?;
         if world.steps().is_multiple_of(self.frame_every) {

@@ -5,6 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
+use base64::Engine as _;
 use serde_json::Value;
 
 use tender_world::{Action, EnergyMode, Scenario, World};
@@ -80,7 +81,12 @@ pub fn read(path: &Path) -> Result<Recording> {
             "/final" => recording.final_state = Some(value),
             _ => {
                 let step = value.get("step").and_then(Value::as_u64);
-                let expected = recording.actions.len() as u64 + 1;
+                let start = recording
+                    .episode
+                    .get("start_step")
+                    .and_then(Value::as_u64)
+                    .unwrap_or(0);
+                let expected = start + recording.actions.len() as u64 + 1;
                 if step != Some(expected) {
                     bail!(
                         "{file}: /actions message {} has step {step:?}, expected {expected}",
@@ -126,6 +132,14 @@ pub fn world_of(recording: &Recording, file: &str) -> Result<World> {
     };
     let mut world = World::new(scenario, mode);
     world.reset(seed);
+    if let Some(start) = e.get("start_snapshot").and_then(Value::as_str) {
+        let bytes = base64::engine::general_purpose::STANDARD
+            .decode(start)
+            .with_context(|| format!("{file}: /episode start_snapshot is not base64"))?;
+        world.restore_snapshot(&bytes).with_context(|| {
+            format!("{file}: /episode start_snapshot does not fit the scenario")
+        })?;
+    }
     Ok(world)
 }
 

@@ -245,3 +245,50 @@ fn a_killed_world_server_leaves_nothing_that_stops_the_next_one() {
         finish(agent, Duration::from_secs(30));
     }
 }
+
+#[test]
+fn a_live_recording_of_a_cluster_replays_and_verifies() {
+    let name = cluster("record");
+    let dir = common::temp_dir("live-record");
+    let file = dir.join("live.mcap");
+    let server = spawn(&[
+        "world-server",
+        "--cluster",
+        &name,
+        "--scenario",
+        "star",
+        "--action-timeout",
+        "5000",
+    ]);
+    let recorder = spawn(&[
+        "record",
+        "--cluster",
+        &name,
+        "--out",
+        file.to_str().unwrap(),
+        "--idle-exit",
+        "20",
+    ]);
+    std::thread::sleep(Duration::from_millis(300));
+    let agents = agents(&name, "greedy");
+    let (ok, served, stderr) = finish(server, Duration::from_secs(120));
+    assert!(ok, "{stderr}");
+    let (ok, recorded, stderr) = finish(recorder, Duration::from_secs(60));
+    assert!(ok, "{stderr}");
+    for agent in agents {
+        finish(agent, Duration::from_secs(30));
+    }
+    let (ok, replayed, stderr) = tender(&["replay", file.to_str().unwrap(), "--verify"]);
+    assert!(ok && replayed.contains("verify: OK"), "{replayed}{stderr}");
+    if recorded.contains("(episode finished)") {
+        assert_eq!(
+            t_finish(&recorded),
+            t_finish(&served),
+            "{recorded} vs {served}"
+        );
+    } else {
+        // On a loaded machine the recorder may fall behind; it must then say so and stop cleanly.
+        assert!(recorded.contains("(gap)"), "{recorded}");
+    }
+    std::fs::remove_dir_all(dir).unwrap();
+}

@@ -1,0 +1,123 @@
+//! A passive observer of a cluster's state stream (used by `tender record --cluster`): it never answers,
+//! so it cannot slow the world-server down; if it falls behind, the gap is reported.
+
+use std::time::{Duration, Instant};
+
+use tender_world::{Action, EnergyMode, Scenario};
+
+use crate::{PROTOCOL_VERSION, RuntimeError, StateHeader, create_node, ipc, open_services};
+
+/// One world's part of one state sample.
+pub struct Observed {
+    pub server_step: u64,
+    pub shutdown: bool,
+    pub mode: EnergyMode,
+    pub snapshot: Vec<u8>,
+    /// Actions applied in the step that produced this state.
+    pub applied: Vec<Action>,
+}
+
+pub struct StateObserver {
+    _node: iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
+    subscriber:
+        iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, [u8], StateHeader>,
+    listener: iceoryx2::port::listener::Listener<iceoryx2::prelude::ipc::Service>,
+    scenario: Scenario,
+    idle_exit: Option<Duration>,
+    /// State samples rejected for another protocol version or shape.
+    pub rejected: u64,
+}
+
+impl StateObserver {
+    /// Attaches to `cluster` and waits for its scenario (up to `idle_exit`).
+    pub fn attach(
+        cluster: &str,
+        idle_exit: Option<Duration>,
+    ) -> Result<StateObserver, RuntimeError> {
+        let node = create_node(&format!("tender-observer-{cluster}"))?;
+        let services = open_services(&node, cluster)?;
+        let scenario_subscriber = ipc(
+            services.scenario.subscriber_builder().create(),
+            "scenario subscriber",
+        )?;
+        let subscriber = ipc(
+            services
+                .state
+                .subscriber_builder()
+                .buffer_size(crate::STATE_BUFFER)
+                .create(),
+            "state subscriber",
+        )?;
+        let listener = ipc(services.step.listener_builder().create(), "step listener")?;
+        let start = Instant::now();
+        let scenario = loop {
+            if let Some(sample) = ipc(scenario_subscriber.receive(), "receive scenario")? {
+                let text = String::from_utf8_lossy(sample.payload()).into_owned();
+                break Scenario::from_toml(&text, &format!("cluster {cluster}"))?;
+            }
+            if idle_exit.is_some_and(|limit| start.elapsed() > limit) {
+                return Err(RuntimeError::Cluster(
+                    cluster.to_string(),
+                    "no world-server published a scenario".into(),
+                ));
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        };
+        Ok(StateObserver {
+            _node: node,
+            subscriber,
+            listener,
+            scenario,
+            idle_exit,
+            rejected: 0,
+        })
+    }
+
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    /// The next state sample's part for world `world`, in order; `None` after `idle_exit` without one.
+    pub fn next(&mut self, world: usize) -> Result<Option<Observed>, RuntimeError> {
+        let start = Instant::now();
+        loop {
+            while let Some(sample) = ipc(self.subscriber.receive(), "receive state")? {
+                let h: StateHeader = *sample.user_header();
+                let block = h.snapshot_len as usize + h.actions_len as usize;
+                if h.protocol_version != PROTOCOL_VERSION
+                    || h.header_size as usize != size_of::<StateHeader>()
+                    || world >= h.worlds as usize
+                    || !h.actions_len.is_multiple_of(8)
+                    || sample.payload().len() != h.worlds as usize * block
+                {
+                    self.rejected += 1;
+                    continue;
+                }
+                let bytes = &sample.payload()[world * block..(world + 1) * block];
+                let (snapshot, actions) = bytes.split_at(h.snapshot_len as usize);
+                let f =
+                    |i: usize| f32::from_le_bytes(actions[i..i + 4].try_into().expect("4 bytes"));
+                return Ok(Some(Observed {
+                    server_step: h.server_step,
+                    shutdown: h.shutdown != 0,
+                    mode: if h.energy == 1 {
+                        EnergyMode::Soft
+                    } else {
+                        EnergyMode::Hard
+                    },
+                    snapshot: snapshot.to_vec(),
+                    applied: (0..actions.len() / 8)
+                        .map(|k| [f(k * 8), f(k * 8 + 4)])
+                        .collect(),
+                }));
+            }
+            if self.idle_exit.is_some_and(|limit| start.elapsed() > limit) {
+                return Ok(None);
+            }
+            ipc(
+                self.listener.timed_wait(|_| {}, Duration::from_millis(20)),
+                "wait for a step",
+            )?;
+        }
+    }
+}
