@@ -7,6 +7,7 @@ mod plan;
 mod record;
 mod render;
 mod replay;
+mod supervise;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -38,6 +39,11 @@ enum Command {
     WorldServer(cluster::WorldServerArgs),
     /// Drive one role's agents of a cluster with a planner.
     Agent(cluster::AgentArgs),
+    /// Start, inspect or stop a supervised local cluster.
+    Cluster {
+        #[command(subcommand)]
+        what: ClusterWhat,
+    },
     /// Record a running cluster's episode to MCAP, as an observer that never slows the world.
     Record(cluster::RecordArgs),
     /// Re-simulate a recording: picture, animation, bit-for-bit check.
@@ -62,6 +68,16 @@ enum BenchWhat {
     Plan(bench::PlanBenchArgs),
     /// Step rate in-process versus across processes over iceoryx2, and the round-trip latency.
     Ipc(bench::IpcBenchArgs),
+}
+
+#[derive(Subcommand)]
+enum ClusterWhat {
+    /// Start a world-server and one agent per role, supervise them (restart agents that die) until done.
+    Up(supervise::UpArgs),
+    /// Show a cluster's processes.
+    Status(supervise::NameArgs),
+    /// Stop a cluster.
+    Down(supervise::NameArgs),
 }
 
 #[derive(Subcommand)]
@@ -122,6 +138,11 @@ fn main() {
         Command::WorldServer(args) => cluster::world_server(args),
         Command::Agent(args) => cluster::agent(args),
         Command::Record(args) => cluster::record(args),
+        Command::Cluster { what } => match what {
+            ClusterWhat::Up(args) => supervise::up(args),
+            ClusterWhat::Status(args) => supervise::status(args),
+            ClusterWhat::Down(args) => supervise::down(args),
+        },
         Command::Bench {
             what: BenchWhat::World(args),
         } => bench::world(args),

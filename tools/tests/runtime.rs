@@ -292,3 +292,87 @@ fn a_live_recording_of_a_cluster_replays_and_verifies() {
     }
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn cluster_up_supervises_restarts_a_killed_agent_and_goes_down() {
+    let name = cluster("up");
+    let up = spawn(&[
+        "cluster",
+        "up",
+        "--name",
+        &name,
+        "--scenario",
+        "corridor",
+        "--action-timeout",
+        "20",
+    ]);
+    std::thread::sleep(Duration::from_millis(1500));
+    let (ok, status, stderr) = tender(&["cluster", "status", "--name", &name]);
+    assert!(ok && status.contains("running"), "{status}{stderr}");
+    let worker_pid: u32 = status
+        .lines()
+        .find(|l| l.starts_with("| worker-agent |"))
+        .and_then(|l| l.split('|').nth(2))
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or_else(|| panic!("{status}"));
+    Command::new("kill")
+        .args(["-9", &worker_pid.to_string()])
+        .status()
+        .unwrap();
+    // The supervisor notices within a fraction of a second and starts a new worker agent.
+    let start = Instant::now();
+    let restarted = loop {
+        let (_, status, _) = tender(&["cluster", "status", "--name", &name]);
+        let line = status
+            .lines()
+            .find(|l| l.starts_with("| worker-agent |"))
+            .unwrap_or("")
+            .to_string();
+        if line.ends_with("| 1 |") && line.contains("| yes |") {
+            break line;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "no restart: {status}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert!(
+        !restarted.contains(&format!("| {worker_pid} |")),
+        "{restarted}"
+    );
+    let (ok, out, stderr) = tender(&["cluster", "down", "--name", &name]);
+    assert!(ok && out.contains("down"), "{out}{stderr}");
+    let (_, _, stderr) = finish(up, Duration::from_secs(30));
+    assert!(stderr.contains("restarting"), "{stderr}");
+    let (_, status, _) = tender(&["cluster", "status", "--name", &name]);
+    assert!(
+        status.contains("stopped") && !status.contains("| yes |"),
+        "{status}"
+    );
+}
+
+#[test]
+fn cluster_up_ends_by_itself_after_its_episodes() {
+    let name = cluster("done");
+    let up = spawn(&[
+        "cluster",
+        "up",
+        "--name",
+        &name,
+        "--scenario",
+        "star",
+        "--episodes",
+        "1",
+        "--action-timeout",
+        "5000",
+    ]);
+    let (ok, stdout, stderr) = finish(up, Duration::from_secs(120));
+    assert!(ok, "{stderr}");
+    assert!(
+        stdout.contains("coverage 100.00%") && stdout.contains("misses per agent [0, 0, 0]"),
+        "{stdout}"
+    );
+    let (ok, _, stderr) = tender(&["cluster", "up", "--name", "bad name!"]);
+    assert!(!ok && stderr.contains("bad name!"), "{stderr}");
+}
