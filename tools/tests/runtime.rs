@@ -42,6 +42,18 @@ fn cluster(name: &str) -> String {
     format!("test-{name}-{}", std::process::id())
 }
 
+fn world_server(cluster: &str, scenario: &str, action_timeout_ms: &str) -> Child {
+    spawn(&[
+        "world-server",
+        "--cluster",
+        cluster,
+        "--scenario",
+        scenario,
+        "--action-timeout",
+        action_timeout_ms,
+    ])
+}
+
 fn agents(cluster: &str, planner: &str) -> Vec<Child> {
     ["worker", "station"]
         .iter()
@@ -73,15 +85,7 @@ fn t_finish(text: &str) -> String {
 fn cross_process_episode_equals_the_single_process_run() {
     for planner in ["greedy", "static-mstc"] {
         let name = cluster(&format!("same-{planner}"));
-        let server = spawn(&[
-            "world-server",
-            "--cluster",
-            &name,
-            "--scenario",
-            "star",
-            "--action-timeout",
-            "5000",
-        ]);
+        let server = world_server(&name, "star", "5000");
         let agents = agents(&name, planner);
         let (ok, stdout, stderr) = finish(server, Duration::from_secs(120));
         for a in agents {
@@ -116,15 +120,7 @@ fn cross_process_episode_equals_the_single_process_run() {
 #[test]
 fn sigkilled_agent_is_replaced_and_its_misses_are_counted() {
     let name = cluster("kill");
-    let server = spawn(&[
-        "world-server",
-        "--cluster",
-        &name,
-        "--scenario",
-        "corridor",
-        "--action-timeout",
-        "20",
-    ]);
+    let server = world_server(&name, "corridor", "20");
     let mut agents = agents(&name, "greedy");
     std::thread::sleep(Duration::from_millis(1500));
     // SIGKILL the worker agent: no chance to clean up.
@@ -175,15 +171,7 @@ fn sigkilled_agent_is_replaced_and_its_misses_are_counted() {
 fn another_cluster_name_sees_nothing() {
     let a = cluster("a");
     let b = cluster("b");
-    let server = spawn(&[
-        "world-server",
-        "--cluster",
-        &a,
-        "--scenario",
-        "star",
-        "--action-timeout",
-        "5000",
-    ]);
+    let server = world_server(&a, "star", "5000");
     let lonely = spawn(&[
         "agent",
         "--role",
@@ -209,15 +197,7 @@ fn another_cluster_name_sees_nothing() {
 #[test]
 fn a_killed_world_server_leaves_nothing_that_stops_the_next_one() {
     let name = cluster("stale");
-    let mut first = spawn(&[
-        "world-server",
-        "--cluster",
-        &name,
-        "--scenario",
-        "corridor",
-        "--action-timeout",
-        "5000",
-    ]);
+    let mut first = world_server(&name, "corridor", "5000");
     let agents_first = agents(&name, "greedy");
     std::thread::sleep(Duration::from_millis(1200));
     first.kill().unwrap();
@@ -226,15 +206,7 @@ fn a_killed_world_server_leaves_nothing_that_stops_the_next_one() {
         agent.kill().unwrap();
         agent.wait().unwrap();
     }
-    let second = spawn(&[
-        "world-server",
-        "--cluster",
-        &name,
-        "--scenario",
-        "star",
-        "--action-timeout",
-        "5000",
-    ]);
+    let second = world_server(&name, "star", "5000");
     let agents = agents(&name, "greedy");
     let (ok, stdout, stderr) = finish(second, Duration::from_secs(120));
     assert!(
@@ -251,15 +223,7 @@ fn a_live_recording_of_a_cluster_replays_and_verifies() {
     let name = cluster("record");
     let dir = common::temp_dir("live-record");
     let file = dir.join("live.mcap");
-    let server = spawn(&[
-        "world-server",
-        "--cluster",
-        &name,
-        "--scenario",
-        "star",
-        "--action-timeout",
-        "5000",
-    ]);
+    let server = world_server(&name, "star", "5000");
     let recorder = spawn(&[
         "record",
         "--cluster",
