@@ -1,0 +1,89 @@
+//! The learned planner: trained actors behind the common [`Planner`] interface, acting deterministically
+//! (the Gaussian mean, clamped and scaled as in training). Inference reuses its buffers: no allocation per
+//! step once the first step has sized them.
+
+use std::path::Path;
+
+use tender_agents::Planner;
+use tender_world::{Action, World};
+
+use crate::checkpoint::{Checkpoint, CheckpointError};
+use crate::nets::{Actor, ActorCache, role_index};
+use crate::poca::{Networks, Team};
+
+pub struct LearnedPlanner {
+    actors: [Actor; 2],
+    caches: [ActorCache; 2],
+    obs: [Vec<f32>; 2],
+    actions: [Vec<Action>; 2],
+    /// Scenario the checkpoint was trained on (for reports).
+    pub trained_on: String,
+}
+
+impl LearnedPlanner {
+    pub fn new(actors: [Actor; 2], trained_on: String) -> LearnedPlanner {
+        LearnedPlanner {
+            actors,
+            caches: Default::default(),
+            obs: Default::default(),
+            actions: Default::default(),
+            trained_on,
+        }
+    }
+
+    /// Loads the actors of a policy or training checkpoint.
+    pub fn from_checkpoint(path: &Path) -> Result<LearnedPlanner, CheckpointError> {
+        let checkpoint = Checkpoint::read(path)?;
+        let mut nets = Networks::new(0);
+        checkpoint.load_module(&mut nets.actors[0], "actor.worker")?;
+        checkpoint.load_module(&mut nets.actors[1], "actor.station")?;
+        let [worker, station] = nets.actors;
+        Ok(LearnedPlanner::new(
+            [worker, station],
+            checkpoint.header.scenario.clone(),
+        ))
+    }
+}
+
+impl Planner for LearnedPlanner {
+    fn name(&self) -> &'static str {
+        "learned"
+    }
+    fn reset(&mut self, _world: &World) {}
+    fn act(&mut self, world: &World, actions: &mut [Action]) {
+        let team = Team {
+            workers: world.worker_count(),
+            stations: world.station_count(),
+        };
+        for r in 0..2 {
+            let count = team.count(r);
+            let len = Team::obs_len(r);
+            self.obs[r].resize(count * len, 0.0);
+            self.actions[r].resize(count, [0.0; 2]);
+        }
+        for agent in 0..world.agent_count() {
+            let r = role_index(world.role(agent));
+            let k = if r == 0 { agent } else { agent - team.workers };
+            let len = Team::obs_len(r);
+            world.observe(agent, &mut self.obs[r][k * len..(k + 1) * len]);
+        }
+        for r in 0..2 {
+            let count = team.count(r);
+            if count > 0 {
+                self.actors[r].act_deterministic(
+                    &self.obs[r],
+                    count,
+                    &mut self.caches[r],
+                    &mut self.actions[r],
+                );
+            }
+        }
+        for (agent, action) in actions.iter_mut().enumerate() {
+            *action = if agent < team.workers {
+                self.actions[0][agent]
+            } else {
+                self.actions[1][agent - team.workers]
+            };
+        }
+    }
+}

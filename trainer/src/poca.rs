@@ -1,0 +1,1160 @@
+//! MA-POCA with curiosity, top to bottom: hyperparameters, the networks it trains, rollout, λ-returns and
+//! advantages, losses and the update. Everything follows `poca_icm.md` (ML-Agents' PyTorch trainers); where
+//! this file departs from it, the comment says so and why.
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use tender_world::{Action, EnergyMode, Role, Scenario, World};
+
+use crate::nets::*;
+use crate::nn::*;
+
+// ---------------------------------------------------------------------------------------------------------
+// Hyperparameters
+
+/// Training settings. Defaults are ML-Agents' POCA defaults (spec section 2) unless the field says otherwise.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Hyperparameters {
+    /// Adam learning rate, decayed linearly to [`LEARNING_RATE_FLOOR`] over `max_steps` (spec 1.6).
+    pub learning_rate: f32,
+    /// Entropy bonus β, decayed linearly to [`BETA_FLOOR`].
+    pub beta: f32,
+    /// PPO clip ε (also the value/baseline clip, in reward units), decayed linearly to [`EPSILON_FLOOR`].
+    pub epsilon: f32,
+    /// GAE-style λ of the λ-return.
+    pub lambd: f32,
+    /// Discount of the extrinsic stream.
+    pub gamma: f32,
+    /// Passes over each update buffer.
+    pub num_epoch: usize,
+    /// Agent samples per minibatch (rounded to whole team steps here: one team step holds every agent's sample).
+    pub batch_size: usize,
+    /// An update runs once the buffer holds more than this many agent steps.
+    pub buffer_size: usize,
+    /// Steps per trajectory chunk before it is processed (bootstrapped with V at the cut).
+    pub time_horizon: usize,
+    /// Total agent steps; the schedules reach their floors here.
+    pub max_steps: u64,
+    /// Curiosity reward strength. ML-Agents' default is 1.0; its example configs use 0.02 next to small
+    /// extrinsic rewards, and our per-step extrinsic rewards are of order 0.01, so 0.02 is the default here.
+    pub curiosity_strength: f32,
+    /// Discount of the curiosity stream (spec section 3).
+    pub curiosity_gamma: f32,
+    /// ICM learning rate (own Adam, no schedule; spec section 3).
+    pub curiosity_learning_rate: f32,
+    /// Turns the curiosity module off (ablation): a single extrinsic stream.
+    pub use_curiosity: bool,
+    /// Parallel environments per rollout (ours: enough team steps per chunk to keep both cores busy).
+    pub envs: usize,
+}
+
+impl Default for Hyperparameters {
+    fn default() -> Self {
+        Hyperparameters {
+            learning_rate: 3e-4,
+            beta: 5e-3,
+            epsilon: 0.2,
+            lambd: 0.95,
+            gamma: 0.99,
+            num_epoch: 3,
+            batch_size: 1024,
+            buffer_size: 10240,
+            time_horizon: 64,
+            max_steps: 2_000_000,
+            curiosity_strength: 0.02,
+            curiosity_gamma: 0.99,
+            curiosity_learning_rate: 3e-4,
+            use_curiosity: true,
+            envs: 16,
+        }
+    }
+}
+
+/// Schedule floors as in ML-Agents' code (spec 1.6; its docs say "to 0").
+pub const LEARNING_RATE_FLOOR: f32 = 1e-10;
+pub const EPSILON_FLOOR: f32 = 0.1;
+pub const BETA_FLOOR: f32 = 1e-5;
+/// Weights of the value and baseline losses in the combined objective (spec 1.5).
+pub const VALUE_LOSS_WEIGHT: f32 = 0.5;
+pub const BASELINE_LOSS_WEIGHT: f32 = 0.5;
+/// Advantage standardization epsilon (spec 1.4).
+pub const ADVANTAGE_EPS: f32 = 1e-10;
+
+/// `linear` decay: `(x0 − floor) · (1 − min(s, max) / max) + floor` (spec 1.6).
+pub fn linear_schedule(initial: f32, floor: f32, step: u64, max_steps: u64) -> f32 {
+    let progress = (step.min(max_steps) as f64 / max_steps.max(1) as f64) as f32;
+    (initial - floor) * (1.0 - progress) + floor
+}
+
+// ---------------------------------------------------------------------------------------------------------
+// The networks one training run owns
+
+/// Actors per role, the shared critic, curiosity per role, and their optimizers.
+#[derive(Clone, Debug)]
+pub struct Networks {
+    pub actors: [Actor; 2],
+    pub critic: Critic,
+    pub curiosity: [Curiosity; 2],
+    pub optimizer: Adam,
+    pub curiosity_optimizers: [Adam; 2],
+    /// Curiosity rewards are zero until the ICM has had an update (spec pitfall 12).
+    pub curiosity_updates: u64,
+}
+
+impl Networks {
+    pub fn new(seed: u64) -> Networks {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        Networks {
+            actors: [
+                Actor::new(Role::Worker, &mut rng),
+                Actor::new(Role::Station, &mut rng),
+            ],
+            critic: Critic::new(&mut rng),
+            curiosity: [
+                Curiosity::new(Role::Worker, &mut rng),
+                Curiosity::new(Role::Station, &mut rng),
+            ],
+            optimizer: Adam::default(),
+            curiosity_optimizers: [Adam::default(), Adam::default()],
+            curiosity_updates: 0,
+        }
+    }
+
+    /// The modules the policy optimizer steps, in a fixed order: actors, then the critic.
+    fn policy_modules(&mut self) -> [&mut dyn Module; 3] {
+        let [worker, station] = &mut self.actors;
+        [worker, station, &mut self.critic]
+    }
+}
+
+impl Module for Networks {
+    fn visit(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param)) {
+        let _ = prefix;
+        self.actors[0].visit("actor.worker", f);
+        self.actors[1].visit("actor.station", f);
+        self.critic.visit("critic", f);
+        self.curiosity[0].visit("curiosity.worker", f);
+        self.curiosity[1].visit("curiosity.station", f);
+    }
+}
+
+// ---------------------------------------------------------------------------------------------------------
+// λ-returns and bootstrapping (spec 1.4, pitfalls 1 and 2)
+
+/// The value an agent's trajectory bootstraps on at its cut. Zero only when the agent is done, every
+/// groupmate in its last step is done too, and the episode was not interrupted (max steps); a cut at the
+/// time horizon, a max-step interrupt and an individual death all bootstrap on the group value.
+/// Streams that ignore `done` (curiosity) always bootstrap.
+pub fn bootstrap_value(
+    agent_done: bool,
+    all_groupmates_done: bool,
+    interrupted: bool,
+    ignore_done: bool,
+    next_value: f32,
+) -> f32 {
+    if agent_done && all_groupmates_done && !interrupted && !ignore_done {
+        0.0
+    } else {
+        next_value
+    }
+}
+
+/// TD(λ) returns of one trajectory, backwards: `G_{T−1} = r + γ v_T`,
+/// `G_t = r_t + γ[(1 − λ) v_{t+1} + λ G_{t+1}]`.
+pub fn lambda_returns(
+    rewards: &[f32],
+    values: &[f32],
+    bootstrap: f32,
+    gamma: f32,
+    lambd: f32,
+    out: &mut [f32],
+) {
+    let n = rewards.len();
+    debug_assert_eq!(values.len(), n);
+    if n == 0 {
+        return;
+    }
+    out[n - 1] = rewards[n - 1] + gamma * bootstrap;
+    for t in (0..n - 1).rev() {
+        out[t] = rewards[t] + gamma * ((1.0 - lambd) * values[t + 1] + lambd * out[t + 1]);
+    }
+}
+
+/// Advantage = λ-return − counterfactual baseline (not V), averaged over the first `streams` streams
+/// (spec pitfalls 1 and 12). `returns` and `baselines` are `(samples, STREAMS)`.
+pub fn compute_advantages(returns: &[f32], baselines: &[f32], streams: usize, out: &mut [f32]) {
+    for (i, a) in out.iter_mut().enumerate() {
+        let mut sum = 0.0;
+        for k in 0..streams {
+            sum += returns[i * STREAMS + k] - baselines[i * STREAMS + k];
+        }
+        *a = sum / streams as f32;
+    }
+}
+
+/// Standardizes advantages over the whole update buffer (spec pitfall 3).
+pub fn standardize(values: &mut [f32]) {
+    let n = values.len().max(1) as f64;
+    let mean = values.iter().map(|&v| v as f64).sum::<f64>() / n;
+    let var = values
+        .iter()
+        .map(|&v| (v as f64 - mean).powi(2))
+        .sum::<f64>()
+        / n;
+    let std = var.sqrt() as f32;
+    for v in values.iter_mut() {
+        *v = (*v - mean as f32) / (std + ADVANTAGE_EPS);
+    }
+}
+
+// ---------------------------------------------------------------------------------------------------------
+// Team layout and the update buffer
+
+/// Who is in a team: `workers` then `stations` agent slots.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Team {
+    pub workers: usize,
+    pub stations: usize,
+}
+
+impl Team {
+    pub fn of(scenario: &Scenario) -> Team {
+        Team {
+            workers: scenario.workers.count,
+            stations: scenario.stations.count,
+        }
+    }
+    pub fn slots(&self) -> usize {
+        self.workers + self.stations
+    }
+    pub fn count(&self, role: usize) -> usize {
+        if role == 0 {
+            self.workers
+        } else {
+            self.stations
+        }
+    }
+    /// `(role index, index within the role)` of slot `s`.
+    pub fn slot_role(&self, s: usize) -> (usize, usize) {
+        if s < self.workers {
+            (0, s)
+        } else {
+            (1, s - self.workers)
+        }
+    }
+    pub fn obs_len(role: usize) -> usize {
+        tender_world::ObservationLayout::for_role(ROLES[role]).len()
+    }
+}
+
+/// Team steps ready for the update: per team step the observations and next observations of every agent
+/// (per role, slot order), raw actions, old log-probs, per-stream λ-returns, old values and baselines, and
+/// advantages. Rows are team steps; agent rows are `team_step · count(role) + k`.
+#[derive(Clone, Debug, Default)]
+pub struct UpdateBuffer {
+    pub team_steps: usize,
+    pub obs: [Vec<f32>; 2],
+    pub next_obs: [Vec<f32>; 2],
+    /// `(team_steps · slots, ACTIONS)`.
+    pub actions: Vec<f32>,
+    pub log_probs: Vec<f32>,
+    /// `(team_steps · slots, STREAMS)`.
+    pub returns: Vec<f32>,
+    /// `(team_steps, STREAMS)`.
+    pub old_values: Vec<f32>,
+    /// `(team_steps · slots, STREAMS)`.
+    pub old_baselines: Vec<f32>,
+    /// `(team_steps · slots)`.
+    pub advantages: Vec<f32>,
+}
+
+impl UpdateBuffer {
+    pub fn clear(&mut self) {
+        *self = UpdateBuffer::default();
+    }
+}
+
+// ---------------------------------------------------------------------------------------------------------
+// Losses and gradients of one minibatch (spec 1.5)
+
+/// Loss terms of one minibatch (or their averages over an update).
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct LossReport {
+    pub policy: f32,
+    pub value: f32,
+    pub baseline: f32,
+    pub entropy: f32,
+    pub curiosity_forward: f32,
+    pub curiosity_inverse: f32,
+}
+
+impl LossReport {
+    fn add(&mut self, other: &LossReport, weight: f32) {
+        self.policy += weight * other.policy;
+        self.value += weight * other.value;
+        self.baseline += weight * other.baseline;
+        self.entropy += weight * other.entropy;
+        self.curiosity_forward += weight * other.curiosity_forward;
+        self.curiosity_inverse += weight * other.curiosity_inverse;
+    }
+}
+
+/// Scalars of one update step.
+#[derive(Clone, Copy, Debug)]
+pub struct StepSettings {
+    pub epsilon: f32,
+    pub beta: f32,
+    pub streams: usize,
+    /// Agent samples of the whole minibatch (halves normalize by it so their gradients add up).
+    pub total_samples: usize,
+    pub use_curiosity: bool,
+}
+
+/// Gathers the rows of `team_steps` from the buffer into a contiguous minibatch.
+pub fn gather(buffer: &UpdateBuffer, team: Team, team_steps: &[usize]) -> UpdateBuffer {
+    let slots = team.slots();
+    let mut out = UpdateBuffer {
+        team_steps: team_steps.len(),
+        ..Default::default()
+    };
+    for r in 0..2 {
+        let width = team.count(r) * Team::obs_len(r);
+        for &t in team_steps {
+            out.obs[r].extend_from_slice(&buffer.obs[r][t * width..(t + 1) * width]);
+            out.next_obs[r].extend_from_slice(&buffer.next_obs[r][t * width..(t + 1) * width]);
+        }
+    }
+    for &t in team_steps {
+        out.actions
+            .extend_from_slice(&buffer.actions[t * slots * ACTIONS..(t + 1) * slots * ACTIONS]);
+        out.log_probs
+            .extend_from_slice(&buffer.log_probs[t * slots * ACTIONS..(t + 1) * slots * ACTIONS]);
+        out.returns
+            .extend_from_slice(&buffer.returns[t * slots * STREAMS..(t + 1) * slots * STREAMS]);
+        out.old_values
+            .extend_from_slice(&buffer.old_values[t * STREAMS..(t + 1) * STREAMS]);
+        out.old_baselines.extend_from_slice(
+            &buffer.old_baselines[t * slots * STREAMS..(t + 1) * slots * STREAMS],
+        );
+        out.advantages
+            .extend_from_slice(&buffer.advantages[t * slots..(t + 1) * slots]);
+    }
+    out
+}
+
+/// Gradient of the clipped regression `max((G − x)², (G − x̃)²)`, `x̃ = x_old + clip(x − x_old, ±ε)`,
+/// with respect to x, and its value.
+#[inline]
+fn clipped_regression(target: f32, x: f32, old: f32, epsilon: f32) -> (f32, f32) {
+    let clipped = old + (x - old).clamp(-epsilon, epsilon);
+    let plain = (target - x) * (target - x);
+    let limited = (target - clipped) * (target - clipped);
+    if plain >= limited {
+        (plain, -2.0 * (target - x))
+    } else if (x - old).abs() < epsilon {
+        (limited, -2.0 * (target - clipped))
+    } else {
+        (limited, 0.0)
+    }
+}
+
+/// Forward and backward of the POCA objective `L_π + 0.5 (L_V + 0.5 L_B) − β H` on `batch`, accumulating
+/// gradients into `nets` (actors and critic), and of the ICM loss into `nets.curiosity`. Returns the loss
+/// terms weighted by this batch's share of `settings.total_samples`.
+pub fn minibatch_gradients(
+    nets: &mut Networks,
+    team: Team,
+    batch: &UpdateBuffer,
+    settings: StepSettings,
+) -> LossReport {
+    let slots = team.slots();
+    let groups = batch.team_steps;
+    let n_total = settings.total_samples as f32;
+    let components = ACTIONS as f32;
+    let mut report = LossReport::default();
+    // Policy: PPO clip per action component (spec pitfall 4) and the entropy bonus.
+    for r in 0..2 {
+        let count = team.count(r);
+        if count == 0 || groups == 0 {
+            continue;
+        }
+        let rows = groups * count;
+        let actor = &mut nets.actors[r];
+        let mut cache = ActorCache::default();
+        actor.forward(&batch.obs[r], rows, &mut cache);
+        let mut dmean = vec![0.0; rows * ACTIONS];
+        let log_std = actor.head.log_std.value.clone();
+        let mut dlog_std = vec![0.0; ACTIONS];
+        for row in 0..rows {
+            let (g, k) = (row / count, row % count);
+            let slot = if r == 0 { k } else { team.workers + k };
+            let sample = g * slots + slot;
+            let advantage = batch.advantages[sample];
+            for a in 0..ACTIONS {
+                let raw = batch.actions[sample * ACTIONS + a];
+                let mu = cache.mean.out[row * ACTIONS + a];
+                let new = gaussian_log_prob(raw, mu, log_std[a]);
+                let ratio = (new - batch.log_probs[sample * ACTIONS + a]).exp();
+                let unclipped = ratio * advantage;
+                let clipped =
+                    ratio.clamp(1.0 - settings.epsilon, 1.0 + settings.epsilon) * advantage;
+                report.policy -= unclipped.min(clipped) / (n_total * components);
+                // d(−min)/d logπ: only the unclipped branch carries gradient.
+                let active = unclipped <= clipped;
+                if active {
+                    let dlogp = -unclipped / (n_total * components);
+                    let (dmu, dls) = gaussian_log_prob_grad(raw, mu, log_std[a]);
+                    dmean[row * ACTIONS + a] = dlogp * dmu;
+                    dlog_std[a] += dlogp * dls;
+                }
+            }
+            // Entropy: mean over dimensions, state-independent here.
+            let mut entropy = 0.0;
+            for a in 0..ACTIONS {
+                let (h, dh) = gaussian_entropy(log_std[a]);
+                entropy += h / components;
+                dlog_std[a] -= settings.beta * dh / components / n_total;
+            }
+            report.entropy += entropy / n_total;
+        }
+        actor.backward(&cache, &mut dmean);
+        for (g, d) in actor.head.log_std.grad.iter_mut().zip(&dlog_std) {
+            *g += d;
+        }
+    }
+    // Critic: clipped value and baseline losses against the same λ-return (spec pitfall 1).
+    let absent = vec![0.0; groups * slots];
+    let team_batch = TeamBatch {
+        groups,
+        workers: team.workers,
+        stations: team.stations,
+        obs: [&batch.obs[0], &batch.obs[1]],
+        actions: &batch.actions,
+        absent: &absent,
+    };
+    let mut cache = CriticCache::default();
+    nets.critic.forward(&team_batch, &mut cache);
+    let values = nets.critic.values(&cache).to_vec();
+    let baselines = nets.critic.baselines(&cache).to_vec();
+    let mut dvalues = vec![0.0; groups * STREAMS];
+    let mut dbaselines = vec![0.0; groups * slots * STREAMS];
+    let streams = settings.streams as f32;
+    for g in 0..groups {
+        for s in 0..slots {
+            let sample = g * slots + s;
+            for k in 0..settings.streams {
+                let target = batch.returns[sample * STREAMS + k];
+                let (lv, dv) = clipped_regression(
+                    target,
+                    values[g * STREAMS + k],
+                    batch.old_values[g * STREAMS + k],
+                    settings.epsilon,
+                );
+                let (lb, db) = clipped_regression(
+                    target,
+                    baselines[sample * STREAMS + k],
+                    batch.old_baselines[sample * STREAMS + k],
+                    settings.epsilon,
+                );
+                report.value += lv / (streams * n_total);
+                report.baseline += lb / (streams * n_total);
+                dvalues[g * STREAMS + k] += VALUE_LOSS_WEIGHT * dv / (streams * n_total);
+                dbaselines[sample * STREAMS + k] +=
+                    VALUE_LOSS_WEIGHT * BASELINE_LOSS_WEIGHT * db / (streams * n_total);
+            }
+        }
+    }
+    nets.critic
+        .backward(&cache, &dvalues, &dbaselines, team.workers);
+    // Curiosity: the ICM loss on the same samples, its own optimizer (spec 1.7 step 4).
+    if settings.use_curiosity {
+        for r in 0..2 {
+            let count = team.count(r);
+            if count == 0 || groups == 0 {
+                continue;
+            }
+            let rows = groups * count;
+            let actions = role_actions(team, r, groups, &batch.actions);
+            let mut cache = CuriosityCache::default();
+            nets.curiosity[r].forward(
+                &batch.obs[r],
+                &batch.next_obs[r],
+                &actions,
+                rows,
+                &mut cache,
+            );
+            let loss = nets.curiosity[r].backward(&cache, &actions);
+            // The ICM loss is a mean over its own batch; rescale so that halves add up.
+            let share = rows as f32 / (n_total * count as f32 / slots as f32);
+            scale_gradients(&mut nets.curiosity[r], share);
+            report.curiosity_forward += loss.forward * share;
+            report.curiosity_inverse += loss.inverse * share;
+        }
+    }
+    report
+}
+
+fn scale_gradients(module: &mut dyn Module, factor: f32) {
+    if factor != 1.0 {
+        module.visit("", &mut |_, p| p.grad.iter_mut().for_each(|g| *g *= factor));
+    }
+}
+
+/// The raw actions of one role's agents, `(groups · count, ACTIONS)`, from slot-ordered actions.
+pub fn role_actions(team: Team, role: usize, groups: usize, actions: &[f32]) -> Vec<f32> {
+    let slots = team.slots();
+    let count = team.count(role);
+    let first = if role == 0 { 0 } else { team.workers };
+    let mut out = Vec::with_capacity(groups * count * ACTIONS);
+    for g in 0..groups {
+        for k in 0..count {
+            let s = g * slots + first + k;
+            out.extend_from_slice(&actions[s * ACTIONS..(s + 1) * ACTIONS]);
+        }
+    }
+    out
+}
+
+/// One optimizer step on a minibatch, data-parallel over two halves on two threads (each half on a clone of
+/// the networks; gradients are summed into the original before the step).
+pub fn update_minibatch(
+    nets: &mut Networks,
+    team: Team,
+    batch: &UpdateBuffer,
+    settings: StepSettings,
+    learning_rate: f32,
+    curiosity_learning_rate: f32,
+) -> LossReport {
+    let groups = batch.team_steps;
+    let half = groups / 2;
+    let report = if half > 0 && rayon::current_num_threads() > 1 {
+        let first: Vec<usize> = (0..half).collect();
+        let second: Vec<usize> = (half..groups).collect();
+        let (a, b) = (gather(batch, team, &first), gather(batch, team, &second));
+        let mut twin = nets.clone();
+        let (ra, rb) = rayon::join(
+            || minibatch_gradients(nets, team, &a, settings),
+            || minibatch_gradients(&mut twin, team, &b, settings),
+        );
+        add_gradients(&mut nets.actors[0], &mut twin.actors[0]);
+        add_gradients(&mut nets.actors[1], &mut twin.actors[1]);
+        add_gradients(&mut nets.critic, &mut twin.critic);
+        add_gradients(&mut nets.curiosity[0], &mut twin.curiosity[0]);
+        add_gradients(&mut nets.curiosity[1], &mut twin.curiosity[1]);
+        let mut report = ra;
+        report.add(&rb, 1.0);
+        report
+    } else {
+        minibatch_gradients(nets, team, batch, settings)
+    };
+    let mut optimizer = std::mem::take(&mut nets.optimizer);
+    optimizer.update(&mut nets.policy_modules(), learning_rate);
+    nets.optimizer = optimizer;
+    if settings.use_curiosity {
+        for r in 0..2 {
+            if team.count(r) > 0 {
+                nets.curiosity_optimizers[r]
+                    .update(&mut [&mut nets.curiosity[r]], curiosity_learning_rate);
+            }
+        }
+        nets.curiosity_updates += 1;
+    }
+    report
+}
+
+// ---------------------------------------------------------------------------------------------------------
+// Rollout
+
+/// Draws a raw Gaussian action and its per-component log-probs (spec 4).
+pub fn sample_action(
+    mean: &[f32],
+    log_std: &[f32],
+    rng: &mut ChaCha8Rng,
+    raw: &mut [f32],
+    log_probs: &mut [f32],
+) {
+    for a in 0..mean.len() {
+        let value = mean[a] + log_std[a].exp() * standard_normal(rng);
+        raw[a] = value;
+        log_probs[a] = gaussian_log_prob(value, mean[a], log_std[a]);
+    }
+}
+
+/// Parallel worlds and the observations of their current states.
+pub struct Rollout {
+    pub team: Team,
+    pub worlds: Vec<World>,
+    /// Per role `(envs · count, obs len)`.
+    pub obs: [Vec<f32>; 2],
+    pub rng: ChaCha8Rng,
+    pub next_seed: u64,
+    /// Running episode return and the finished episodes since the last report.
+    pub episode_returns: Vec<f32>,
+    pub finished: Vec<EpisodeEnd>,
+}
+
+/// How one training episode ended.
+#[derive(Clone, Copy, Debug)]
+pub struct EpisodeEnd {
+    pub extrinsic_return: f32,
+    pub coverage: f64,
+    pub t_finish: Option<f32>,
+    pub steps: u32,
+}
+
+/// One processed chunk: `time_horizon` team steps of every env.
+struct Chunk {
+    /// `[t][env]` team rows; row `time_horizon` is the state after the chunk.
+    obs: [Vec<f32>; 2],
+    actions: Vec<f32>,
+    log_probs: Vec<f32>,
+    rewards: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+    /// Final observations of episodes that ended inside the chunk, and where they belong.
+    final_obs: [Vec<f32>; 2],
+    final_index: Vec<Option<usize>>,
+    finals: usize,
+}
+
+impl Rollout {
+    pub fn new(scenario: &Scenario, envs: usize, seed: u64) -> Rollout {
+        let team = Team::of(scenario);
+        let base = World::new(scenario.clone(), EnergyMode::Soft);
+        let mut worlds = vec![base; envs];
+        for (i, w) in worlds.iter_mut().enumerate() {
+            w.reset(seed.wrapping_mul(1_000_003).wrapping_add(i as u64));
+        }
+        let mut rollout = Rollout {
+            team,
+            worlds,
+            obs: [Vec::new(), Vec::new()],
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed),
+            next_seed: seed.wrapping_mul(1_000_003).wrapping_add(envs as u64),
+            episode_returns: vec![0.0; envs],
+            finished: Vec::new(),
+        };
+        rollout.observe();
+        rollout
+    }
+
+    fn observe(&mut self) {
+        let team = self.team;
+        for r in 0..2 {
+            let len = Team::obs_len(r);
+            let count = team.count(r);
+            fit(&mut self.obs[r], self.worlds.len() * count * len);
+        }
+        let [worker_obs, station_obs] = &mut self.obs;
+        let w_len = Team::obs_len(0) * team.workers;
+        let s_len = Team::obs_len(1) * team.stations;
+        let worker_chunks: Vec<&mut [f32]> = if w_len > 0 {
+            worker_obs.chunks_mut(w_len).collect()
+        } else {
+            Vec::new()
+        };
+        let station_chunks: Vec<&mut [f32]> = if s_len > 0 {
+            station_obs.chunks_mut(s_len).collect()
+        } else {
+            Vec::new()
+        };
+        let mut worker_iter = worker_chunks.into_iter();
+        let mut station_iter = station_chunks.into_iter();
+        let jobs: Vec<ObserveJob> = self
+            .worlds
+            .iter()
+            .map(|w| (w, worker_iter.next(), station_iter.next()))
+            .collect();
+        jobs.into_par_iter()
+            .for_each(|(world, wo, so)| observe_team(world, team, wo, so));
+    }
+}
+
+/// One world and where its workers' and stations' observations go.
+type ObserveJob<'a> = (&'a World, Option<&'a mut [f32]>, Option<&'a mut [f32]>);
+
+/// Writes one world's agent observations into per-role rows.
+pub fn observe_team(
+    world: &World,
+    team: Team,
+    workers: Option<&mut [f32]>,
+    stations: Option<&mut [f32]>,
+) {
+    if let Some(out) = workers {
+        let len = Team::obs_len(0);
+        for k in 0..team.workers {
+            world.observe(k, &mut out[k * len..(k + 1) * len]);
+        }
+    }
+    if let Some(out) = stations {
+        let len = Team::obs_len(1);
+        for k in 0..team.stations {
+            world.observe(team.workers + k, &mut out[k * len..(k + 1) * len]);
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------------------
+// The trainer: rollout → returns and advantages → update
+
+/// What one update reports.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct UpdateReport {
+    pub update: u64,
+    pub agent_steps: u64,
+    pub losses: LossReport,
+    pub learning_rate: f32,
+    pub epsilon: f32,
+    pub beta: f32,
+    pub mean_curiosity_reward: f32,
+    /// Episodes that ended since the previous report.
+    pub episodes: usize,
+    pub mean_return: Option<f32>,
+    pub mean_coverage: Option<f64>,
+}
+
+/// A training run in progress: networks, rollout state and counters. Stepping it advances one update.
+pub struct Trainer {
+    pub hyper: Hyperparameters,
+    pub nets: Networks,
+    pub rollout: Rollout,
+    pub buffer: UpdateBuffer,
+    pub agent_steps: u64,
+    pub updates: u64,
+    rng: ChaCha8Rng,
+}
+
+impl Trainer {
+    pub fn new(
+        scenario: &Scenario,
+        hyper: Hyperparameters,
+        nets: Networks,
+        agent_steps: u64,
+        seed: u64,
+    ) -> Trainer {
+        let rollout = Rollout::new(scenario, hyper.envs, seed);
+        Trainer {
+            hyper,
+            nets,
+            rollout,
+            buffer: UpdateBuffer::default(),
+            agent_steps,
+            updates: 0,
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0xba7c4),
+        }
+    }
+
+    fn streams(&self) -> usize {
+        if self.hyper.use_curiosity { STREAMS } else { 1 }
+    }
+
+    /// Collects chunks until the buffer is full, then runs one update. Returns its report.
+    pub fn step(&mut self) -> UpdateReport {
+        let team = self.rollout.team;
+        let mut curiosity_sum = 0.0;
+        let mut curiosity_count = 0usize;
+        while self.buffer.team_steps * team.slots() <= self.hyper.buffer_size {
+            let chunk = self.collect_chunk();
+            let (sum, count) = self.process_chunk(chunk);
+            curiosity_sum += sum;
+            curiosity_count += count;
+        }
+        let mut report = self.update();
+        report.mean_curiosity_reward = if curiosity_count > 0 {
+            curiosity_sum / curiosity_count as f32
+        } else {
+            0.0
+        };
+        let ended = std::mem::take(&mut self.rollout.finished);
+        report.episodes = ended.len();
+        if !ended.is_empty() {
+            let n = ended.len() as f32;
+            report.mean_return = Some(ended.iter().map(|e| e.extrinsic_return).sum::<f32>() / n);
+            report.mean_coverage = Some(ended.iter().map(|e| e.coverage).sum::<f64>() / n as f64);
+        }
+        report
+    }
+
+    /// Steps every env `time_horizon` times with sampled actions.
+    fn collect_chunk(&mut self) -> Chunk {
+        let team = self.rollout.team;
+        let envs = self.rollout.worlds.len();
+        let slots = team.slots();
+        let horizon = self.hyper.time_horizon;
+        let mut chunk = Chunk {
+            obs: [Vec::new(), Vec::new()],
+            actions: vec![0.0; horizon * envs * slots * ACTIONS],
+            log_probs: vec![0.0; horizon * envs * slots * ACTIONS],
+            rewards: vec![0.0; horizon * envs],
+            terminated: vec![false; horizon * envs],
+            truncated: vec![false; horizon * envs],
+            final_obs: [Vec::new(), Vec::new()],
+            final_index: vec![None; horizon * envs],
+            finals: 0,
+        };
+        let mut caches = [ActorCache::default(), ActorCache::default()];
+        let mut env_actions: Vec<Action> = vec![[0.0; 2]; envs * slots];
+        for t in 0..horizon {
+            for r in 0..2 {
+                chunk.obs[r].extend_from_slice(&self.rollout.obs[r]);
+            }
+            // Act.
+            for r in 0..2 {
+                let count = team.count(r);
+                if count == 0 {
+                    continue;
+                }
+                let actor = &self.nets.actors[r];
+                actor.forward(&self.rollout.obs[r], envs * count, &mut caches[r]);
+                let log_std = actor.head.log_std.value.clone();
+                for row in 0..envs * count {
+                    let (e, k) = (row / count, row % count);
+                    let slot = if r == 0 { k } else { team.workers + k };
+                    let at = ((t * envs + e) * slots + slot) * ACTIONS;
+                    let (raw, lp) = (
+                        &mut chunk.actions[at..at + ACTIONS],
+                        &mut chunk.log_probs[at..at + ACTIONS],
+                    );
+                    sample_action(
+                        &caches[r].mean.out[row * ACTIONS..(row + 1) * ACTIONS],
+                        &log_std,
+                        &mut self.rollout.rng,
+                        raw,
+                        lp,
+                    );
+                    env_actions[e * slots + slot] = [env_action(raw[0]), env_action(raw[1])];
+                }
+            }
+            // Step the worlds in parallel; ended episodes keep their final observation and reset.
+            let results: Vec<_> = self
+                .rollout
+                .worlds
+                .par_iter_mut()
+                .enumerate()
+                .map(|(e, world)| world.step(&env_actions[e * slots..(e + 1) * slots]))
+                .collect();
+            let mut ended = Vec::new();
+            for (e, result) in results.iter().enumerate() {
+                let i = t * envs + e;
+                chunk.rewards[i] = result.reward;
+                chunk.terminated[i] = result.terminated;
+                chunk.truncated[i] = result.truncated && !result.terminated;
+                self.rollout.episode_returns[e] += result.reward;
+                if result.terminated || result.truncated {
+                    ended.push(e);
+                }
+            }
+            self.rollout.observe();
+            for &e in &ended {
+                let i = t * envs + e;
+                chunk.final_index[i] = Some(chunk.finals);
+                chunk.finals += 1;
+                for r in 0..2 {
+                    let width = team.count(r) * Team::obs_len(r);
+                    chunk.final_obs[r]
+                        .extend_from_slice(&self.rollout.obs[r][e * width..(e + 1) * width]);
+                }
+                let world = &mut self.rollout.worlds[e];
+                self.rollout.finished.push(EpisodeEnd {
+                    extrinsic_return: self.rollout.episode_returns[e],
+                    coverage: world.coverage(),
+                    t_finish: world.t_finish(),
+                    steps: world.steps(),
+                });
+                self.rollout.episode_returns[e] = 0.0;
+                world.reset(self.rollout.next_seed);
+                self.rollout.next_seed += 1;
+            }
+            if !ended.is_empty() {
+                self.rollout.observe();
+            }
+        }
+        for r in 0..2 {
+            chunk.obs[r].extend_from_slice(&self.rollout.obs[r]);
+        }
+        chunk
+    }
+
+    /// Values, baselines, curiosity rewards, λ-returns and advantages of a chunk, appended to the buffer.
+    /// Returns the sum and count of curiosity rewards.
+    fn process_chunk(&mut self, chunk: Chunk) -> (f32, usize) {
+        let team = self.rollout.team;
+        let slots = team.slots();
+        let envs = self.rollout.worlds.len();
+        let horizon = self.hyper.time_horizon;
+        let streams = self.streams();
+        let rows = horizon * envs;
+        let finals = chunk.finals;
+        // The saved team size grows before any value is computed (spec pitfall 9).
+        self.nets
+            .critic
+            .observe_team_sizes(&vec![0.0; slots], slots);
+        // Old values and baselines of every team step, and values of the states after the chunk and of the
+        // final states of ended episodes.
+        let (values, baselines) =
+            critic_in_batches(&self.nets.critic, team, &chunk.obs, &chunk.actions, rows);
+        let zero_actions = vec![0.0; (envs + finals) * slots * ACTIONS];
+        let mut tail_obs = [Vec::new(), Vec::new()];
+        for r in 0..2 {
+            let width = team.count(r) * Team::obs_len(r);
+            tail_obs[r].extend_from_slice(&chunk.obs[r][rows * width..]);
+            tail_obs[r].extend_from_slice(&chunk.final_obs[r]);
+        }
+        let (tail_values, _) = critic_in_batches(
+            &self.nets.critic,
+            team,
+            &tail_obs,
+            &zero_actions,
+            envs + finals,
+        );
+        // Next observations per team step.
+        let mut next_obs = [Vec::new(), Vec::new()];
+        for r in 0..2 {
+            let width = team.count(r) * Team::obs_len(r);
+            next_obs[r].reserve(rows * width);
+            for i in 0..rows {
+                let source = match chunk.final_index[i] {
+                    Some(f) => &chunk.final_obs[r][f * width..(f + 1) * width],
+                    None => &chunk.obs[r][(i + envs) * width..(i + envs + 1) * width],
+                };
+                next_obs[r].extend_from_slice(source);
+            }
+        }
+        // Curiosity rewards per agent step, from the ICM before this buffer's update.
+        let mut curiosity = vec![0.0; rows * slots];
+        if self.hyper.use_curiosity && self.nets.curiosity_updates > 0 {
+            for r in 0..2 {
+                let count = team.count(r);
+                if count == 0 {
+                    continue;
+                }
+                let actions = role_actions(team, r, rows, &chunk.actions);
+                let len = Team::obs_len(r);
+                let errors: Vec<f32> = (0..rows * count)
+                    .collect::<Vec<_>>()
+                    .par_chunks(512)
+                    .flat_map_iter(|part| {
+                        let (start, n) = (part[0], part.len());
+                        let mut cache = CuriosityCache::default();
+                        self.nets.curiosity[r].forward(
+                            &chunk.obs[r][start * len..(start + n) * len],
+                            &next_obs[r][start * len..(start + n) * len],
+                            &actions[start * ACTIONS..(start + n) * ACTIONS],
+                            n,
+                            &mut cache,
+                        );
+                        let mut errors = Vec::new();
+                        self.nets.curiosity[r].prediction_errors(&cache, &mut errors);
+                        errors
+                    })
+                    .collect();
+                for (row, err) in errors.iter().enumerate() {
+                    let (i, k) = (row / count, row % count);
+                    let slot = if r == 0 { k } else { team.workers + k };
+                    curiosity[i * slots + slot] = (self.hyper.curiosity_strength * err).min(1.0);
+                }
+            }
+        }
+        // λ-returns per env and agent, cut at episode ends and at the chunk end.
+        let gammas = [self.hyper.gamma, self.hyper.curiosity_gamma];
+        let mut returns = vec![0.0; rows * slots * STREAMS];
+        let mut advantages = vec![0.0; rows * slots];
+        for e in 0..envs {
+            let mut start = 0;
+            while start < horizon {
+                let mut end = start;
+                while end < horizon - 1 && chunk.final_index[end * envs + e].is_none() {
+                    end += 1;
+                }
+                // Segment start..=end of env e.
+                let last = end * envs + e;
+                let terminated = chunk.terminated[last];
+                let interrupted = chunk.truncated[last];
+                let next_value = |stream: usize| match chunk.final_index[last] {
+                    Some(f) => tail_values[(envs + f) * STREAMS + stream],
+                    None => tail_values[e * STREAMS + stream],
+                };
+                for s in 0..slots {
+                    for k in 0..streams {
+                        let ignore_done = k == 1;
+                        // Every agent of a team ends together here (no agent leaves mid-episode).
+                        let bootstrap = bootstrap_value(
+                            terminated,
+                            terminated,
+                            interrupted,
+                            ignore_done,
+                            next_value(k),
+                        );
+                        let seg: Vec<usize> = (start..=end).map(|t| t * envs + e).collect();
+                        let rewards: Vec<f32> = seg
+                            .iter()
+                            .map(|&i| {
+                                if k == 0 {
+                                    chunk.rewards[i]
+                                } else {
+                                    curiosity[i * slots + s]
+                                }
+                            })
+                            .collect();
+                        let vals: Vec<f32> = seg.iter().map(|&i| values[i * STREAMS + k]).collect();
+                        let mut out = vec![0.0; seg.len()];
+                        lambda_returns(
+                            &rewards,
+                            &vals,
+                            bootstrap,
+                            gammas[k],
+                            self.hyper.lambd,
+                            &mut out,
+                        );
+                        for (&i, g) in seg.iter().zip(&out) {
+                            returns[(i * slots + s) * STREAMS + k] = *g;
+                        }
+                    }
+                }
+                start = end + 1;
+            }
+        }
+        compute_advantages(&returns, &baselines, streams, &mut advantages);
+        // Append to the update buffer, dropping the chunk's bootstrap row.
+        let buffer = &mut self.buffer;
+        for r in 0..2 {
+            let width = team.count(r) * Team::obs_len(r);
+            buffer.obs[r].extend_from_slice(&chunk.obs[r][..rows * width]);
+            buffer.next_obs[r].extend_from_slice(&next_obs[r]);
+        }
+        buffer.actions.extend_from_slice(&chunk.actions);
+        buffer.log_probs.extend_from_slice(&chunk.log_probs);
+        buffer.returns.extend_from_slice(&returns);
+        buffer.old_values.extend_from_slice(&values);
+        buffer.old_baselines.extend_from_slice(&baselines);
+        buffer.advantages.extend_from_slice(&advantages);
+        buffer.team_steps += rows;
+        self.agent_steps += (rows * slots) as u64;
+        let count = if self.hyper.use_curiosity && self.nets.curiosity_updates > 0 {
+            curiosity.len()
+        } else {
+            0
+        };
+        (curiosity.iter().sum(), count)
+    }
+
+    /// `num_epoch` passes of shuffled minibatches over the buffer, then clears it (spec 1.7).
+    fn update(&mut self) -> UpdateReport {
+        let team = self.rollout.team;
+        let slots = team.slots();
+        let h = &self.hyper;
+        let learning_rate = linear_schedule(
+            h.learning_rate,
+            LEARNING_RATE_FLOOR,
+            self.agent_steps,
+            h.max_steps,
+        );
+        let epsilon = linear_schedule(h.epsilon, EPSILON_FLOOR, self.agent_steps, h.max_steps);
+        let beta = linear_schedule(h.beta, BETA_FLOOR, self.agent_steps, h.max_steps);
+        standardize(&mut self.buffer.advantages);
+        let group_batch = (h.batch_size / slots).max(1);
+        let total = self.buffer.team_steps;
+        let minibatches = total / group_batch;
+        let settings = StepSettings {
+            epsilon,
+            beta,
+            streams: self.streams(),
+            total_samples: group_batch * slots,
+            use_curiosity: h.use_curiosity,
+        };
+        let mut losses = LossReport::default();
+        let mut order: Vec<usize> = (0..total).collect();
+        let mut steps = 0;
+        for _ in 0..h.num_epoch {
+            // Fisher-Yates from the trainer's seeded generator.
+            for i in (1..order.len()).rev() {
+                let j = self.rng.random_range(0..=i);
+                order.swap(i, j);
+            }
+            for m in 0..minibatches {
+                let batch = gather(
+                    &self.buffer,
+                    team,
+                    &order[m * group_batch..(m + 1) * group_batch],
+                );
+                let report = update_minibatch(
+                    &mut self.nets,
+                    team,
+                    &batch,
+                    settings,
+                    learning_rate,
+                    h.curiosity_learning_rate,
+                );
+                losses.add(&report, 1.0);
+                steps += 1;
+            }
+        }
+        if steps > 0 {
+            let mut mean = LossReport::default();
+            mean.add(&losses, 1.0 / steps as f32);
+            losses = mean;
+        }
+        self.buffer.clear();
+        self.updates += 1;
+        UpdateReport {
+            update: self.updates,
+            agent_steps: self.agent_steps,
+            losses,
+            learning_rate,
+            epsilon,
+            beta,
+            ..Default::default()
+        }
+    }
+}
+
+/// Critic values `(rows, STREAMS)` and baselines `(rows · slots, STREAMS)` of many team rows, in parallel
+/// batches (bounded memory).
+pub fn critic_in_batches(
+    critic: &Critic,
+    team: Team,
+    obs: &[Vec<f32>; 2],
+    actions: &[f32],
+    rows: usize,
+) -> (Vec<f32>, Vec<f32>) {
+    const CRITIC_BATCH: usize = 256;
+    let slots = team.slots();
+    let starts: Vec<usize> = (0..rows).step_by(CRITIC_BATCH).collect();
+    let parts: Vec<(Vec<f32>, Vec<f32>)> = starts
+        .par_iter()
+        .map(|&start| {
+            let n = CRITIC_BATCH.min(rows - start);
+            let w = [
+                team.workers * Team::obs_len(0),
+                team.stations * Team::obs_len(1),
+            ];
+            let absent = vec![0.0; n * slots];
+            let batch = TeamBatch {
+                groups: n,
+                workers: team.workers,
+                stations: team.stations,
+                obs: [
+                    &obs[0][start * w[0]..(start + n) * w[0]],
+                    &obs[1][start * w[1]..(start + n) * w[1]],
+                ],
+                actions: &actions[start * slots * ACTIONS..(start + n) * slots * ACTIONS],
+                absent: &absent,
+            };
+            let mut cache = CriticCache::default();
+            critic.forward(&batch, &mut cache);
+            (
+                critic.values(&cache).to_vec(),
+                critic.baselines(&cache).to_vec(),
+            )
+        })
+        .collect();
+    let mut values = Vec::with_capacity(rows * STREAMS);
+    let mut baselines = Vec::with_capacity(rows * slots * STREAMS);
+    for (v, b) in parts {
+        values.extend(v);
+        baselines.extend(b);
+    }
+    (values, baselines)
+}
