@@ -10,7 +10,6 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
 use tender_agents::baselines::lower_bound;
-use tender_agents::{PLANNER_NAMES, planner_by_name};
 use tender_world::scenario::builtin_names;
 use tender_world::{Action, EnergyMode, Map, Scenario, World};
 
@@ -19,9 +18,13 @@ pub struct EvalArgs {
     /// Test cases (comma separated names or TOML paths), or `all`.
     #[arg(long, default_value = "all")]
     scenarios: String,
-    /// Planners (comma separated), or `all`.
+    /// Planners (comma separated: greedy, mobile-bcd, static-mstc, mobile-mstc, learned), or `all` (every
+    /// heuristic and baseline, plus `learned` on scenarios that have a shipped policy).
     #[arg(long, default_value = "all")]
     planners: String,
+    /// Policy file for `learned` (default: the shipped `policies/<scenario>.tck` of each scenario).
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
     /// Seeds 0..N per scenario and planner.
     #[arg(long, default_value_t = 10)]
     seeds: u64,
@@ -45,11 +48,12 @@ fn run_one(
     scenario: &Arc<Scenario>,
     map: &Arc<Map>,
     planner: &str,
+    checkpoint: Option<&std::path::Path>,
     seed: u64,
 ) -> Result<(Option<f32>, f64, u64, u32, u32)> {
     let mut world = World::with_map(Arc::clone(scenario), Arc::clone(map), EnergyMode::Hard);
     world.reset(seed);
-    let mut planner = planner_by_name(planner).map_err(anyhow::Error::msg)?;
+    let mut planner = crate::planners::make(planner, checkpoint, scenario)?;
     planner.reset(&world);
     let mut actions: Vec<Action> = vec![[0.0, 0.0]; world.agent_count()];
     while !world.terminated() && !world.truncated() {
@@ -81,8 +85,12 @@ pub fn eval(args: EvalArgs) -> Result<()> {
             .map(|s| s.trim().to_string())
             .collect()
     };
-    let planner_names: Vec<String> = if args.planners == "all" {
-        PLANNER_NAMES.iter().map(|s| s.to_string()).collect()
+    let all = args.planners == "all";
+    let planner_names: Vec<String> = if all {
+        crate::planners::names()
+            .iter()
+            .map(|s| s.to_string())
+            .collect()
     } else {
         args.planners
             .split(',')
@@ -90,7 +98,12 @@ pub fn eval(args: EvalArgs) -> Result<()> {
             .collect()
     };
     for p in &planner_names {
-        planner_by_name(p).map_err(|e| anyhow::anyhow!("--planners: {e}"))?;
+        if !crate::planners::names().contains(&p.as_str()) {
+            bail!(
+                "--planners: unknown planner `{p}`; available: {}",
+                crate::planners::names().join(", ")
+            );
+        }
     }
     if args.seeds == 0 {
         bail!("--seeds 0: at least one seed is needed");
@@ -101,11 +114,28 @@ pub fn eval(args: EvalArgs) -> Result<()> {
         let map = Arc::new(Map::build(&scenario));
         loaded.push((Arc::new(scenario), map));
     }
+    // `learned` runs where a policy exists: the given checkpoint, or the scenario's shipped one. With
+    // `all`, scenarios without a shipped policy skip it; named explicitly, a missing policy is an error.
+    let mut skip = vec![vec![false; planner_names.len()]; loaded.len()];
+    for (s, (scenario, _)) in loaded.iter().enumerate() {
+        for (p, name) in planner_names.iter().enumerate() {
+            if name == "learned" {
+                match crate::planners::make(name, args.checkpoint.as_deref(), scenario) {
+                    Ok(_) => {}
+                    Err(_) if all => skip[s][p] = true,
+                    Err(e) => {
+                        return Err(e.context(format!("--planners learned on {}", scenario.name)));
+                    }
+                }
+            }
+        }
+    }
     let jobs: Vec<(usize, usize, u64)> = (0..loaded.len())
         .flat_map(|s| {
             (0..planner_names.len())
                 .flat_map(move |p| (0..args.seeds).map(move |seed| (s, p, seed)))
         })
+        .filter(|&(s, p, _)| !skip[s][p])
         .collect();
     let bar = ProgressBar::new(jobs.len() as u64);
     bar.set_style(
@@ -117,8 +147,13 @@ pub fn eval(args: EvalArgs) -> Result<()> {
         .par_iter()
         .map(|&(s, p, seed)| {
             let (scenario, map) = &loaded[s];
-            let (t_finish, coverage, collisions, waits, recharges) =
-                run_one(scenario, map, &planner_names[p], seed)?;
+            let (t_finish, coverage, collisions, waits, recharges) = run_one(
+                scenario,
+                map,
+                &planner_names[p],
+                args.checkpoint.as_deref(),
+                seed,
+            )?;
             bar.inc(1);
             Ok(Run {
                 scenario: s,
@@ -142,6 +177,9 @@ pub fn eval(args: EvalArgs) -> Result<()> {
     for (s, (scenario, map)) in loaded.iter().enumerate() {
         let lb = lower_bound(scenario, map);
         for (p, planner) in planner_names.iter().enumerate() {
+            if skip[s][p] {
+                continue;
+            }
             let mine: Vec<&Run> = runs
                 .iter()
                 .filter(|r| r.scenario == s && r.planner == p)

@@ -2,12 +2,20 @@
 
 mod bench;
 mod cluster;
+mod curves;
 mod eval;
 mod plan;
+mod planners;
 mod record;
 mod render;
 mod replay;
 mod supervise;
+mod train;
+
+/// mimalloc keeps freed blocks for reuse; with glibc's allocator the trainer's large per-minibatch
+/// temporaries went back to the kernel and were page-faulted in again every step.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -15,7 +23,6 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 
-use tender_agents::planner_by_name;
 use tender_world::{Action, EnergyMode, Scenario, World};
 
 #[derive(Parser)]
@@ -53,6 +60,10 @@ enum Command {
         #[command(subcommand)]
         what: PlanWhat,
     },
+    /// Train MA-POCA with curiosity on a scenario (curriculum stage 1 or 2).
+    Train(train::TrainArgs),
+    /// Draw learning curves of several training runs on the same axes.
+    Curves(CurvesArgs),
     /// Print throughput figures.
     Bench {
         #[command(subcommand)]
@@ -68,6 +79,18 @@ enum BenchWhat {
     Plan(bench::PlanBenchArgs),
     /// Step rate in-process versus across processes over iceoryx2, and the round-trip latency.
     Ipc(bench::IpcBenchArgs),
+    /// Forward and train-step times of the actual networks at the batch sizes used in training.
+    Nn(bench::NnBenchArgs),
+}
+
+#[derive(clap::Args)]
+struct CurvesArgs {
+    /// Runs as `label=folder` (each folder holds a metrics.csv), e.g. `poca=runs/a no-icm=runs/b`.
+    #[arg(required = true)]
+    runs: Vec<String>,
+    /// Where to write the PNG.
+    #[arg(long, default_value = "curves.png")]
+    out: PathBuf,
 }
 
 #[derive(Subcommand)]
@@ -97,9 +120,12 @@ struct RunArgs {
     /// Test-case name (star, corridor, cuhksz-1, cuhksz-2) or path to a scenario TOML file.
     #[arg(long, default_value = "star")]
     scenario: String,
-    /// Planner: greedy, mobile-bcd, static-mstc, mobile-mstc.
+    /// Planner: greedy, mobile-bcd, static-mstc, mobile-mstc, learned.
     #[arg(long, default_value = "greedy")]
     planner: String,
+    /// Policy file for `--planner learned` (default: the shipped `policies/<scenario>.tck`).
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
     /// Episode seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -125,6 +151,7 @@ fn main() {
     let result = match cli.command.unwrap_or(Command::Run(RunArgs {
         scenario: "star".into(),
         planner: "greedy".into(),
+        checkpoint: None,
         seed: 0,
         out: "tender-run.png".into(),
         energy: EnergyArg::Hard,
@@ -152,6 +179,11 @@ fn main() {
         Command::Bench {
             what: BenchWhat::Ipc(args),
         } => bench::ipc(args),
+        Command::Bench {
+            what: BenchWhat::Nn(args),
+        } => bench::nn(args),
+        Command::Train(args) => train::train(args),
+        Command::Curves(args) => curves_command(args),
         Command::Plan {
             what: PlanWhat::MstcStar(args),
         } => plan::mstc_star(args),
@@ -189,6 +221,23 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     })
 }
 
+fn curves_command(args: CurvesArgs) -> Result<()> {
+    let mut runs = Vec::new();
+    for spec in &args.runs {
+        let (label, dir) = spec
+            .split_once('=')
+            .with_context(|| format!("run `{spec}`: give it as label=folder"))?;
+        let csv = Path::new(dir).join("metrics.csv");
+        let text = std::fs::read_to_string(&csv)
+            .with_context(|| format!("run `{label}`: cannot read {}", csv.display()))?;
+        runs.push((label.to_string(), text));
+    }
+    let png = curves::learning_curves(&runs)?;
+    write_atomically(&args.out, &png)?;
+    println!("wrote {}", args.out.display());
+    Ok(())
+}
+
 fn run(args: RunArgs) -> Result<()> {
     let mut scenario = Scenario::load(&args.scenario)?;
     if let Some(max) = args.max_steps {
@@ -212,8 +261,8 @@ fn run(args: RunArgs) -> Result<()> {
             args.out.display()
         );
     }
-    let mut planner =
-        planner_by_name(&args.planner).map_err(|e| anyhow::anyhow!("--planner: {e}"))?;
+    let mut planner = planners::make(&args.planner, args.checkpoint.as_deref(), &scenario)
+        .map_err(|e| anyhow::anyhow!("--planner: {e:#}"))?;
     let mode = match args.energy {
         EnergyArg::Hard => EnergyMode::Hard,
         EnergyArg::Soft => EnergyMode::Soft,

@@ -39,6 +39,8 @@ pub struct VisualEncoder {
 
 #[derive(Clone, Debug, Default)]
 pub struct VisualCache {
+    dflat: Vec<f32>,
+    dconv1: Vec<f32>,
     pub conv1: ConvCache,
     pub conv2: ConvCache,
     pub dense: DenseCache,
@@ -70,8 +72,9 @@ impl VisualEncoder {
             .forward(&cache.conv2.out, batch, &mut cache.dense);
     }
     /// `grad` is d out `(batch, HIDDEN)`; the images get no gradient.
-    pub fn backward(&mut self, cache: &VisualCache, grad: &mut [f32]) {
-        let mut dflat = vec![0.0; cache.conv2.out.len()];
+    pub fn backward(&mut self, cache: &mut VisualCache, grad: &mut [f32]) {
+        let mut dflat = std::mem::take(&mut cache.dflat);
+        fit(&mut dflat, cache.conv2.out.len());
         self.dense.backward(
             &cache.conv2.out,
             &cache.dense,
@@ -79,10 +82,12 @@ impl VisualEncoder {
             Some(&mut dflat),
             false,
         );
-        let mut dconv1 = Vec::new();
+        let mut dconv1 = std::mem::take(&mut cache.dconv1);
         self.conv2
-            .backward(&cache.conv2, &mut dflat, Some(&mut dconv1));
-        self.conv1.backward(&cache.conv1, &mut dconv1, None);
+            .backward(&mut cache.conv2, &mut dflat, Some(&mut dconv1));
+        self.conv1.backward(&mut cache.conv1, &mut dconv1, None);
+        cache.dflat = dflat;
+        cache.dconv1 = dconv1;
     }
 }
 
@@ -176,7 +181,7 @@ impl ObsEncoder {
         }
     }
     /// `grad` is d out `(batch, width)`.
-    pub fn backward(&mut self, cache: &ObsCache, grad: &[f32]) {
+    pub fn backward(&mut self, cache: &mut ObsCache, grad: &[f32]) {
         let width = Self::width();
         let batch = cache.batch;
         let mut dp = vec![0.0; batch * HIDDEN];
@@ -187,8 +192,9 @@ impl ObsEncoder {
                 .copy_from_slice(&g[ZERO_RANGE_LEN..ZERO_RANGE_LEN + HIDDEN]);
             dc[b * HIDDEN..(b + 1) * HIDDEN].copy_from_slice(&g[ZERO_RANGE_LEN + HIDDEN..]);
         }
-        self.perception.backward(&cache.perception, &mut dp);
-        self.communication.backward(&cache.communication, &mut dc);
+        self.perception.backward(&mut cache.perception, &mut dp);
+        self.communication
+            .backward(&mut cache.communication, &mut dc);
     }
 }
 
@@ -256,7 +262,7 @@ impl Actor {
             .forward(&cache.hidden2.out, batch, &mut cache.mean);
     }
     /// Back-propagates d mean `(batch, ACTIONS)` (log-std gradients go straight into `head.log_std.grad`).
-    pub fn backward(&mut self, cache: &ActorCache, dmean: &mut [f32]) {
+    pub fn backward(&mut self, cache: &mut ActorCache, dmean: &mut [f32]) {
         let batch = cache.mean.rows;
         let mut dh2 = vec![0.0; batch * HIDDEN];
         self.head.mean.backward(
@@ -282,7 +288,7 @@ impl Actor {
             Some(&mut denc),
             false,
         );
-        self.encoder.backward(&cache.encoder, &denc);
+        self.encoder.backward(&mut cache.encoder, &denc);
     }
     /// Deterministic environment actions: `clamp(mu, −3, 3) / 3` (spec 4).
     pub fn act_deterministic(
@@ -551,7 +557,7 @@ impl Critic {
     /// Back-propagates d values `(groups, STREAMS)` and d baselines `(groups · slots, STREAMS)`.
     pub fn backward(
         &mut self,
-        cache: &CriticCache,
+        cache: &mut CriticCache,
         dvalues: &[f32],
         dbaselines: &[f32],
         workers: usize,
@@ -665,7 +671,7 @@ impl Critic {
         }
         for r in 0..2 {
             if counts[r] > 0 {
-                self.encoders[r].backward(&cache.encoders[r], &denc[r]);
+                self.encoders[r].backward(&mut cache.encoders[r], &denc[r]);
             }
         }
     }
@@ -808,7 +814,7 @@ impl Curiosity {
 
     /// Loss `10 · (0.2 · L_F + 0.8 · L_I)` of the last forward pass and its gradients (no stop-gradient:
     /// φ(s') is trained through both the prediction and the target, as in ML-Agents).
-    pub fn backward(&mut self, cache: &CuriosityCache, actions: &[f32]) -> CuriosityLoss {
+    pub fn backward(&mut self, cache: &mut CuriosityCache, actions: &[f32]) -> CuriosityLoss {
         let batch = cache.batch;
         let n = batch as f32;
         let scale = CURIOSITY_LOSS_MULTIPLIER;
@@ -889,7 +895,7 @@ impl Curiosity {
             Some(&mut denc),
             false,
         );
-        self.encoder.backward(&cache.encoder, &denc);
+        self.encoder.backward(&mut cache.encoder, &denc);
         CuriosityLoss {
             total: scale
                 * (CURIOSITY_FORWARD_WEIGHT * forward_loss

@@ -11,6 +11,25 @@ use rand_chacha::ChaCha8Rng;
 // ---------------------------------------------------------------------------------------------------------
 // Matrix products (row-major)
 
+/// Clears the upper halves of the vector registers after a faer product. faer's AVX-512 kernels return
+/// with them dirty, and on this Xeon every later SSE-encoded instruction (libm's `expf`, and all of our
+/// baseline-x86-64 code) then pays a state-transition penalty: Swish over 98k values took 15 ms instead
+/// of 0.45 ms (`cargo run --release -p tender-trainer --example layer_timing`).
+#[inline]
+fn clear_upper_registers() {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx")]
+        fn zero_upper() {
+            std::arch::x86_64::_mm256_zeroupper()
+        }
+        if std::arch::is_x86_feature_detected!("avx") {
+            // SAFETY: `zero_upper` only needs AVX, which was just detected on this CPU.
+            unsafe { zero_upper() }
+        }
+    }
+}
+
 fn accum(add: bool) -> Accum {
     if add { Accum::Add } else { Accum::Replace }
 }
@@ -24,6 +43,7 @@ pub fn gemm(y: &mut [f32], a: &[f32], b: &[f32], m: usize, k: usize, n: usize, a
     let a = MatRef::from_row_major_slice(&a[..m * k], m, k);
     let b = MatRef::from_row_major_slice(&b[..k * n], k, n);
     matmul(y, accum(add), a, b, 1.0f32, Par::Seq);
+    clear_upper_registers();
 }
 
 /// `y (k×n) [+]= aᵀ · b` for `a (m×k)`, `b (m×n)`: weight gradients.
@@ -35,6 +55,7 @@ pub fn gemm_at_b(y: &mut [f32], a: &[f32], b: &[f32], m: usize, k: usize, n: usi
     let a = MatRef::from_row_major_slice(&a[..m * k], m, k);
     let b = MatRef::from_row_major_slice(&b[..m * n], m, n);
     matmul(y, accum(add), a.transpose(), b, 1.0f32, Par::Seq);
+    clear_upper_registers();
 }
 
 /// `y (m×k) [+]= a · bᵀ` for `a (m×n)`, `b (k×n)`: input gradients.
@@ -46,6 +67,7 @@ pub fn gemm_a_bt(y: &mut [f32], a: &[f32], b: &[f32], m: usize, n: usize, k: usi
     let a = MatRef::from_row_major_slice(&a[..m * n], m, n);
     let b = MatRef::from_row_major_slice(&b[..k * n], k, n);
     matmul(y, accum(add), a, b.transpose(), 1.0f32, Par::Seq);
+    clear_upper_registers();
 }
 
 /// Resizes a buffer without shrinking its allocation (steady-state forward passes do not allocate).
@@ -326,6 +348,8 @@ pub struct Conv2d {
 pub struct ConvCache {
     pub batch: usize,
     pub cols: Vec<f32>,
+    /// Backward-pass buffer for d cols, kept so that repeated steps reuse its memory.
+    pub dcols: Vec<f32>,
     pub pre: Vec<f32>,
     pub out: Vec<f32>,
 }
@@ -379,26 +403,6 @@ impl Conv2d {
     }
     pub fn output_len(&self) -> usize {
         self.out_channels * self.out_side * self.out_side
-    }
-
-    /// Index into one sample's input of patch element `e` for output pixel `(oy, ox)`.
-    #[inline]
-    fn source(&self, oy: usize, ox: usize, e: usize) -> usize {
-        let k = self.kernel;
-        let (c, ky, kx) = match self.layout {
-            ImageLayout::ChannelsFirst => (e / (k * k), (e / k) % k, e % k),
-            ImageLayout::ChannelsLast => (
-                e % self.in_channels,
-                e / (self.in_channels * k),
-                (e / self.in_channels) % k,
-            ),
-        };
-        let y = oy * self.stride + ky;
-        let x = ox * self.stride + kx;
-        match self.layout {
-            ImageLayout::ChannelsFirst => (c * self.in_side + y) * self.in_side + x,
-            ImageLayout::ChannelsLast => (y * self.in_side + x) * self.in_channels + c,
-        }
     }
 
     fn im2col(&self, x: &[f32], batch: usize, cols: &mut Vec<f32>) {
@@ -465,7 +469,7 @@ impl Conv2d {
     }
 
     /// `grad` holds d out (channels-last) on entry and is overwritten. `dx`, if given, is overwritten with d x.
-    pub fn backward(&mut self, cache: &ConvCache, grad: &mut [f32], dx: Option<&mut Vec<f32>>) {
+    pub fn backward(&mut self, cache: &mut ConvCache, grad: &mut [f32], dx: Option<&mut Vec<f32>>) {
         let batch = cache.batch;
         let rows = batch * self.out_side * self.out_side;
         let patch = self.patch_len();
@@ -485,7 +489,8 @@ impl Conv2d {
             }
         }
         if let Some(dx) = dx {
-            let mut dcols = vec![0.0; rows * patch];
+            let mut dcols = std::mem::take(&mut cache.dcols);
+            fit(&mut dcols, rows * patch);
             gemm_a_bt(
                 &mut dcols,
                 grad,
@@ -499,17 +504,45 @@ impl Conv2d {
             fit(dx, batch * input);
             dx.iter_mut().for_each(|v| *v = 0.0);
             let pixels = self.out_side * self.out_side;
+            let k = self.kernel;
             for b in 0..batch {
+                let image = &mut dx[b * input..(b + 1) * input];
                 for oy in 0..self.out_side {
                     for ox in 0..self.out_side {
                         let row =
                             &dcols[((b * pixels) + oy * self.out_side + ox) * patch..][..patch];
-                        for (e, g) in row.iter().enumerate() {
-                            dx[b * input + self.source(oy, ox, e)] += g;
+                        // The transpose of `im2col`: add each patch row back where it was copied from.
+                        match self.layout {
+                            ImageLayout::ChannelsFirst => {
+                                for c in 0..self.in_channels {
+                                    for ky in 0..k {
+                                        let start = (c * self.in_side + oy * self.stride + ky)
+                                            * self.in_side
+                                            + ox * self.stride;
+                                        let src = &row[(c * k + ky) * k..][..k];
+                                        for (d, g) in image[start..start + k].iter_mut().zip(src) {
+                                            *d += g;
+                                        }
+                                    }
+                                }
+                            }
+                            ImageLayout::ChannelsLast => {
+                                let span = k * self.in_channels;
+                                for ky in 0..k {
+                                    let start = ((oy * self.stride + ky) * self.in_side
+                                        + ox * self.stride)
+                                        * self.in_channels;
+                                    let src = &row[ky * span..][..span];
+                                    for (d, g) in image[start..start + span].iter_mut().zip(src) {
+                                        *d += g;
+                                    }
+                                }
+                            }
                         }
                     }
                 }
             }
+            cache.dcols = dcols;
         }
     }
 }

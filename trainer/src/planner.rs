@@ -87,3 +87,47 @@ impl Planner for LearnedPlanner {
         }
     }
 }
+
+/// How one evaluation episode ended.
+#[derive(Clone, Copy, Debug)]
+pub struct EvalOutcome {
+    pub seed: u64,
+    pub t_finish: Option<f32>,
+    pub coverage: f64,
+    pub steps: u32,
+}
+
+/// Runs the actors deterministically in hard energy mode, one episode per seed, in parallel.
+pub fn evaluate_actors(
+    actors: &[Actor; 2],
+    scenario: &tender_world::Scenario,
+    seeds: &[u64],
+) -> Vec<EvalOutcome> {
+    use rayon::prelude::*;
+    let scenario = std::sync::Arc::new(scenario.clone());
+    let map = std::sync::Arc::new(tender_world::Map::build(&scenario));
+    seeds
+        .par_iter()
+        .map(|&seed| {
+            let mut world = World::with_map(
+                std::sync::Arc::clone(&scenario),
+                std::sync::Arc::clone(&map),
+                tender_world::EnergyMode::Hard,
+            );
+            world.reset(seed);
+            let mut planner = LearnedPlanner::new(actors.clone(), scenario.name.clone());
+            planner.reset(&world);
+            let mut actions = vec![[0.0f32; 2]; world.agent_count()];
+            while !world.terminated() && !world.truncated() {
+                planner.act(&world, &mut actions);
+                world.step(&actions);
+            }
+            EvalOutcome {
+                seed,
+                t_finish: world.t_finish(),
+                coverage: world.coverage(),
+                steps: world.steps(),
+            }
+        })
+        .collect()
+}

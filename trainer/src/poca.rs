@@ -312,36 +312,55 @@ pub struct StepSettings {
     pub use_curiosity: bool,
 }
 
+/// Forward caches reused from one minibatch to the next (their buffers keep their memory).
+#[derive(Clone, Debug, Default)]
+pub struct Workspace {
+    pub actors: [ActorCache; 2],
+    pub critic: CriticCache,
+    pub curiosity: [CuriosityCache; 2],
+}
+
 /// Gathers the rows of `team_steps` from the buffer into a contiguous minibatch.
 pub fn gather(buffer: &UpdateBuffer, team: Team, team_steps: &[usize]) -> UpdateBuffer {
+    let mut out = UpdateBuffer::default();
+    gather_into(buffer, team, team_steps, &mut out);
+    out
+}
+
+/// [`gather`] into an existing buffer, reusing its memory.
+pub fn gather_into(
+    buffer: &UpdateBuffer,
+    team: Team,
+    team_steps: &[usize],
+    out: &mut UpdateBuffer,
+) {
     let slots = team.slots();
-    let mut out = UpdateBuffer {
-        team_steps: team_steps.len(),
-        ..Default::default()
-    };
+    out.team_steps = team_steps.len();
     for r in 0..2 {
+        out.obs[r].clear();
+        out.next_obs[r].clear();
         let width = team.count(r) * Team::obs_len(r);
         for &t in team_steps {
             out.obs[r].extend_from_slice(&buffer.obs[r][t * width..(t + 1) * width]);
             out.next_obs[r].extend_from_slice(&buffer.next_obs[r][t * width..(t + 1) * width]);
         }
     }
-    for &t in team_steps {
-        out.actions
-            .extend_from_slice(&buffer.actions[t * slots * ACTIONS..(t + 1) * slots * ACTIONS]);
-        out.log_probs
-            .extend_from_slice(&buffer.log_probs[t * slots * ACTIONS..(t + 1) * slots * ACTIONS]);
-        out.returns
-            .extend_from_slice(&buffer.returns[t * slots * STREAMS..(t + 1) * slots * STREAMS]);
-        out.old_values
-            .extend_from_slice(&buffer.old_values[t * STREAMS..(t + 1) * STREAMS]);
-        out.old_baselines.extend_from_slice(
-            &buffer.old_baselines[t * slots * STREAMS..(t + 1) * slots * STREAMS],
-        );
-        out.advantages
-            .extend_from_slice(&buffer.advantages[t * slots..(t + 1) * slots]);
-    }
-    out
+    let per_slot = |v: &mut Vec<f32>, source: &[f32], width: usize| {
+        v.clear();
+        for &t in team_steps {
+            v.extend_from_slice(&source[t * width..(t + 1) * width]);
+        }
+    };
+    per_slot(&mut out.actions, &buffer.actions, slots * ACTIONS);
+    per_slot(&mut out.log_probs, &buffer.log_probs, slots * ACTIONS);
+    per_slot(&mut out.returns, &buffer.returns, slots * STREAMS);
+    per_slot(&mut out.old_values, &buffer.old_values, STREAMS);
+    per_slot(
+        &mut out.old_baselines,
+        &buffer.old_baselines,
+        slots * STREAMS,
+    );
+    per_slot(&mut out.advantages, &buffer.advantages, slots);
 }
 
 /// Gradient of the clipped regression `max((G − x)², (G − x̃)²)`, `x̃ = x_old + clip(x − x_old, ±ε)`,
@@ -368,6 +387,7 @@ pub fn minibatch_gradients(
     team: Team,
     batch: &UpdateBuffer,
     settings: StepSettings,
+    workspace: &mut Workspace,
 ) -> LossReport {
     let slots = team.slots();
     let groups = batch.team_steps;
@@ -382,8 +402,8 @@ pub fn minibatch_gradients(
         }
         let rows = groups * count;
         let actor = &mut nets.actors[r];
-        let mut cache = ActorCache::default();
-        actor.forward(&batch.obs[r], rows, &mut cache);
+        let cache = &mut workspace.actors[r];
+        actor.forward(&batch.obs[r], rows, cache);
         let mut dmean = vec![0.0; rows * ACTIONS];
         let log_std = actor.head.log_std.value.clone();
         let mut dlog_std = vec![0.0; ACTIONS];
@@ -419,7 +439,7 @@ pub fn minibatch_gradients(
             }
             report.entropy += entropy / n_total;
         }
-        actor.backward(&cache, &mut dmean);
+        actor.backward(cache, &mut dmean);
         for (g, d) in actor.head.log_std.grad.iter_mut().zip(&dlog_std) {
             *g += d;
         }
@@ -434,10 +454,10 @@ pub fn minibatch_gradients(
         actions: &batch.actions,
         absent: &absent,
     };
-    let mut cache = CriticCache::default();
-    nets.critic.forward(&team_batch, &mut cache);
-    let values = nets.critic.values(&cache).to_vec();
-    let baselines = nets.critic.baselines(&cache).to_vec();
+    let cache = &mut workspace.critic;
+    nets.critic.forward(&team_batch, cache);
+    let values = nets.critic.values(cache).to_vec();
+    let baselines = nets.critic.baselines(cache).to_vec();
     let mut dvalues = vec![0.0; groups * STREAMS];
     let mut dbaselines = vec![0.0; groups * slots * STREAMS];
     let streams = settings.streams as f32;
@@ -467,7 +487,7 @@ pub fn minibatch_gradients(
         }
     }
     nets.critic
-        .backward(&cache, &dvalues, &dbaselines, team.workers);
+        .backward(cache, &dvalues, &dbaselines, team.workers);
     // Curiosity: the ICM loss on the same samples, its own optimizer (spec 1.7 step 4).
     if settings.use_curiosity {
         for r in 0..2 {
@@ -477,15 +497,9 @@ pub fn minibatch_gradients(
             }
             let rows = groups * count;
             let actions = role_actions(team, r, groups, &batch.actions);
-            let mut cache = CuriosityCache::default();
-            nets.curiosity[r].forward(
-                &batch.obs[r],
-                &batch.next_obs[r],
-                &actions,
-                rows,
-                &mut cache,
-            );
-            let loss = nets.curiosity[r].backward(&cache, &actions);
+            let cache = &mut workspace.curiosity[r];
+            nets.curiosity[r].forward(&batch.obs[r], &batch.next_obs[r], &actions, rows, cache);
+            let loss = nets.curiosity[r].backward(cache, &actions);
             // The ICM loss is a mean over its own batch; rescale so that halves add up.
             let share = rows as f32 / (n_total * count as f32 / slots as f32);
             scale_gradients(&mut nets.curiosity[r], share);
@@ -517,37 +531,68 @@ pub fn role_actions(team: Team, role: usize, groups: usize, actions: &[f32]) -> 
     out
 }
 
-/// One optimizer step on a minibatch, data-parallel over two halves on two threads (each half on a clone of
-/// the networks; gradients are summed into the original before the step).
+/// What a data-parallel optimizer step keeps between minibatches: a twin of the networks for the second
+/// thread, the two half-minibatches and the forward caches of each thread.
+#[derive(Default)]
+pub struct StepScratch {
+    twin: Option<Networks>,
+    halves: [UpdateBuffer; 2],
+    workspaces: [Workspace; 2],
+    values: Vec<f32>,
+}
+
+/// Copies the parameter values of `from` into `to` (same architecture) through `flat`.
+fn copy_values(from: &mut Networks, to: &mut Networks, flat: &mut Vec<f32>) {
+    flat.clear();
+    from.visit("", &mut |_, p| flat.extend_from_slice(&p.value));
+    let mut at = 0;
+    to.visit("", &mut |_, p| {
+        let n = p.value.len();
+        p.value.copy_from_slice(&flat[at..at + n]);
+        at += n;
+    });
+    to.critic.max_agents = from.critic.max_agents;
+}
+
+/// One optimizer step on the team steps `indices` of `buffer`, data-parallel over two halves on two
+/// threads (the second half on a twin of the networks; gradients are summed before the step).
+#[allow(clippy::too_many_arguments)]
 pub fn update_minibatch(
     nets: &mut Networks,
     team: Team,
-    batch: &UpdateBuffer,
+    buffer: &UpdateBuffer,
+    indices: &[usize],
     settings: StepSettings,
     learning_rate: f32,
     curiosity_learning_rate: f32,
+    scratch: &mut StepScratch,
 ) -> LossReport {
-    let groups = batch.team_steps;
+    let groups = indices.len();
     let half = groups / 2;
     let report = if half > 0 && rayon::current_num_threads() > 1 {
-        let first: Vec<usize> = (0..half).collect();
-        let second: Vec<usize> = (half..groups).collect();
-        let (a, b) = (gather(batch, team, &first), gather(batch, team, &second));
-        let mut twin = nets.clone();
+        let twin = scratch.twin.get_or_insert_with(|| nets.clone());
+        copy_values(nets, twin, &mut scratch.values);
+        let [first, second] = &mut scratch.halves;
+        gather_into(buffer, team, &indices[..half], first);
+        gather_into(buffer, team, &indices[half..], second);
+        let [ws_a, ws_b] = &mut scratch.workspaces;
         let (ra, rb) = rayon::join(
-            || minibatch_gradients(nets, team, &a, settings),
-            || minibatch_gradients(&mut twin, team, &b, settings),
+            || minibatch_gradients(nets, team, first, settings, ws_a),
+            || minibatch_gradients(twin, team, second, settings, ws_b),
         );
         add_gradients(&mut nets.actors[0], &mut twin.actors[0]);
         add_gradients(&mut nets.actors[1], &mut twin.actors[1]);
         add_gradients(&mut nets.critic, &mut twin.critic);
         add_gradients(&mut nets.curiosity[0], &mut twin.curiosity[0]);
         add_gradients(&mut nets.curiosity[1], &mut twin.curiosity[1]);
+        twin.zero_grad();
         let mut report = ra;
         report.add(&rb, 1.0);
         report
     } else {
-        minibatch_gradients(nets, team, batch, settings)
+        let [first, _] = &mut scratch.halves;
+        gather_into(buffer, team, indices, first);
+        minibatch_gradients(nets, team, first, settings, &mut scratch.workspaces[0])
     };
     let mut optimizer = std::mem::take(&mut nets.optimizer);
     optimizer.update(&mut nets.policy_modules(), learning_rate);
@@ -724,6 +769,7 @@ pub struct Trainer {
     pub agent_steps: u64,
     pub updates: u64,
     rng: ChaCha8Rng,
+    scratch: StepScratch,
 }
 
 impl Trainer {
@@ -743,6 +789,7 @@ impl Trainer {
             agent_steps,
             updates: 0,
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0xba7c4),
+            scratch: StepScratch::default(),
         }
     }
 
@@ -1074,18 +1121,15 @@ impl Trainer {
                 order.swap(i, j);
             }
             for m in 0..minibatches {
-                let batch = gather(
-                    &self.buffer,
-                    team,
-                    &order[m * group_batch..(m + 1) * group_batch],
-                );
                 let report = update_minibatch(
                     &mut self.nets,
                     team,
-                    &batch,
+                    &self.buffer,
+                    &order[m * group_batch..(m + 1) * group_batch],
                     settings,
                     learning_rate,
                     h.curiosity_learning_rate,
+                    &mut self.scratch,
                 );
                 losses.add(&report, 1.0);
                 steps += 1;

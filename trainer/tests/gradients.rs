@@ -198,7 +198,7 @@ fn convolutions_match_finite_differences() {
                 let mut cache = ConvCache::default();
                 c.forward(&xc, batch, &mut cache);
                 let mut g = weights.clone();
-                c.backward(&cache, &mut g, None);
+                c.backward(&mut cache, &mut g, None);
             },
             12,
             3,
@@ -207,7 +207,7 @@ fn convolutions_match_finite_differences() {
         conv.forward(&x, batch, &mut cache);
         let mut g = weights.clone();
         let mut dx = Vec::new();
-        conv.backward(&cache, &mut g, Some(&mut dx));
+        conv.backward(&mut cache, &mut g, Some(&mut dx));
         let probe = conv.clone();
         check_input(
             &format!("conv {layout:?} dx"),
@@ -369,7 +369,7 @@ fn actor_matches_finite_differences() {
             let mut cache = ActorCache::default();
             a.forward(&obs, rows, &mut cache);
             let mut g = weights.clone();
-            a.backward(&cache, &mut g);
+            a.backward(&mut cache, &mut g);
         },
         3,
         41,
@@ -446,7 +446,7 @@ fn critic_matches_finite_differences_with_an_absent_agent() {
         &|c| {
             let mut cache = CriticCache::default();
             c.forward(&data.batch(), &mut cache);
-            c.backward(&cache, &wv, &wb, 2);
+            c.backward(&mut cache, &wv, &wb, 2);
         },
         3,
         51,
@@ -555,7 +555,7 @@ fn curiosity_matches_finite_differences() {
         m.forward(&obs, &next, &actions, rows, &mut cache);
         // backward reports the loss; evaluate it on a throwaway copy so no gradient leaks into `m`.
         let mut copy = m.clone();
-        copy.backward(&cache, &actions).total
+        copy.backward(&mut cache, &actions).total
     };
     check_params(
         "curiosity",
@@ -564,7 +564,7 @@ fn curiosity_matches_finite_differences() {
         &|m| {
             let mut cache = CuriosityCache::default();
             m.forward(&obs, &next, &actions, rows, &mut cache);
-            m.backward(&cache, &actions);
+            m.backward(&mut cache, &actions);
         },
         3,
         71,
@@ -575,7 +575,7 @@ fn curiosity_matches_finite_differences() {
     let mut errors = Vec::new();
     icm.prediction_errors(&cache, &mut errors);
     let mut copy = icm.clone();
-    let l = copy.backward(&cache, &actions);
+    let l = copy.backward(&mut cache, &actions);
     let mean = errors.iter().sum::<f32>() / rows as f32;
     assert!(
         (mean - l.forward).abs() < 1e-4 * (1.0 + mean),
@@ -654,7 +654,13 @@ fn poca_objective_matches_finite_differences() {
     };
     let objective = |n: &mut Networks| {
         let mut copy = n.clone();
-        let l = minibatch_gradients(&mut copy, team, &buffer, settings);
+        let l = minibatch_gradients(
+            &mut copy,
+            team,
+            &buffer,
+            settings,
+            &mut Workspace::default(),
+        );
         l.policy + VALUE_LOSS_WEIGHT * (l.value + BASELINE_LOSS_WEIGHT * l.baseline)
             - settings.beta * l.entropy
     };
@@ -678,7 +684,7 @@ fn poca_objective_matches_finite_differences() {
             &|p| objective(p.0),
             &|p| {
                 p.0.zero_grad();
-                minibatch_gradients(p.0, team, &buffer, settings);
+                minibatch_gradients(p.0, team, &buffer, settings, &mut Workspace::default());
             },
             2,
             82 + which as u64,
@@ -704,11 +710,29 @@ fn data_parallel_halves_give_the_full_batch_gradient() {
         use_curiosity: true,
     };
     let mut whole = nets.clone();
-    minibatch_gradients(&mut whole, team, &buffer, settings);
+    minibatch_gradients(
+        &mut whole,
+        team,
+        &buffer,
+        settings,
+        &mut Workspace::default(),
+    );
     let mut halves = nets.clone();
     let mut twin = nets.clone();
-    minibatch_gradients(&mut halves, team, &gather(&buffer, team, &[0, 1]), settings);
-    minibatch_gradients(&mut twin, team, &gather(&buffer, team, &[2, 3]), settings);
+    minibatch_gradients(
+        &mut halves,
+        team,
+        &gather(&buffer, team, &[0, 1]),
+        settings,
+        &mut Workspace::default(),
+    );
+    minibatch_gradients(
+        &mut twin,
+        team,
+        &gather(&buffer, team, &[2, 3]),
+        settings,
+        &mut Workspace::default(),
+    );
     add_gradients(&mut halves, &mut twin);
     let (mut a, mut b) = (Vec::new(), Vec::new());
     whole.visit("", &mut |_, p| a.extend(p.grad.iter().map(|&g| g as f64)));

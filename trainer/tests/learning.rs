@@ -1,0 +1,94 @@
+//! A real learning signal on a tiny scenario: after a test-sized budget of MA-POCA updates, the
+//! deterministic policy covers clearly more of an open square than the same networks did at the start.
+
+use tender_trainer::planner::evaluate_actors;
+use tender_trainer::poca::{Hyperparameters, Networks, Trainer};
+use tender_world::Scenario;
+
+const TINY: &str = r#"
+name = "tiny-square"
+
+[area]
+outer = [[0.0, 0.0], [12.0, 0.0], [12.0, 12.0], [0.0, 12.0]]
+obstacles = []
+
+[sim]
+dt = 0.1
+max_steps = 150
+raster_resolution = 0.25
+
+[workers]
+count = 1
+start = [[3.0, 6.0, 0.0]]
+body_radius = 0.35
+max_linear_speed = 1.0
+max_angular_speed = 1.5
+cover_radius = 1.0
+energy_capacity = 100.0
+discharge_rate = 0.01
+charge_rate = 25.0
+exhausted_threshold = 0.25
+rendezvous_radius = 1.5
+
+[stations]
+count = 1
+start = [[9.0, 9.0, 180.0]]
+body_radius = 0.5
+max_linear_speed = 1.2
+max_angular_speed = 1.5
+
+[interferers]
+count = 0
+start = []
+body_radius = 0.4
+speed = 0.6
+period = 5.0
+
+[observation]
+perception_resolution = 0.5
+communication_resolution = 1.0
+communication_range = 30.0
+
+[reward]
+cover_per_m2 = 0.05
+finish = 10.0
+collision = -0.05
+time = -0.005
+energy = 0.01
+"#;
+
+fn mean_coverage(nets: &Networks, scenario: &Scenario) -> f64 {
+    let seeds: Vec<u64> = (0..4).collect();
+    let outcomes = evaluate_actors(&nets.actors, scenario, &seeds);
+    outcomes.iter().map(|o| o.coverage).sum::<f64>() / outcomes.len() as f64
+}
+
+#[test]
+fn poca_learns_to_cover_a_tiny_square() {
+    let scenario = Scenario::from_toml(TINY, "tiny.toml").expect("tiny scenario is valid");
+    let hyper = Hyperparameters {
+        envs: 8,
+        time_horizon: 32,
+        buffer_size: 1000,
+        batch_size: 256,
+        max_steps: 24_000,
+        learning_rate: 1e-3,
+        use_curiosity: false,
+        ..Default::default()
+    };
+    let nets = Networks::new(3);
+    let before = mean_coverage(&nets, &scenario);
+    let mut trainer = Trainer::new(&scenario, hyper.clone(), nets, 0, 5);
+    while trainer.agent_steps < hyper.max_steps {
+        trainer.step();
+    }
+    let after = mean_coverage(&trainer.nets, &scenario);
+    println!(
+        "coverage before {before:.3}, after {after:.3} ({} agent steps)",
+        trainer.agent_steps
+    );
+    assert!(
+        after > before + 0.05 && after > 1.3 * before,
+        "no learning: coverage {before:.3} -> {after:.3}"
+    );
+}
