@@ -53,6 +53,7 @@ fn run_one(
 ) -> Result<(Option<f32>, f64, u64, u32, u32)> {
     let mut world = World::with_map(Arc::clone(scenario), Arc::clone(map), EnergyMode::Hard);
     world.reset(seed);
+    let checkpoint = checkpoint.filter(|_| planner == "learned");
     let mut planner = crate::planners::make(planner, checkpoint, scenario)?;
     planner.reset(&world);
     let mut actions: Vec<Action> = vec![[0.0, 0.0]; world.agent_count()];
