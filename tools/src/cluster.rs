@@ -2,7 +2,7 @@
 
 use std::time::Duration;
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use tender_agents::planner_by_name;
 use tender_runtime::agent::{self, AgentConfig};
 use tender_runtime::server::{self, ServerConfig};
@@ -53,9 +53,12 @@ pub struct AgentArgs {
     /// Which agents this process drives.
     #[arg(long, value_enum)]
     role: RoleArg,
-    /// Planner: greedy, mobile-bcd, static-mstc, mobile-mstc.
+    /// Planner: greedy, mobile-bcd, static-mstc, mobile-mstc, learned.
     #[arg(long, default_value = "greedy")]
     planner: String,
+    /// Policy file for `--planner learned` (required with it: the agent learns the scenario only later).
+    #[arg(long)]
+    checkpoint: Option<std::path::PathBuf>,
     /// Cluster name.
     #[arg(long)]
     cluster: String,
@@ -118,7 +121,20 @@ pub fn world_server(args: WorldServerArgs) -> Result<()> {
 }
 
 pub fn agent(args: AgentArgs) -> Result<()> {
-    planner_by_name(&args.planner).map_err(|e| anyhow::anyhow!("--planner: {e}"))?;
+    let learned = match (args.planner.as_str(), &args.checkpoint) {
+        ("learned", Some(path)) => Some(
+            tender_trainer::LearnedPlanner::from_checkpoint(path)
+                .with_context(|| format!("--checkpoint {}", path.display()))?,
+        ),
+        ("learned", None) => {
+            bail!("--planner learned needs --checkpoint FILE (a policy from `tender train`)")
+        }
+        (_, Some(_)) => bail!("--checkpoint is only for `--planner learned`"),
+        (name, None) => {
+            planner_by_name(name).map_err(|e| anyhow::anyhow!("--planner: {e}, learned"))?;
+            None
+        }
+    };
     let config = AgentConfig {
         cluster: args.cluster,
         role: match args.role {
@@ -128,7 +144,10 @@ pub fn agent(args: AgentArgs) -> Result<()> {
         idle_exit: args.idle_exit.map(Duration::from_secs_f64),
     };
     let planner = args.planner.clone();
-    let stats = agent::run(&config, || planner_by_name(&planner))?;
+    let stats = agent::run(&config, || match &learned {
+        Some(policy) => Ok(Box::new(policy.clone()) as Box<dyn tender_agents::Planner>),
+        None => planner_by_name(&planner),
+    })?;
     println!(
         "agent: answered {} steps, rejected {} state samples",
         stats.answered, stats.rejected

@@ -21,9 +21,12 @@ pub struct UpArgs {
     /// Test-case name or scenario TOML path.
     #[arg(long, default_value = "star")]
     scenario: String,
-    /// Planner of the agent processes.
+    /// Planner of the agent processes (greedy, mobile-bcd, static-mstc, mobile-mstc, learned).
     #[arg(long, default_value = "greedy")]
     planner: String,
+    /// Policy file for `--planner learned` (default: the scenario's shipped policy).
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
     /// Worlds per batch.
     #[arg(long, default_value_t = 1)]
     worlds: usize,
@@ -86,8 +89,14 @@ fn write_status(name: &str, members: &[Member], state: &str) -> Result<()> {
 
 pub fn up(args: UpArgs) -> Result<()> {
     tender_runtime::check_cluster_name(&args.name)?;
-    tender_agents::planner_by_name(&args.planner).map_err(|e| anyhow::anyhow!("--planner: {e}"))?;
-    tender_world::Scenario::load(&args.scenario)?;
+    let scenario = tender_world::Scenario::load(&args.scenario)?;
+    crate::planners::make(&args.planner, args.checkpoint.as_deref(), &scenario)
+        .map_err(|e| anyhow::anyhow!("--planner: {e:#}"))?;
+    let checkpoint = match (&args.checkpoint, args.planner.as_str()) {
+        (Some(p), _) => Some(p.clone()),
+        (None, "learned") => Some(crate::planners::shipped_policy(&scenario.name)),
+        (None, _) => None,
+    };
     if let Ok(text) = std::fs::read_to_string(status_path(&args.name))
         && let Ok(value) = serde_json::from_str::<serde_json::Value>(&text)
         && value["state"] == "running"
@@ -143,7 +152,7 @@ pub fn up(args: UpArgs) -> Result<()> {
         });
     }
     for role in ["worker", "station"] {
-        let agent_args = vec![
+        let mut agent_args = vec![
             s("agent"),
             s("--role"),
             s(role),
@@ -154,6 +163,10 @@ pub fn up(args: UpArgs) -> Result<()> {
             s("--idle-exit"),
             s("30"),
         ];
+        if let Some(path) = &checkpoint {
+            agent_args.push(s("--checkpoint"));
+            agent_args.push(path.display().to_string());
+        }
         members.push(Member {
             role: if role == "worker" {
                 "worker-agent"

@@ -7,6 +7,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use tender_trainer::central::CentralTrainer;
 use tender_trainer::checkpoint::{Checkpoint, CheckpointMeta};
 use tender_trainer::planner::{EvalOutcome, evaluate_actors};
 use tender_trainer::poca::{Hyperparameters, Networks, Trainer};
@@ -41,6 +42,9 @@ pub struct TrainArgs {
     /// Ablation: train without the curiosity module.
     #[arg(long)]
     no_curiosity: bool,
+    /// Ablation: one centralized PPO policy over a map-wide image instead of MA-POCA's decentralized actors.
+    #[arg(long)]
+    centralized: bool,
     /// Evaluate (deterministic actions, hard energy) every this many updates.
     #[arg(long, default_value_t = 4)]
     eval_every: u64,
@@ -154,7 +158,58 @@ fn eval_score(t: Option<f32>, finished: f32, coverage: f64) -> f64 {
     }
 }
 
+/// The algorithm being trained: MA-POCA (the method) or the centralized-PPO ablation.
+enum Learner {
+    Poca(Box<Trainer>),
+    Central(Box<CentralTrainer>),
+}
+
+impl Learner {
+    fn agent_steps(&self) -> u64 {
+        match self {
+            Learner::Poca(t) => t.agent_steps,
+            Learner::Central(t) => t.agent_steps,
+        }
+    }
+    fn step(&mut self) -> tender_trainer::poca::UpdateReport {
+        match self {
+            Learner::Poca(t) => t.step(),
+            Learner::Central(t) => t.step(),
+        }
+    }
+    fn evaluate(&self, scenario: &Scenario, seeds: &[u64]) -> Vec<EvalOutcome> {
+        match self {
+            Learner::Poca(t) => evaluate_actors(&t.nets.actors, scenario, seeds),
+            Learner::Central(t) => t.evaluate(scenario, seeds),
+        }
+    }
+    /// Writes the training checkpoint and the policy file (and `best.tck` if asked).
+    fn save(&mut self, out: &Path, meta: CheckpointMeta, best: bool) -> Result<()> {
+        match self {
+            Learner::Poca(t) => {
+                if best {
+                    Checkpoint::policy(&mut t.nets, meta.clone()).write(&out.join("best.tck"))?;
+                }
+                Checkpoint::training(&mut t.nets, meta.clone())
+                    .write(&out.join("checkpoint.tck"))?;
+                Checkpoint::policy(&mut t.nets, meta).write(&out.join("policy.tck"))?;
+            }
+            Learner::Central(t) => {
+                let checkpoint = Checkpoint::from_module(&mut t.nets, meta);
+                if best {
+                    checkpoint.write(&out.join("best.tck"))?;
+                }
+                checkpoint.write(&out.join("checkpoint.tck"))?;
+            }
+        }
+        Ok(())
+    }
+}
+
 pub fn train(args: TrainArgs) -> Result<()> {
+    if args.centralized && args.from.is_some() {
+        bail!("--centralized trains from scratch; --from is for MA-POCA checkpoints");
+    }
     if args.steps == 0 {
         bail!("--steps 0: nothing to train");
     }
@@ -265,23 +320,41 @@ pub fn train(args: TrainArgs) -> Result<()> {
     }
     let slots = scenario.workers.count + scenario.stations.count;
     println!(
-        "training {} stage {}: {} workers, {} stations, {} envs, {} agent steps, curiosity {}",
+        "training {} stage {} ({}): {} workers, {} stations, {} envs, {} agent steps, curiosity {}",
         scenario.name,
         args.stage,
+        if args.centralized {
+            "centralized PPO"
+        } else {
+            "MA-POCA"
+        },
         scenario.workers.count,
         scenario.stations.count,
         hyper.envs,
         args.steps,
-        if hyper.use_curiosity { "on" } else { "off" }
+        if hyper.use_curiosity && !args.centralized {
+            "on"
+        } else {
+            "off"
+        }
     );
-    let mut trainer = Trainer::new(
-        &scenario,
-        hyper.clone(),
-        nets,
-        start_steps,
-        args.seed.wrapping_add(updates),
-    );
-    trainer.updates = updates;
+    let mut trainer = if args.centralized {
+        Learner::Central(Box::new(CentralTrainer::new(
+            &scenario,
+            hyper.clone(),
+            args.seed,
+        )))
+    } else {
+        let mut t = Trainer::new(
+            &scenario,
+            hyper.clone(),
+            nets,
+            start_steps,
+            args.seed.wrapping_add(updates),
+        );
+        t.updates = updates;
+        Learner::Poca(Box::new(t))
+    };
     let bar = ProgressBar::new(args.steps);
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} agent steps {msg}")
@@ -296,11 +369,11 @@ pub fn train(args: TrainArgs) -> Result<()> {
     let eval_seeds: Vec<u64> = (1000..1000 + args.eval_seeds).collect();
     let eval_scenario = scenario.clone();
     let _ = slots;
-    while trainer.agent_steps < args.steps {
-        let before = trainer.agent_steps;
+    while trainer.agent_steps() < args.steps {
+        let before = trainer.agent_steps();
         let update_started = Instant::now();
         let report = trainer.step();
-        let rate = (trainer.agent_steps - before) as f64 / update_started.elapsed().as_secs_f64();
+        let rate = (trainer.agent_steps() - before) as f64 / update_started.elapsed().as_secs_f64();
         let mut row = MetricsRow {
             update: report.update,
             agent_steps: report.agent_steps,
@@ -321,9 +394,9 @@ pub fn train(args: TrainArgs) -> Result<()> {
             curiosity_reward: report.mean_curiosity_reward,
             learning_rate: report.learning_rate,
         };
-        let last = trainer.agent_steps >= args.steps;
+        let last = trainer.agent_steps() >= args.steps;
         if report.update.is_multiple_of(args.eval_every) || last {
-            let outcomes = evaluate_actors(&trainer.nets.actors, &eval_scenario, &eval_seeds);
+            let outcomes = trainer.evaluate(&eval_scenario, &eval_seeds);
             let (t, finished, coverage) = summarize(&outcomes);
             row.eval_t_finish = t;
             row.eval_finished = Some(finished);
@@ -334,26 +407,31 @@ pub fn train(args: TrainArgs) -> Result<()> {
                 finished * 100.0,
                 coverage * 100.0
             );
-            let meta = |hyper: &Hyperparameters| CheckpointMeta {
+            let meta = CheckpointMeta {
                 scenario: scenario.name.clone(),
                 stage: args.stage,
-                agent_steps: trainer.agent_steps,
-                updates: trainer.updates,
+                agent_steps: trainer.agent_steps(),
+                updates: report.update,
                 seed: args.seed,
                 hyperparameters: Some(hyper.clone()),
             };
-            let score = eval_score(t, finished, coverage);
-            if score < best {
-                best = score;
-                Checkpoint::policy(&mut trainer.nets, meta(&hyper))
-                    .write(&args.out.join("best.tck"))?;
+            if bar.is_hidden() {
+                // No terminal (a log file): one line per evaluation instead of the bar.
+                println!(
+                    "update {} | {} agent steps | {:.0} s | {rate:.0} steps/s | {last_eval}",
+                    report.update,
+                    trainer.agent_steps(),
+                    started.elapsed().as_secs_f64()
+                );
             }
-            Checkpoint::training(&mut trainer.nets, meta(&hyper))
-                .write(&args.out.join("checkpoint.tck"))?;
-            Checkpoint::policy(&mut trainer.nets, meta(&hyper))
-                .write(&args.out.join("policy.tck"))?;
+            let score = eval_score(t, finished, coverage);
+            let improved = score < best;
+            if improved {
+                best = score;
+            }
+            trainer.save(&args.out, meta, improved)?;
         }
-        bar.set_position(trainer.agent_steps.min(args.steps));
+        bar.set_position(trainer.agent_steps().min(args.steps));
         bar.set_message(format!(
             "| {:.0} steps/s | return {} | coverage {} | {last_eval}",
             rate,
@@ -369,9 +447,9 @@ pub fn train(args: TrainArgs) -> Result<()> {
     let total = started.elapsed().as_secs_f64();
     println!(
         "trained {} agent steps in {:.0} s ({:.0} agent-steps/s end to end); {last_eval}",
-        trainer.agent_steps - start_steps,
+        trainer.agent_steps() - start_steps,
         total,
-        (trainer.agent_steps - start_steps) as f64 / total
+        (trainer.agent_steps() - start_steps) as f64 / total
     );
     println!("wrote {}", args.out.display());
     Ok(())

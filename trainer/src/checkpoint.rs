@@ -183,6 +183,13 @@ impl Checkpoint {
         )
     }
 
+    /// Every parameter of a module that names its tensors itself (e.g. the centralized-PPO networks).
+    pub fn from_module(module: &mut dyn Module, meta: CheckpointMeta) -> Checkpoint {
+        let mut list = Vec::new();
+        collect(module, "", &mut list);
+        Self::assemble(list, meta, 0.0, 0, None)
+    }
+
     /// Only the actors: what `--planner learned` needs.
     pub fn policy(nets: &mut Networks, meta: CheckpointMeta) -> Checkpoint {
         let mut list = Vec::new();

@@ -5,6 +5,7 @@
 // Per-role arrays (`[worker, station]`) are walked in lockstep by role index throughout.
 #![allow(clippy::needless_range_loop)]
 
+pub mod central;
 pub mod checkpoint;
 pub mod nets;
 pub mod nn;

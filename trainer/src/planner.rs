@@ -11,6 +11,7 @@ use crate::checkpoint::{Checkpoint, CheckpointError};
 use crate::nets::{Actor, ActorCache, role_index};
 use crate::poca::{Networks, Team};
 
+#[derive(Clone)]
 pub struct LearnedPlanner {
     actors: [Actor; 2],
     caches: [ActorCache; 2],

@@ -743,3 +743,34 @@ fn data_parallel_halves_give_the_full_batch_gradient() {
         relative_error(&a, &b)
     );
 }
+
+#[test]
+fn centralized_ppo_network_matches_finite_differences() {
+    use tender_trainer::central::{CentralCache, CentralNet, GLOBAL_CHANNELS, GLOBAL_SIDE};
+    let mut r = rng(100);
+    let agents = 3;
+    let mut net = CentralNet::new(agents, agents * ACTIONS, Init::KaimingNormal(1.0), &mut r);
+    let rows = 2;
+    let images: Vec<f32> = (0..rows * GLOBAL_CHANNELS * GLOBAL_SIDE * GLOBAL_SIDE)
+        .map(|_| if r.random_bool(0.2) { 1.0 } else { 0.0 })
+        .collect();
+    let vectors = random_vec(rows * agents * 8, &mut r);
+    let weights = random_vec(rows * agents * ACTIONS, &mut r);
+    check_params(
+        "central policy",
+        &mut net,
+        &|n| {
+            let mut cache = CentralCache::default();
+            n.forward(&images, &vectors, rows, &mut cache);
+            weighted_sum(&cache.out.out, &weights)
+        },
+        &|n| {
+            let mut cache = CentralCache::default();
+            n.forward(&images, &vectors, rows, &mut cache);
+            let mut g = weights.clone();
+            n.backward(&mut cache, &mut g);
+        },
+        3,
+        101,
+    );
+}

@@ -178,7 +178,8 @@ impl World {
         };
     }
 
-    fn write_zero_range(&self, agent: usize, out: &mut [f32]) {
+    /// Writes one agent's zero-range vector (`ZERO_RANGE_LEN` floats: pose, velocity, charge) into `out`.
+    pub fn write_zero_range(&self, agent: usize, out: &mut [f32]) {
         self.normalized_pose(agent, out);
     }
 
