@@ -217,9 +217,9 @@ pub struct Reward {
 impl Default for Reward {
     fn default() -> Self {
         Reward {
-            cover_per_m2: 0.01,
+            cover_per_m2: 0.1,
             finish: 10.0,
-            collision: -0.05,
+            collision: -0.01,
             time: -0.005,
             energy: 0.01,
         }
