@@ -354,6 +354,42 @@ pub struct ConvCache {
     pub out: Vec<f32>,
 }
 
+/// Copies a kernel row. The common widths get fixed-size copies: a `copy_from_slice` of 8 floats is a
+/// libc `memmove` call, and im2col makes hundreds per sample (20% of training time in a profile).
+#[inline]
+fn copy_short(dst: &mut [f32], src: &[f32]) {
+    match dst.len() {
+        8 => {
+            let d: &mut [f32; 8] = dst.try_into().expect("8 floats");
+            *d = src.try_into().expect("8 floats");
+        }
+        4 => {
+            let d: &mut [f32; 4] = dst.try_into().expect("4 floats");
+            *d = src.try_into().expect("4 floats");
+        }
+        _ => dst.copy_from_slice(src),
+    }
+}
+
+/// `dst += src` for a kernel row, with the same fixed-size cases as [`copy_short`].
+#[inline]
+fn add_short(dst: &mut [f32], src: &[f32]) {
+    match dst.len() {
+        8 => {
+            let d: &mut [f32; 8] = dst.try_into().expect("8 floats");
+            let s: &[f32; 8] = src.try_into().expect("8 floats");
+            for i in 0..8 {
+                d[i] += s[i];
+            }
+        }
+        _ => {
+            for (d, s) in dst.iter_mut().zip(src) {
+                *d += s;
+            }
+        }
+    }
+}
+
 /// Output side of an unpadded convolution: floor((n − k) / s) + 1.
 pub const fn conv_out_side(side: usize, kernel: usize, stride: usize) -> usize {
     (side - kernel) / stride + 1
@@ -425,8 +461,10 @@ impl Conv2d {
                                     let start = (c * self.in_side + oy * self.stride + ky)
                                         * self.in_side
                                         + ox * self.stride;
-                                    row[(c * k + ky) * k..][..k]
-                                        .copy_from_slice(&image[start..start + k]);
+                                    copy_short(
+                                        &mut row[(c * k + ky) * k..][..k],
+                                        &image[start..start + k],
+                                    );
                                 }
                             }
                         }
@@ -520,9 +558,7 @@ impl Conv2d {
                                             * self.in_side
                                             + ox * self.stride;
                                         let src = &row[(c * k + ky) * k..][..k];
-                                        for (d, g) in image[start..start + k].iter_mut().zip(src) {
-                                            *d += g;
-                                        }
+                                        add_short(&mut image[start..start + k], src);
                                     }
                                 }
                             }

@@ -770,6 +770,8 @@ pub struct Trainer {
     pub updates: u64,
     rng: ChaCha8Rng,
     scratch: StepScratch,
+    value_caches: Vec<CriticCache>,
+    curiosity_caches: Vec<CuriosityCache>,
 }
 
 impl Trainer {
@@ -790,6 +792,8 @@ impl Trainer {
             updates: 0,
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0xba7c4),
             scratch: StepScratch::default(),
+            value_caches: vec![CriticCache::default(); rayon::current_num_threads().max(1)],
+            curiosity_caches: vec![CuriosityCache::default(); rayon::current_num_threads().max(1)],
         }
     }
 
@@ -940,8 +944,14 @@ impl Trainer {
             .observe_team_sizes(&vec![0.0; slots], slots);
         // Old values and baselines of every team step, and values of the states after the chunk and of the
         // final states of ended episodes.
-        let (values, baselines) =
-            critic_in_batches(&self.nets.critic, team, &chunk.obs, &chunk.actions, rows);
+        let (values, baselines) = critic_in_batches_with(
+            &self.nets.critic,
+            team,
+            &chunk.obs,
+            &chunk.actions,
+            rows,
+            &mut self.value_caches,
+        );
         let zero_actions = vec![0.0; (envs + finals) * slots * ACTIONS];
         let mut tail_obs = [Vec::new(), Vec::new()];
         for r in 0..2 {
@@ -949,12 +959,13 @@ impl Trainer {
             tail_obs[r].extend_from_slice(&chunk.obs[r][rows * width..]);
             tail_obs[r].extend_from_slice(&chunk.final_obs[r]);
         }
-        let (tail_values, _) = critic_in_batches(
+        let (tail_values, _) = critic_in_batches_with(
             &self.nets.critic,
             team,
             &tail_obs,
             &zero_actions,
             envs + finals,
+            &mut self.value_caches,
         );
         // Next observations per team step.
         let mut next_obs = [Vec::new(), Vec::new()];
@@ -979,24 +990,31 @@ impl Trainer {
                 }
                 let actions = role_actions(team, r, rows, &chunk.actions);
                 let len = Team::obs_len(r);
-                let errors: Vec<f32> = (0..rows * count)
-                    .collect::<Vec<_>>()
-                    .par_chunks(512)
-                    .flat_map_iter(|part| {
-                        let (start, n) = (part[0], part.len());
-                        let mut cache = CuriosityCache::default();
-                        self.nets.curiosity[r].forward(
-                            &chunk.obs[r][start * len..(start + n) * len],
-                            &next_obs[r][start * len..(start + n) * len],
+                const CURIOSITY_BATCH: usize = 512;
+                let total = rows * count;
+                let icm = &self.nets.curiosity[r];
+                let (obs, next) = (&chunk.obs[r], &next_obs[r]);
+                let errors: Vec<f32> = over_caches(
+                    &mut self.curiosity_caches,
+                    total.div_ceil(CURIOSITY_BATCH),
+                    |i, cache| {
+                        let start = i * CURIOSITY_BATCH;
+                        let n = CURIOSITY_BATCH.min(total - start);
+                        icm.forward(
+                            &obs[start * len..(start + n) * len],
+                            &next[start * len..(start + n) * len],
                             &actions[start * ACTIONS..(start + n) * ACTIONS],
                             n,
-                            &mut cache,
+                            cache,
                         );
                         let mut errors = Vec::new();
-                        self.nets.curiosity[r].prediction_errors(&cache, &mut errors);
+                        icm.prediction_errors(cache, &mut errors);
                         errors
-                    })
-                    .collect();
+                    },
+                )
+                .into_iter()
+                .flatten()
+                .collect();
                 for (row, err) in errors.iter().enumerate() {
                     let (i, k) = (row / count, row % count);
                     let slot = if r == 0 { k } else { team.workers + k };
@@ -1155,7 +1173,7 @@ impl Trainer {
 }
 
 /// Critic values `(rows, STREAMS)` and baselines `(rows · slots, STREAMS)` of many team rows, in parallel
-/// batches (bounded memory).
+/// batches (bounded memory), with fresh caches.
 pub fn critic_in_batches(
     critic: &Critic,
     team: Team,
@@ -1163,37 +1181,71 @@ pub fn critic_in_batches(
     actions: &[f32],
     rows: usize,
 ) -> (Vec<f32>, Vec<f32>) {
-    const CRITIC_BATCH: usize = 256;
-    let slots = team.slots();
-    let starts: Vec<usize> = (0..rows).step_by(CRITIC_BATCH).collect();
-    let parts: Vec<(Vec<f32>, Vec<f32>)> = starts
-        .par_iter()
-        .map(|&start| {
-            let n = CRITIC_BATCH.min(rows - start);
-            let w = [
-                team.workers * Team::obs_len(0),
-                team.stations * Team::obs_len(1),
-            ];
-            let absent = vec![0.0; n * slots];
-            let batch = TeamBatch {
-                groups: n,
-                workers: team.workers,
-                stations: team.stations,
-                obs: [
-                    &obs[0][start * w[0]..(start + n) * w[0]],
-                    &obs[1][start * w[1]..(start + n) * w[1]],
-                ],
-                actions: &actions[start * slots * ACTIONS..(start + n) * slots * ACTIONS],
-                absent: &absent,
-            };
-            let mut cache = CriticCache::default();
-            critic.forward(&batch, &mut cache);
-            (
-                critic.values(&cache).to_vec(),
-                critic.baselines(&cache).to_vec(),
-            )
+    let mut caches = vec![CriticCache::default(); rayon::current_num_threads().max(1)];
+    critic_in_batches_with(critic, team, obs, actions, rows, &mut caches)
+}
+
+/// Splits `items` batches over one persistent cache per thread: batch `i` goes to cache `i mod caches`.
+/// Returns the per-batch results in batch order.
+fn over_caches<C: Send, R: Send>(
+    caches: &mut [C],
+    batches: usize,
+    work: impl Fn(usize, &mut C) -> R + Sync,
+) -> Vec<R> {
+    let threads = caches.len().max(1);
+    let mut parts: Vec<(usize, R)> = caches
+        .par_iter_mut()
+        .enumerate()
+        .flat_map_iter(|(p, cache)| {
+            (p..batches)
+                .step_by(threads)
+                .map(|i| (i, work(i, cache)))
+                .collect::<Vec<_>>()
         })
         .collect();
+    parts.sort_by_key(|(i, _)| *i);
+    parts.into_iter().map(|(_, r)| r).collect()
+}
+
+/// Team rows per critic batch outside the update.
+const CRITIC_BATCH: usize = 256;
+
+/// [`critic_in_batches`] reusing one cache per thread (no page faults for fresh buffers on every chunk).
+pub fn critic_in_batches_with(
+    critic: &Critic,
+    team: Team,
+    obs: &[Vec<f32>; 2],
+    actions: &[f32],
+    rows: usize,
+    caches: &mut [CriticCache],
+) -> (Vec<f32>, Vec<f32>) {
+    let slots = team.slots();
+    let w = [
+        team.workers * Team::obs_len(0),
+        team.stations * Team::obs_len(1),
+    ];
+    let batches = rows.div_ceil(CRITIC_BATCH);
+    let parts = over_caches(caches, batches, |i, cache| {
+        let start = i * CRITIC_BATCH;
+        let n = CRITIC_BATCH.min(rows - start);
+        let absent = vec![0.0; n * slots];
+        let batch = TeamBatch {
+            groups: n,
+            workers: team.workers,
+            stations: team.stations,
+            obs: [
+                &obs[0][start * w[0]..(start + n) * w[0]],
+                &obs[1][start * w[1]..(start + n) * w[1]],
+            ],
+            actions: &actions[start * slots * ACTIONS..(start + n) * slots * ACTIONS],
+            absent: &absent,
+        };
+        critic.forward(&batch, cache);
+        (
+            critic.values(cache).to_vec(),
+            critic.baselines(cache).to_vec(),
+        )
+    });
     let mut values = Vec::with_capacity(rows * STREAMS);
     let mut baselines = Vec::with_capacity(rows * slots * STREAMS);
     for (v, b) in parts {
