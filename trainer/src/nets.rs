@@ -65,7 +65,19 @@ impl VisualEncoder {
         }
     }
     pub fn forward(&self, images: &[f32], batch: usize, cache: &mut VisualCache) {
-        self.conv1.forward(images, batch, &mut cache.conv1);
+        self.forward_strided(images, batch, self.conv1.input_len(), 0, cache);
+    }
+    /// [`VisualEncoder::forward`] on images at `x[b * stride + offset..]` (inside whole observation rows).
+    pub fn forward_strided(
+        &self,
+        x: &[f32],
+        batch: usize,
+        stride: usize,
+        offset: usize,
+        cache: &mut VisualCache,
+    ) {
+        self.conv1
+            .forward_strided(x, batch, stride, offset, &mut cache.conv1);
         self.conv2
             .forward(&cache.conv1.out, batch, &mut cache.conv2);
         self.dense
@@ -148,30 +160,44 @@ impl ObsEncoder {
             self.layout.communication_len(),
         );
         cache.batch = batch;
-        fit(&mut cache.perception_in, batch * p_len);
-        fit(&mut cache.communication_in, batch * c_len);
         let width = Self::width();
         fit(&mut cache.out, batch * width);
-        for b in 0..batch {
-            let row = &obs[b * len..(b + 1) * len];
-            let gone = absent.is_some_and(|m| m[b] != 0.0);
-            let p = &mut cache.perception_in[b * p_len..(b + 1) * p_len];
-            let c = &mut cache.communication_in[b * c_len..(b + 1) * c_len];
-            let z = &mut cache.out[b * width..b * width + ZERO_RANGE_LEN];
-            if gone {
-                p.fill(0.0);
-                c.fill(0.0);
-                z.fill(0.0);
-            } else {
-                p.copy_from_slice(&row[p_off..p_off + p_len]);
-                c.copy_from_slice(&row[c_off..c_off + c_len]);
-                z.copy_from_slice(&row[..ZERO_RANGE_LEN]);
+        let any_absent = absent.is_some_and(|m| m.iter().any(|&v| v != 0.0));
+        if any_absent {
+            // Absent rows must read as zeros: copy the images out, zero-filling those rows.
+            fit(&mut cache.perception_in, batch * p_len);
+            fit(&mut cache.communication_in, batch * c_len);
+            for b in 0..batch {
+                let row = &obs[b * len..(b + 1) * len];
+                let gone = absent.is_some_and(|m| m[b] != 0.0);
+                let p = &mut cache.perception_in[b * p_len..(b + 1) * p_len];
+                let c = &mut cache.communication_in[b * c_len..(b + 1) * c_len];
+                let z = &mut cache.out[b * width..b * width + ZERO_RANGE_LEN];
+                if gone {
+                    p.fill(0.0);
+                    c.fill(0.0);
+                    z.fill(0.0);
+                } else {
+                    p.copy_from_slice(&row[p_off..p_off + p_len]);
+                    c.copy_from_slice(&row[c_off..c_off + c_len]);
+                    z.copy_from_slice(&row[..ZERO_RANGE_LEN]);
+                }
             }
+            self.perception
+                .forward(&cache.perception_in, batch, &mut cache.perception);
+            self.communication
+                .forward(&cache.communication_in, batch, &mut cache.communication);
+        } else {
+            // Read both images in place from the observation rows.
+            for b in 0..batch {
+                cache.out[b * width..b * width + ZERO_RANGE_LEN]
+                    .copy_from_slice(&obs[b * len..b * len + ZERO_RANGE_LEN]);
+            }
+            self.perception
+                .forward_strided(obs, batch, len, p_off, &mut cache.perception);
+            self.communication
+                .forward_strided(obs, batch, len, c_off, &mut cache.communication);
         }
-        self.perception
-            .forward(&cache.perception_in, batch, &mut cache.perception);
-        self.communication
-            .forward(&cache.communication_in, batch, &mut cache.communication);
         for b in 0..batch {
             let out = &mut cache.out[b * width..(b + 1) * width];
             out[ZERO_RANGE_LEN..ZERO_RANGE_LEN + HIDDEN]

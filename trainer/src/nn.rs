@@ -441,14 +441,16 @@ impl Conv2d {
         self.out_channels * self.out_side * self.out_side
     }
 
-    fn im2col(&self, x: &[f32], batch: usize, cols: &mut Vec<f32>) {
+    /// Sample `b`'s image starts at `x[b * stride + offset]` (so rows of a larger observation can be read in
+    /// place).
+    fn im2col(&self, x: &[f32], batch: usize, stride: usize, offset: usize, cols: &mut Vec<f32>) {
         let patch = self.patch_len();
         let pixels = self.out_side * self.out_side;
         fit(cols, batch * pixels * patch);
         let input = self.input_len();
         let k = self.kernel;
         for b in 0..batch {
-            let image = &x[b * input..(b + 1) * input];
+            let image = &x[b * stride + offset..][..input];
             for oy in 0..self.out_side {
                 for ox in 0..self.out_side {
                     let row =
@@ -486,8 +488,20 @@ impl Conv2d {
 
     pub fn forward(&self, x: &[f32], batch: usize, cache: &mut ConvCache) {
         debug_assert_eq!(x.len(), batch * self.input_len());
+        self.forward_strided(x, batch, self.input_len(), 0, cache);
+    }
+
+    /// [`Conv2d::forward`] on images that sit at `x[b * stride + offset..]` inside larger rows.
+    pub fn forward_strided(
+        &self,
+        x: &[f32],
+        batch: usize,
+        stride: usize,
+        offset: usize,
+        cache: &mut ConvCache,
+    ) {
         cache.batch = batch;
-        self.im2col(x, batch, &mut cache.cols);
+        self.im2col(x, batch, stride, offset, &mut cache.cols);
         let rows = batch * self.out_side * self.out_side;
         fit(&mut cache.pre, rows * self.out_channels);
         fit(&mut cache.out, rows * self.out_channels);
