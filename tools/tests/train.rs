@@ -202,3 +202,45 @@ fn curves_draws_several_runs_and_names_a_missing_one() {
     let (ok, _, stderr) = tender(&["curves", &format!("x={}", dir.join("nope").display())]);
     assert!(!ok && stderr.contains("nope"), "{stderr}");
 }
+
+#[test]
+fn shipped_star_policy_runs_out_of_the_box_and_a_missing_one_is_named() {
+    let dir = temp_dir("shipped");
+    let png = dir.join("star.png");
+    let (ok, stdout, stderr) = tender(&[
+        "run",
+        "--scenario",
+        "star",
+        "--planner",
+        "learned",
+        "--max-steps",
+        "300",
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stdout}\n{stderr}");
+    assert!(stdout.contains("planner learned"), "{stdout}");
+    let coverage: f64 = stdout
+        .split("coverage ")
+        .nth(1)
+        .and_then(|rest| rest.split('%').next())
+        .and_then(|v| v.trim().parse().ok())
+        .expect("coverage figure");
+    assert!(
+        coverage > 10.0,
+        "the shipped policy covers something in 30 s: {stdout}"
+    );
+    let (ok, _, stderr) = tender(&[
+        "run",
+        "--scenario",
+        "cuhksz-1",
+        "--planner",
+        "learned",
+        "--max-steps",
+        "10",
+    ]);
+    assert!(
+        !ok && stderr.contains("no shipped policy for scenario `cuhksz-1`"),
+        "{stderr}"
+    );
+}
