@@ -10,7 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use tender_trainer::central::CentralTrainer;
 use tender_trainer::checkpoint::{Checkpoint, CheckpointMeta};
 use tender_trainer::planner::{EvalOutcome, evaluate_actors};
-use tender_trainer::poca::{Hyperparameters, Networks, Trainer};
+use tender_trainer::poca::{Hyperparameters, Networks, Trainer, stage_scenario};
 use tender_world::Scenario;
 
 use crate::curves;
@@ -72,17 +72,6 @@ pub struct TrainArgs {
     /// Curiosity strength.
     #[arg(long)]
     curiosity_strength: Option<f32>,
-}
-
-/// The scenario as trained in a curriculum stage: stage 1 keeps one worker and one station.
-pub fn stage_scenario(mut scenario: Scenario, stage: u32) -> Scenario {
-    if stage == 1 {
-        scenario.workers.count = 1;
-        scenario.workers.start.truncate(1);
-        scenario.stations.count = 1;
-        scenario.stations.start.truncate(1);
-    }
-    scenario
 }
 
 /// One row of metrics.csv.

@@ -12,13 +12,8 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let name = args.get(1).map_or("star", |s| s.as_str());
     let stage: u32 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(2);
-    let mut scenario = Scenario::load(name).expect("scenario");
-    if stage == 1 {
-        scenario.workers.count = 1;
-        scenario.workers.start.truncate(1);
-        scenario.stations.count = 1;
-        scenario.stations.start.truncate(1);
-    }
+    let scenario =
+        tender_trainer::poca::stage_scenario(Scenario::load(name).expect("scenario"), stage);
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut total = RewardParts::default();
     let steps = 3000;

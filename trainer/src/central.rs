@@ -7,7 +7,7 @@
 //! [`crate::poca`] with a single agent: λ-returns, advantage = return − V, clip per action component, clipped
 //! value loss, entropy bonus, the same schedules and defaults.
 
-use rand::{RngExt, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use tender_world::{Action, EnergyMode, Scenario, World, ZERO_RANGE_LEN};
@@ -15,9 +15,9 @@ use tender_world::{Action, EnergyMode, Scenario, World, ZERO_RANGE_LEN};
 use crate::nets::{ACTIONS, HIDDEN, VisualCache, VisualEncoder, env_action};
 use crate::nn::*;
 use crate::poca::{
-    BETA_FLOOR, EPSILON_FLOOR, EpisodeEnd, Hyperparameters, LEARNING_RATE_FLOOR, LossReport,
-    UpdateReport, VALUE_LOSS_WEIGHT, bootstrap_value, lambda_returns, linear_schedule,
-    sample_action, standardize,
+    EpisodeEnd, Hyperparameters, LEARNING_RATE_FLOOR, LossReport, UpdateReport, VALUE_LOSS_WEIGHT,
+    bootstrap_value, lambda_returns, linear_schedule, sample_action, scheduled, shuffle,
+    standardize,
 };
 
 /// Side of the global image in pixels (the `simple` encoder needs at least 20).
@@ -486,14 +486,7 @@ impl CentralTrainer {
         rows: usize,
     ) -> LossReport {
         let h = &self.hyper;
-        let lr = linear_schedule(
-            h.learning_rate,
-            LEARNING_RATE_FLOOR,
-            self.agent_steps,
-            h.max_steps,
-        );
-        let epsilon = linear_schedule(h.epsilon, EPSILON_FLOOR, self.agent_steps, h.max_steps);
-        let beta = linear_schedule(h.beta, BETA_FLOOR, self.agent_steps, h.max_steps);
+        let (lr, epsilon, beta) = scheduled(h, self.agent_steps);
         let (a_len, vlen) = (self.agents * ACTIONS, self.agents * ZERO_RANGE_LEN);
         let batch = (h.batch_size / self.agents).max(1);
         let mut order: Vec<usize> = (0..rows).collect();
@@ -501,10 +494,7 @@ impl CentralTrainer {
         let mut steps = 0;
         let (mut pc, mut vc) = (CentralCache::default(), CentralCache::default());
         for _ in 0..h.num_epoch {
-            for i in (1..order.len()).rev() {
-                let j = self.rng.random_range(0..=i);
-                order.swap(i, j);
-            }
+            shuffle(&mut order, &mut self.rng);
             for m in 0..rows / batch {
                 let idx = &order[m * batch..(m + 1) * batch];
                 let img: Vec<f32> = idx

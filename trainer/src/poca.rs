@@ -76,6 +76,34 @@ impl Default for Hyperparameters {
 pub const LEARNING_RATE_FLOOR: f32 = 1e-10;
 pub const EPSILON_FLOOR: f32 = 0.1;
 pub const BETA_FLOOR: f32 = 1e-5;
+/// Learning rate, ε and β at agent step `step` (spec 1.6).
+pub fn scheduled(h: &Hyperparameters, step: u64) -> (f32, f32, f32) {
+    (
+        linear_schedule(h.learning_rate, LEARNING_RATE_FLOOR, step, h.max_steps),
+        linear_schedule(h.epsilon, EPSILON_FLOOR, step, h.max_steps),
+        linear_schedule(h.beta, BETA_FLOOR, step, h.max_steps),
+    )
+}
+
+/// Fisher-Yates shuffle from the trainer's seeded generator.
+pub fn shuffle(order: &mut [usize], rng: &mut ChaCha8Rng) {
+    for i in (1..order.len()).rev() {
+        let j = rng.random_range(0..=i);
+        order.swap(i, j);
+    }
+}
+
+/// The scenario as trained in a curriculum stage: stage 1 keeps the first worker and the first station.
+pub fn stage_scenario(mut scenario: Scenario, stage: u32) -> Scenario {
+    if stage == 1 {
+        scenario.workers.count = 1;
+        scenario.workers.start.truncate(1);
+        scenario.stations.count = 1;
+        scenario.stations.start.truncate(1);
+    }
+    scenario
+}
+
 /// Weights of the value and baseline losses in the combined objective (spec 1.5).
 pub const VALUE_LOSS_WEIGHT: f32 = 0.5;
 pub const BASELINE_LOSS_WEIGHT: f32 = 0.5;
@@ -1110,14 +1138,7 @@ impl Trainer {
         let team = self.rollout.team;
         let slots = team.slots();
         let h = &self.hyper;
-        let learning_rate = linear_schedule(
-            h.learning_rate,
-            LEARNING_RATE_FLOOR,
-            self.agent_steps,
-            h.max_steps,
-        );
-        let epsilon = linear_schedule(h.epsilon, EPSILON_FLOOR, self.agent_steps, h.max_steps);
-        let beta = linear_schedule(h.beta, BETA_FLOOR, self.agent_steps, h.max_steps);
+        let (learning_rate, epsilon, beta) = scheduled(h, self.agent_steps);
         standardize(&mut self.buffer.advantages);
         let group_batch = (h.batch_size / slots).max(1);
         let total = self.buffer.team_steps;
@@ -1133,11 +1154,7 @@ impl Trainer {
         let mut order: Vec<usize> = (0..total).collect();
         let mut steps = 0;
         for _ in 0..h.num_epoch {
-            // Fisher-Yates from the trainer's seeded generator.
-            for i in (1..order.len()).rev() {
-                let j = self.rng.random_range(0..=i);
-                order.swap(i, j);
-            }
+            shuffle(&mut order, &mut self.rng);
             for m in 0..minibatches {
                 let report = update_minibatch(
                     &mut self.nets,
