@@ -307,7 +307,6 @@ pub fn train(args: TrainArgs) -> Result<()> {
         );
         return Ok(());
     }
-    let slots = scenario.workers.count + scenario.stations.count;
     println!(
         "training {} stage {} ({}): {} workers, {} stations, {} envs, {} agent steps, curiosity {}",
         scenario.name,
@@ -356,8 +355,6 @@ pub fn train(args: TrainArgs) -> Result<()> {
     let mut best = f64::INFINITY;
     let mut last_eval = String::from("eval pending");
     let eval_seeds: Vec<u64> = (1000..1000 + args.eval_seeds).collect();
-    let eval_scenario = scenario.clone();
-    let _ = slots;
     while trainer.agent_steps() < args.steps {
         let before = trainer.agent_steps();
         let update_started = Instant::now();
@@ -385,7 +382,7 @@ pub fn train(args: TrainArgs) -> Result<()> {
         };
         let last = trainer.agent_steps() >= args.steps;
         if report.update.is_multiple_of(args.eval_every) || last {
-            let outcomes = trainer.evaluate(&eval_scenario, &eval_seeds);
+            let outcomes = trainer.evaluate(&scenario, &eval_seeds);
             let (t, finished, coverage) = summarize(&outcomes);
             row.eval_t_finish = t;
             row.eval_finished = Some(finished);

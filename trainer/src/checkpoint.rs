@@ -378,8 +378,7 @@ impl Checkpoint {
                         hint,
                     })
                 }
-                Some((shape, values)) if *shape != p.shape => {
-                    let _ = values;
+                Some((shape, _)) if *shape != p.shape => {
                     error = Some(CheckpointError::Shape {
                         path: self.path.clone(),
                         tensor: name.to_string(),

@@ -945,9 +945,18 @@ impl Trainer {
                 self.rollout.episode_returns[e] = 0.0;
                 world.reset(self.rollout.next_seed);
                 self.rollout.next_seed += 1;
-            }
-            if !ended.is_empty() {
-                self.rollout.observe();
+                // Only the reset world needs new observations.
+                let (w_len, s_len) = (
+                    Team::obs_len(0) * team.workers,
+                    Team::obs_len(1) * team.stations,
+                );
+                let [worker_obs, station_obs] = &mut self.rollout.obs;
+                observe_team(
+                    &self.rollout.worlds[e],
+                    team,
+                    (w_len > 0).then(|| &mut worker_obs[e * w_len..(e + 1) * w_len]),
+                    (s_len > 0).then(|| &mut station_obs[e * s_len..(e + 1) * s_len]),
+                );
             }
         }
         for r in 0..2 {
