@@ -155,7 +155,7 @@ pub fn learning_curves(runs: &[(String, String)]) -> Result<Vec<u8>> {
         }
         text(
             &mut pixmap,
-            "agent steps",
+            "agent decisions",
             plot_x + plot_w - 88.0,
             plot_y + plot_h + 22.0,
             1.0,

@@ -11,6 +11,7 @@ mod render;
 mod replay;
 mod supervise;
 mod train;
+mod train_config;
 
 /// mimalloc keeps freed blocks for reuse; with glibc's allocator the trainer's large per-minibatch
 /// temporaries went back to the kernel and were page-faulted in again every step.

@@ -9,55 +9,66 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use tender_trainer::central::CentralTrainer;
 use tender_trainer::checkpoint::{Checkpoint, CheckpointMeta};
-use tender_trainer::planner::{EvalOutcome, evaluate_actors};
-use tender_trainer::poca::{Hyperparameters, Networks, Trainer, stage_scenario};
+use tender_trainer::episodes::GoalCurriculum;
+use tender_trainer::planner::{Acting, EvalOutcome, evaluate_actors};
+use tender_trainer::poca::{Networks, Trainer};
 use tender_world::Scenario;
 
 use crate::curves;
+use crate::train_config::{self, Overrides, Stage, single_stage};
 
 #[derive(clap::Args)]
 pub struct TrainArgs {
-    /// Test-case name or scenario TOML path.
-    #[arg(long, default_value = "star")]
-    scenario: String,
-    /// Curriculum stage: 1 trains one worker and one station on the scenario's map, 2 the full team.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=2))]
-    stage: u32,
-    /// Agent steps to train in this stage (the schedules reach their floors here).
-    #[arg(long, default_value_t = 2_000_000)]
-    steps: u64,
-    /// Output folder: checkpoint.tck, policy.tck, best.tck, metrics.csv, curves.png.
+    /// Training config (e.g. `configs/star.toml`): scenario, seed, stages, hyperparameters and reward
+    /// overrides; every stage runs in turn into `OUT/<stage name>/`, each starting from the previous
+    /// stage's `best.tck`, and a stage whose folder holds a checkpoint resumes. Flags override the file.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Test-case name or scenario TOML path (without --config; default star).
+    #[arg(long)]
+    scenario: Option<String>,
+    /// Without --config: curriculum stage, 1 trains one worker and one station on the scenario's map, 2 the
+    /// full team (default 1). With --config: run only this stage (1-based) of the file.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    stage: Option<u32>,
+    /// Agent decisions to train in this stage (the schedules reach their floors here); with --config it
+    /// replaces the steps of every stage that runs. Without --config the default is 2,000,000.
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Output folder: checkpoint.tck, policy.tck, best.tck, metrics.csv, curves.png, config.toml (with
+    /// --config, one such folder per stage).
     #[arg(long)]
     out: PathBuf,
     /// Start from this checkpoint: a training checkpoint of the same scenario and stage resumes it; any
-    /// other (a stage-1 checkpoint for stage 2, a policy file) provides the starting weights.
+    /// other (a stage-1 checkpoint for stage 2, a policy file) provides the starting weights. With
+    /// --config it applies to the first stage that runs.
     #[arg(long)]
     from: Option<PathBuf>,
-    /// Seed of the initial weights, the rollouts and the minibatch order.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    /// Seed of the initial weights, the rollouts and the minibatch order (default: the config's, or 0).
+    #[arg(long)]
+    seed: Option<u64>,
     /// Parallel training environments.
-    #[arg(long, default_value_t = 16)]
-    envs: usize,
+    #[arg(long)]
+    envs: Option<usize>,
     /// Ablation: train without the curiosity module.
     #[arg(long)]
     no_curiosity: bool,
     /// Ablation: one centralized PPO policy over a map-wide image instead of MA-POCA's decentralized actors.
     #[arg(long)]
     centralized: bool,
-    /// Evaluate (deterministic actions, hard energy) every this many updates.
-    #[arg(long, default_value_t = 4)]
-    eval_every: u64,
-    /// Evaluation episodes (seeds 1000..1000+N).
-    #[arg(long, default_value_t = 4)]
-    eval_seeds: u64,
-    /// Agent steps per update buffer.
+    /// Evaluate (deterministic actions, hard energy) every this many updates (default: the config's, or 4).
+    #[arg(long)]
+    eval_every: Option<u64>,
+    /// Evaluation episodes, seeds 1000..1000+N (default: the config's, or 4).
+    #[arg(long)]
+    eval_seeds: Option<u64>,
+    /// Agent decisions per update buffer.
     #[arg(long)]
     buffer_size: Option<usize>,
     /// Agent samples per minibatch.
     #[arg(long)]
     batch_size: Option<usize>,
-    /// Steps per trajectory chunk.
+    /// Decisions per trajectory chunk.
     #[arg(long)]
     time_horizon: Option<usize>,
     /// Initial learning rate.
@@ -72,6 +83,14 @@ pub struct TrainArgs {
     /// Curiosity strength.
     #[arg(long)]
     curiosity_strength: Option<f32>,
+    /// World steps per decision (the action is held in between).
+    #[arg(long)]
+    decision_period: Option<u32>,
+    /// Any hyperparameter or reward override, `key=value` in TOML syntax (repeatable):
+    /// `--set gamma=0.995`, `--set action_mapping=clip`, `--set reward.time=-0.001`. Keys:
+    /// docs/training-config.md.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
 }
 
 /// One row of metrics.csv.
@@ -95,9 +114,11 @@ pub struct MetricsRow {
     pub curiosity_inverse_loss: f32,
     pub curiosity_reward: f32,
     pub learning_rate: f32,
+    pub success_rate: Option<f32>,
+    pub coverage_goal: f64,
 }
 
-pub const CSV_HEADER: &str = "update,agent_steps,wall_seconds,agent_steps_per_second,episodes,mean_return,mean_coverage,eval_t_finish,eval_finished,eval_coverage,policy_loss,value_loss,baseline_loss,entropy,curiosity_forward_loss,curiosity_inverse_loss,curiosity_reward,learning_rate";
+pub const CSV_HEADER: &str = "update,agent_steps,wall_seconds,agent_steps_per_second,episodes,mean_return,mean_coverage,eval_t_finish,eval_finished,eval_coverage,policy_loss,value_loss,baseline_loss,entropy,curiosity_forward_loss,curiosity_inverse_loss,curiosity_reward,learning_rate,success_rate,coverage_goal";
 
 fn opt<T: std::fmt::Display>(v: Option<T>) -> String {
     v.map_or(String::new(), |v| v.to_string())
@@ -106,7 +127,7 @@ fn opt<T: std::fmt::Display>(v: Option<T>) -> String {
 impl MetricsRow {
     fn csv(&self) -> String {
         format!(
-            "{},{},{:.1},{:.1},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{:.1},{:.1},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             self.update,
             self.agent_steps,
             self.wall_seconds,
@@ -124,7 +145,9 @@ impl MetricsRow {
             self.curiosity_forward_loss,
             self.curiosity_inverse_loss,
             self.curiosity_reward,
-            self.learning_rate
+            self.learning_rate,
+            opt(self.success_rate),
+            self.coverage_goal
         )
     }
 }
@@ -154,6 +177,12 @@ enum Learner {
 }
 
 impl Learner {
+    fn goal_level(&self) -> usize {
+        match self {
+            Learner::Poca(t) => t.rollout.goals.level(),
+            Learner::Central(_) => 0,
+        }
+    }
     fn agent_steps(&self) -> u64 {
         match self {
             Learner::Poca(t) => t.agent_steps,
@@ -168,7 +197,9 @@ impl Learner {
     }
     fn evaluate(&self, scenario: &Scenario, seeds: &[u64]) -> Vec<EvalOutcome> {
         match self {
-            Learner::Poca(t) => evaluate_actors(&t.nets.actors, scenario, seeds),
+            Learner::Poca(t) => {
+                evaluate_actors(&t.nets.actors, Acting::of(&t.hyper), scenario, seeds)
+            }
             Learner::Central(t) => t.evaluate(scenario, seeds),
         }
     }
@@ -176,11 +207,13 @@ impl Learner {
     fn save(&mut self, out: &Path, meta: CheckpointMeta, best: bool) -> Result<()> {
         match self {
             Learner::Poca(t) => {
+                let training = Checkpoint::training(&mut t.nets, meta.clone());
                 if best {
                     Checkpoint::policy(&mut t.nets, meta.clone()).write(&out.join("best.tck"))?;
+                    // The next stage of a config starts from the best policy with its critic.
+                    training.write(&out.join("best-training.tck"))?;
                 }
-                Checkpoint::training(&mut t.nets, meta.clone())
-                    .write(&out.join("checkpoint.tck"))?;
+                training.write(&out.join("checkpoint.tck"))?;
                 Checkpoint::policy(&mut t.nets, meta).write(&out.join("policy.tck"))?;
             }
             Learner::Central(t) => {
@@ -199,46 +232,189 @@ pub fn train(args: TrainArgs) -> Result<()> {
     if args.centralized && args.from.is_some() {
         bail!("--centralized trains from scratch; --from is for MA-POCA checkpoints");
     }
-    if args.steps == 0 {
+    if args.steps == Some(0) {
         bail!("--steps 0: nothing to train");
     }
-    if args.envs == 0 {
-        bail!("--envs 0: at least one environment is needed");
-    }
-    if args.eval_every == 0 {
+    if args.eval_every == Some(0) {
         bail!("--eval-every 0: give a number of updates of at least 1");
     }
-    let base = Scenario::load(&args.scenario)?;
-    let scenario = stage_scenario(base, args.stage);
+    let mut overrides = Overrides::default();
+    let flags: [(&str, Option<String>); 9] = [
+        ("envs", args.envs.map(|v| v.to_string())),
+        ("buffer_size", args.buffer_size.map(|v| v.to_string())),
+        ("batch_size", args.batch_size.map(|v| v.to_string())),
+        ("time_horizon", args.time_horizon.map(|v| v.to_string())),
+        ("learning_rate", args.learning_rate.map(|v| v.to_string())),
+        ("beta", args.beta.map(|v| v.to_string())),
+        ("num_epoch", args.num_epoch.map(|v| v.to_string())),
+        (
+            "curiosity_strength",
+            args.curiosity_strength.map(|v| v.to_string()),
+        ),
+        (
+            "decision_period",
+            args.decision_period.map(|v| v.to_string()),
+        ),
+    ];
+    for (key, value) in flags {
+        if let Some(value) = value {
+            overrides.set.push((key.to_string(), value));
+        }
+    }
+    if args.no_curiosity {
+        overrides.set.push(("use_curiosity".into(), "false".into()));
+    }
+    for assignment in &args.set {
+        overrides.push_assignment(assignment)?;
+    }
+    if args.envs == Some(0) {
+        bail!("--envs 0: at least one environment is needed");
+    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("--out {}: cannot create the folder", args.out.display()))?;
 
-    let mut hyper = Hyperparameters {
-        max_steps: args.steps,
-        envs: args.envs,
-        ..Default::default()
+    let Some(config) = &args.config else {
+        // One stage from flags alone, written straight into --out.
+        let scenario = args.scenario.as_deref().unwrap_or("star");
+        let stage_number = args.stage.unwrap_or(1);
+        if stage_number > 2 {
+            bail!(
+                "--stage {stage_number}: without --config the stages are 1 (one worker and one station) and 2 (the full team)"
+            );
+        }
+        let stage = single_stage(
+            scenario,
+            stage_number,
+            args.steps.unwrap_or(2_000_000),
+            args.centralized,
+            &overrides,
+        )?;
+        let settings = RunSettings {
+            seed: args.seed.unwrap_or(0),
+            eval_every: args.eval_every.unwrap_or(4),
+            eval_seeds: args.eval_seeds.unwrap_or(4),
+            source: "command line".into(),
+        };
+        return run_stage(&stage, &settings, &args.out, args.from.as_deref());
     };
-    let mut nets = Networks::new(args.seed);
+    if args.scenario.is_some() {
+        bail!("--scenario and --config: the config names the scenario; drop one of them");
+    }
+    let plan = train_config::load(config, &overrides)?;
+    let settings = RunSettings {
+        seed: args.seed.unwrap_or(plan.seed),
+        eval_every: args.eval_every.unwrap_or(plan.eval_every),
+        eval_seeds: args.eval_seeds.unwrap_or(plan.eval_seeds),
+        source: plan.source.clone(),
+    };
+    if let Some(n) = args.stage
+        && n as usize > plan.stages.len()
+    {
+        bail!(
+            "--stage {n}: {} has {} stages",
+            plan.source,
+            plan.stages.len()
+        );
+    }
+    let original = std::fs::read(config)
+        .with_context(|| format!("{}: cannot read the training config", plan.source))?;
+    crate::write_atomically(&args.out.join("config.toml"), &original)?;
+    let mut from = args.from.clone();
+    for (i, stage) in plan.stages.iter().enumerate() {
+        if args.stage.is_some_and(|n| n as usize != i + 1) {
+            continue;
+        }
+        let mut stage = stage.clone();
+        if let Some(steps) = args.steps {
+            stage.steps = steps;
+            stage.hyper.max_steps = steps;
+        }
+        if args.centralized {
+            stage.centralized = true;
+        }
+        let dir = args.out.join(&stage.name);
+        let start = match from.take() {
+            Some(f) => Some(f),
+            None if i > 0 && !stage.centralized => {
+                let folder = args.out.join(&plan.stages[i - 1].name);
+                let with_critic = folder.join("best-training.tck");
+                let previous = if with_critic.exists() {
+                    with_critic
+                } else {
+                    folder.join("best.tck")
+                };
+                if !previous.exists() {
+                    bail!(
+                        "stage `{}` starts from stage `{}`'s best policy, and {} does not exist: run that stage first (or give --from)",
+                        stage.name,
+                        plan.stages[i - 1].name,
+                        previous.display()
+                    );
+                }
+                Some(previous)
+            }
+            None => None,
+        };
+        // A stage folder that already holds a training checkpoint resumes it.
+        let own = dir.join("checkpoint.tck");
+        let start = if own.exists() { Some(own) } else { start };
+        println!(
+            "== stage {} `{}` -> {}",
+            stage.index,
+            stage.name,
+            dir.display()
+        );
+        run_stage(&stage, &settings, &dir, start.as_deref())?;
+    }
+    Ok(())
+}
+
+/// Settings shared by every stage of a plan.
+struct RunSettings {
+    seed: u64,
+    eval_every: u64,
+    eval_seeds: u64,
+    /// Where the stage came from (config file or command line), for the copy in the run folder.
+    source: String,
+}
+
+/// Trains one stage into `out`, starting from (or resuming) `from`.
+fn run_stage(stage: &Stage, settings: &RunSettings, out: &Path, from: Option<&Path>) -> Result<()> {
+    std::fs::create_dir_all(out)
+        .with_context(|| format!("{}: cannot create the folder", out.display()))?;
+    let scenario = &stage.scenario;
+    let hyper = stage.hyper.clone();
+    let steps = stage.steps;
+    let seed = settings.seed;
+    if stage.centralized && from.is_some_and(|f| !f.ends_with("checkpoint.tck")) {
+        bail!("--centralized trains from scratch; --from is for MA-POCA checkpoints");
+    }
+    crate::write_atomically(
+        &out.join("config.toml"),
+        train_config::resolved_text(&settings.source, seed, stage).as_bytes(),
+    )?;
+    let mut nets = Networks::new(seed);
     let mut start_steps = 0;
     let mut updates = 0;
+    let mut goal_level = 0;
     let mut previous_rows: Vec<String> = Vec::new();
-    if let Some(from) = &args.from {
+    if let Some(from) = from {
         let checkpoint = Checkpoint::read(from)?;
         let resumes = checkpoint.header.scenario == scenario.name
-            && checkpoint.header.stage == args.stage
+            && checkpoint.header.stage == stage.index
             && checkpoint.header.optimizer_steps.is_some();
+        if stage.centralized {
+            bail!(
+                "{}: resuming the centralized ablation is not supported; start it in a new folder",
+                from.display()
+            );
+        }
         let had_training_state = checkpoint.load_networks(&mut nets)?;
         if resumes && had_training_state {
             start_steps = checkpoint.header.agent_steps;
             updates = checkpoint.header.updates;
-            if let Some(h) = &checkpoint.header.hyperparameters {
-                hyper = Hyperparameters {
-                    max_steps: args.steps,
-                    envs: args.envs,
-                    ..h.clone()
-                };
-            }
-            let csv = args.out.join("metrics.csv");
+            goal_level = checkpoint.header.coverage_goal_level;
+            let csv = out.join("metrics.csv");
             if let Ok(text) = std::fs::read_to_string(&csv) {
                 previous_rows = text
                     .lines()
@@ -253,17 +429,17 @@ pub fn train(args: TrainArgs) -> Result<()> {
                     .collect();
             }
             println!(
-                "resuming {} stage {} at {} agent steps (update {updates})",
-                scenario.name, args.stage, start_steps
+                "resuming {} stage {} at {} agent decisions (update {updates})",
+                scenario.name, stage.index, start_steps
             );
         } else {
             // New stage: weights (and critic, if present) carry over; optimizers and counters restart.
             nets.optimizer = Default::default();
             nets.curiosity_optimizers = Default::default();
             println!(
-                "starting {} stage {} from {} (trained on {} stage {}, {} agent steps)",
+                "starting {} stage {} from {} (trained on {} stage {}, {} agent decisions)",
                 scenario.name,
-                args.stage,
+                stage.index,
                 from.display(),
                 checkpoint.header.scenario,
                 checkpoint.header.stage,
@@ -271,47 +447,15 @@ pub fn train(args: TrainArgs) -> Result<()> {
             );
         }
     }
-    if let Some(v) = args.buffer_size {
-        hyper.buffer_size = v;
-    }
-    if let Some(v) = args.batch_size {
-        hyper.batch_size = v;
-    }
-    if let Some(v) = args.time_horizon {
-        hyper.time_horizon = v;
-    }
-    if let Some(v) = args.learning_rate {
-        hyper.learning_rate = v;
-    }
-    if let Some(v) = args.beta {
-        hyper.beta = v;
-    }
-    if let Some(v) = args.num_epoch {
-        hyper.num_epoch = v;
-    }
-    if let Some(v) = args.curiosity_strength {
-        hyper.curiosity_strength = v;
-    }
-    hyper.use_curiosity = !args.no_curiosity;
-    if hyper.time_horizon == 0
-        || hyper.batch_size == 0
-        || hyper.buffer_size == 0
-        || hyper.num_epoch == 0
-    {
-        bail!("--time-horizon, --batch-size, --buffer-size and --num-epoch must be at least 1");
-    }
-    if start_steps >= args.steps {
-        println!(
-            "already at {start_steps} agent steps (--steps {}): nothing to do",
-            args.steps
-        );
+    if start_steps >= steps {
+        println!("already at {start_steps} agent decisions (--steps {steps}): nothing to do");
         return Ok(());
     }
     println!(
-        "training {} stage {} ({}): {} workers, {} stations, {} envs, {} agent steps, curiosity {}",
+        "training {} stage {} ({}): {} workers, {} stations, {} envs, {} agent decisions of {} world steps, gamma {}, curiosity {}",
         scenario.name,
-        args.stage,
-        if args.centralized {
+        stage.index,
+        if stage.centralized {
             "centralized PPO"
         } else {
             "MA-POCA"
@@ -319,43 +463,45 @@ pub fn train(args: TrainArgs) -> Result<()> {
         scenario.workers.count,
         scenario.stations.count,
         hyper.envs,
-        args.steps,
-        if hyper.use_curiosity && !args.centralized {
+        steps,
+        hyper.decision_period,
+        hyper.gamma,
+        if hyper.use_curiosity && !stage.centralized {
             "on"
         } else {
             "off"
         }
     );
-    let mut trainer = if args.centralized {
-        Learner::Central(Box::new(CentralTrainer::new(
-            &scenario,
-            hyper.clone(),
-            args.seed,
-        )))
+    let mut trainer = if stage.centralized {
+        Learner::Central(Box::new(CentralTrainer::new(scenario, hyper.clone(), seed)))
     } else {
         let mut t = Trainer::new(
-            &scenario,
+            scenario,
             hyper.clone(),
             nets,
             start_steps,
-            args.seed.wrapping_add(updates),
+            seed.wrapping_add(updates),
         );
         t.updates = updates;
+        t.rollout.goals =
+            GoalCurriculum::new(&hyper.coverage_goals, hyper.goal_promotion, goal_level);
         Learner::Poca(Box::new(t))
     };
-    let bar = ProgressBar::new(args.steps);
+    let bar = ProgressBar::new(steps);
     bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} agent steps {msg}")
-            .expect("valid template")
-            .progress_chars("=> "),
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} agent decisions {msg}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
     );
     bar.set_position(start_steps);
     let started = Instant::now();
     let mut rows: Vec<MetricsRow> = Vec::new();
     let mut best = f64::INFINITY;
     let mut last_eval = String::from("eval pending");
-    let eval_seeds: Vec<u64> = (1000..1000 + args.eval_seeds).collect();
-    while trainer.agent_steps() < args.steps {
+    let eval_seeds: Vec<u64> = (1000..1000 + settings.eval_seeds).collect();
+    while trainer.agent_steps() < steps {
         let before = trainer.agent_steps();
         let update_started = Instant::now();
         let report = trainer.step();
@@ -379,10 +525,12 @@ pub fn train(args: TrainArgs) -> Result<()> {
             curiosity_inverse_loss: report.losses.curiosity_inverse,
             curiosity_reward: report.mean_curiosity_reward,
             learning_rate: report.learning_rate,
+            success_rate: report.success_rate,
+            coverage_goal: report.coverage_goal,
         };
-        let last = trainer.agent_steps() >= args.steps;
-        if report.update.is_multiple_of(args.eval_every) || last {
-            let outcomes = trainer.evaluate(&scenario, &eval_seeds);
+        let last = trainer.agent_steps() >= steps;
+        if report.update.is_multiple_of(settings.eval_every) || last {
+            let outcomes = trainer.evaluate(scenario, &eval_seeds);
             let (t, finished, coverage) = summarize(&outcomes);
             row.eval_t_finish = t;
             row.eval_finished = Some(finished);
@@ -395,19 +543,25 @@ pub fn train(args: TrainArgs) -> Result<()> {
             );
             let meta = CheckpointMeta {
                 scenario: scenario.name.clone(),
-                stage: args.stage,
+                stage: stage.index,
                 agent_steps: trainer.agent_steps(),
                 updates: report.update,
-                seed: args.seed,
+                seed,
                 hyperparameters: Some(hyper.clone()),
+                coverage_goal_level: trainer.goal_level(),
             };
             if bar.is_hidden() {
                 // No terminal (a log file): one line per evaluation instead of the bar.
                 println!(
-                    "update {} | {} agent steps | {:.0} s | {rate:.0} steps/s | {last_eval}",
+                    "update {} | {} agent decisions | {:.0} s | {rate:.0} decisions/s | return {} | success {} | goal {:.2} | {last_eval}",
                     report.update,
                     trainer.agent_steps(),
-                    started.elapsed().as_secs_f64()
+                    started.elapsed().as_secs_f64(),
+                    report.mean_return.map_or("-".into(), |r| format!("{r:.2}")),
+                    report
+                        .success_rate
+                        .map_or("-".into(), |r| format!("{:.0}%", r * 100.0)),
+                    report.coverage_goal,
                 );
             }
             let score = eval_score(t, finished, coverage);
@@ -415,11 +569,11 @@ pub fn train(args: TrainArgs) -> Result<()> {
             if improved {
                 best = score;
             }
-            trainer.save(&args.out, meta, improved)?;
+            trainer.save(out, meta, improved)?;
         }
-        bar.set_position(trainer.agent_steps().min(args.steps));
+        bar.set_position(trainer.agent_steps().min(steps));
         bar.set_message(format!(
-            "| {:.0} steps/s | return {} | coverage {} | {last_eval}",
+            "| {:.0} decisions/s | return {} | coverage {} | {last_eval}",
             rate,
             report.mean_return.map_or("-".into(), |r| format!("{r:.2}")),
             report
@@ -427,17 +581,17 @@ pub fn train(args: TrainArgs) -> Result<()> {
                 .map_or("-".into(), |c| format!("{:.1}%", c * 100.0)),
         ));
         rows.push(row);
-        write_metrics(&args.out, &previous_rows, &rows)?;
+        write_metrics(out, &previous_rows, &rows)?;
     }
     bar.finish();
     let total = started.elapsed().as_secs_f64();
     println!(
-        "trained {} agent steps in {:.0} s ({:.0} agent-steps/s end to end); {last_eval}",
+        "trained {} agent decisions in {:.0} s ({:.0} agent-steps/s end to end); {last_eval}",
         trainer.agent_steps() - start_steps,
         total,
         (trainer.agent_steps() - start_steps) as f64 / total
     );
-    println!("wrote {}", args.out.display());
+    println!("wrote {}", out.display());
     Ok(())
 }
 

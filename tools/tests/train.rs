@@ -244,3 +244,249 @@ fn shipped_star_policy_runs_out_of_the_box_and_a_missing_one_is_named() {
         "{stderr}"
     );
 }
+
+/// A two-stage config on the tiny square, small enough for a test.
+fn tiny_config(dir: &std::path::Path, extra_hyper: &str, extra_top: &str) -> std::path::PathBuf {
+    let path = dir.join("tiny.toml");
+    let text = format!(
+        r#"scenario = "{TINY}"
+seed = 3
+eval_every = 1
+eval_seeds = 1
+{extra_top}
+[hyperparameters]
+envs = 2
+time_horizon = 16
+buffer_size = 400
+batch_size = 128
+decision_period = 3
+stall_decisions = 20
+{extra_hyper}
+[reward]
+time = -0.002
+
+[[stages]]
+name = "first"
+team = "single"
+steps = 500
+
+[[stages]]
+name = "second"
+team = "full"
+steps = 500
+[stages.hyperparameters]
+gamma = 0.998
+"#
+    );
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn a_config_runs_every_stage_in_turn_records_its_settings_and_resumes() {
+    let dir = temp_dir("config");
+    let config = tiny_config(&dir, "", "");
+    let out = dir.join("run");
+    let args = [
+        "train",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let (ok, stdout, stderr) = tender(&args);
+    assert!(ok, "{stdout}\n{stderr}");
+    assert!(out.join("config.toml").exists());
+    for stage in ["first", "second"] {
+        for file in ["metrics.csv", "best.tck", "checkpoint.tck", "config.toml"] {
+            assert!(
+                out.join(stage).join(file).exists(),
+                "{stage}/{file} missing"
+            );
+        }
+    }
+    assert!(
+        stdout.contains("from") && stdout.contains("first/best-training.tck"),
+        "stage two starts from stage one's best policy: {stdout}"
+    );
+    // The resolved copy holds the file's values, the stage's own and the reward override.
+    let second = std::fs::read_to_string(out.join("second/config.toml")).unwrap();
+    for line in [
+        "gamma = 0.998",
+        "decision_period = 3",
+        "stall_decisions = 20",
+        "time = -0.002",
+        "seed = 3",
+        "team = \"full\"",
+    ] {
+        assert!(second.contains(line), "`{line}` missing from:\n{second}");
+    }
+    let first = std::fs::read_to_string(out.join("first/config.toml")).unwrap();
+    assert!(first.contains("gamma = 0.99\n"), "{first}");
+    // Checkpoints record the decision period, so the learned planner acts with it.
+    let header = tender_trainer::Checkpoint::read(&out.join("second/best.tck"))
+        .unwrap()
+        .header;
+    assert_eq!(header.stage, 2);
+    assert_eq!(header.acting().decision_period, 3);
+    // The same command again: both stages are done and skipped.
+    let (ok, stdout, stderr) = tender(&args);
+    assert!(ok, "{stdout}\n{stderr}");
+    assert_eq!(stdout.matches("nothing to do").count(), 2, "{stdout}");
+    // More steps for stage 2 only: it resumes from its own checkpoint.
+    let mut more = args.to_vec();
+    more.extend(["--stage", "2", "--steps", "1400"]);
+    let (ok, stdout, stderr) = tender(&more);
+    assert!(ok, "{stdout}\n{stderr}");
+    assert!(
+        stdout.contains("resuming") && !stdout.contains("`first`"),
+        "{stdout}"
+    );
+}
+
+#[test]
+fn bad_configs_name_the_file_the_key_and_the_value() {
+    let dir = temp_dir("badconfig");
+    let out = dir.join("run");
+    let out = out.to_str().unwrap();
+    let cases: [(&str, &str, &[&str]); 6] = [
+        (
+            "gama = 0.9",
+            "",
+            &["tiny.toml", "hyperparameters.gama", "0.9", "known:"],
+        ),
+        (
+            "gamma = 1.5",
+            "",
+            &["tiny.toml", "hyperparameters.gamma", "1.5", "(0, 1]"],
+        ),
+        (
+            "num_epoch = \"five\"",
+            "",
+            &["tiny.toml", "hyperparameters.num_epoch", "five"],
+        ),
+        (
+            "coverage_goals = [0.97, 0.9]",
+            "",
+            &["tiny.toml", "coverage_goals", "0.97", "rising"],
+        ),
+        (
+            "",
+            "evaluate_often = true",
+            &["tiny.toml", "evaluate_often"],
+        ),
+        ("max_steps = 5", "", &["tiny.toml", "max_steps", "steps"]),
+    ];
+    for (hyper, top, expected) in cases {
+        let config = tiny_config(&dir, hyper, top);
+        let (ok, stdout, stderr) =
+            tender(&["train", "--config", config.to_str().unwrap(), "--out", out]);
+        assert!(!ok, "{hyper}{top} was accepted: {stdout}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        for needle in expected {
+            assert!(
+                stderr.contains(needle),
+                "`{needle}` missing for {hyper}{top}: {stderr}"
+            );
+        }
+    }
+    let config = tiny_config(&dir, "", "");
+    let config = config.to_str().unwrap();
+    let (ok, _, stderr) = tender(&[
+        "train",
+        "--config",
+        config,
+        "--out",
+        out,
+        "--set",
+        "reward.tme=-1",
+    ]);
+    assert!(
+        !ok && stderr.contains("tme") && stderr.contains("tiny.toml"),
+        "{stderr}"
+    );
+    let (ok, _, stderr) = tender(&["train", "--config", config, "--out", out, "--set", "gamma"]);
+    assert!(!ok && stderr.contains("key=value"), "{stderr}");
+    let (ok, _, stderr) = tender(&[
+        "train",
+        "--config",
+        config,
+        "--out",
+        out,
+        "--set",
+        "action_mapping=tanh",
+    ]);
+    assert!(
+        !ok && stderr.contains("action_mapping") && stderr.contains("tanh"),
+        "{stderr}"
+    );
+    let (ok, _, stderr) = tender(&["train", "--config", config, "--out", out, "--stage", "3"]);
+    assert!(
+        !ok && stderr.contains("--stage 3") && stderr.contains("2 stages"),
+        "{stderr}"
+    );
+    let missing = dir.join("nope.toml");
+    let (ok, _, stderr) = tender(&["train", "--config", missing.to_str().unwrap(), "--out", out]);
+    assert!(!ok && stderr.contains("nope.toml"), "{stderr}");
+}
+
+#[test]
+fn every_config_key_is_documented_and_the_shipped_configs_load() {
+    let doc = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../docs/training-config.md"
+    ))
+    .unwrap();
+    let defaults = tender_trainer::Hyperparameters::default();
+    let table = serde_json::to_value(&defaults).unwrap();
+    for key in table.as_object().unwrap().keys() {
+        if key == "max_steps" {
+            continue;
+        }
+        assert!(
+            doc.contains(&format!("| `{key}` |")),
+            "hyperparameter `{key}` is not documented"
+        );
+    }
+    for key in [
+        "scenario",
+        "seed",
+        "eval_every",
+        "eval_seeds",
+        "name",
+        "team",
+        "steps",
+        "centralized",
+        "cover_per_m2",
+        "finish",
+        "collision",
+        "time",
+        "energy",
+        "energy_form",
+    ] {
+        assert!(
+            doc.contains(&format!("| `{key}` |")),
+            "key `{key}` is not documented"
+        );
+    }
+    let configs = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../configs"));
+    let dir = temp_dir("shippedconfigs");
+    for entry in std::fs::read_dir(configs).unwrap() {
+        let path = entry.unwrap().path();
+        // --stage 99 fails after the whole file has been read and checked, before anything trains.
+        let (ok, _, stderr) = tender(&[
+            "train",
+            "--config",
+            path.to_str().unwrap(),
+            "--out",
+            dir.to_str().unwrap(),
+            "--stage",
+            "99",
+        ]);
+        assert!(
+            !ok && stderr.contains("--stage 99"),
+            "{}: {stderr}",
+            path.display()
+        );
+    }
+}

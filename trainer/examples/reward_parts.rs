@@ -4,7 +4,7 @@
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use tender_trainer::nets::env_action;
+use tender_trainer::nets::ActionMapping;
 use tender_trainer::nn::standard_normal;
 use tender_world::{EnergyMode, RewardParts, Scenario, World};
 
@@ -23,8 +23,8 @@ fn main() {
     for _ in 0..steps {
         for a in actions.iter_mut() {
             *a = [
-                env_action(standard_normal(&mut rng)),
-                env_action(standard_normal(&mut rng)),
+                ActionMapping::Clip.apply(standard_normal(&mut rng)),
+                ActionMapping::Clip.apply(standard_normal(&mut rng)),
             ];
         }
         let r = world.step(&actions).parts;

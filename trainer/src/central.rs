@@ -12,7 +12,8 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use tender_world::{Action, EnergyMode, Scenario, World, ZERO_RANGE_LEN};
 
-use crate::nets::{ACTIONS, HIDDEN, VisualCache, VisualEncoder, env_action};
+use crate::episodes::{EpisodeClock, GoalCurriculum, step_decision};
+use crate::nets::{ACTIONS, HIDDEN, VisualCache, VisualEncoder};
 use crate::nn::*;
 use crate::poca::{
     EpisodeEnd, Hyperparameters, LEARNING_RATE_FLOOR, LossReport, UpdateReport, VALUE_LOSS_WEIGHT,
@@ -247,13 +248,15 @@ pub struct CentralTrainer {
     next_seed: u64,
     returns_so_far: Vec<f32>,
     finished: Vec<EpisodeEnd>,
+    clocks: Vec<EpisodeClock>,
+    goals: GoalCurriculum,
 }
 
 const IMAGE_LEN: usize = GLOBAL_CHANNELS * GLOBAL_SIDE * GLOBAL_SIDE;
 
 impl CentralTrainer {
     pub fn new(scenario: &Scenario, hyper: Hyperparameters, seed: u64) -> CentralTrainer {
-        let base = World::new(scenario.clone(), EnergyMode::Soft);
+        let base = World::new(scenario.clone(), hyper.energy_mode());
         let agents = base.agent_count();
         let view = GlobalView::new(&base);
         let mut worlds = vec![base; hyper.envs];
@@ -274,6 +277,8 @@ impl CentralTrainer {
             next_seed: seed.wrapping_mul(1_000_003).wrapping_add(envs as u64),
             returns_so_far: vec![0.0; envs],
             finished: Vec::new(),
+            clocks: vec![EpisodeClock::default(); envs],
+            goals: GoalCurriculum::new(&hyper.coverage_goals, hyper.goal_promotion, 0),
             hyper,
         };
         trainer.observe();
@@ -313,6 +318,7 @@ impl CentralTrainer {
                 self.nets
                     .policy
                     .forward(&self.images, &self.vectors, envs, &mut cache);
+                let mapping = self.hyper.action_mapping;
                 let mut env_actions: Vec<Action> = vec![[0.0; 2]; envs * self.agents];
                 for e in 0..envs {
                     let mut raw = vec![0.0; a_len];
@@ -326,17 +332,22 @@ impl CentralTrainer {
                     );
                     for k in 0..self.agents {
                         env_actions[e * self.agents + k] =
-                            [env_action(raw[2 * k]), env_action(raw[2 * k + 1])];
+                            [mapping.apply(raw[2 * k]), mapping.apply(raw[2 * k + 1])];
                     }
                     actions.extend_from_slice(&raw);
                     log_probs.extend_from_slice(&lp);
                 }
                 let agents = self.agents;
+                let (rules, goal) = (self.hyper.episode_rules(), self.goals.goal());
                 let results: Vec<_> = self
                     .worlds
                     .par_iter_mut()
+                    .zip(self.clocks.par_iter_mut())
                     .enumerate()
-                    .map(|(e, w)| w.step(&env_actions[e * agents..(e + 1) * agents]))
+                    .map(|(e, (w, clock))| {
+                        let actions = &env_actions[e * agents..(e + 1) * agents];
+                        step_decision(w, actions, rules, goal, clock)
+                    })
                     .collect();
                 self.observe();
                 let mut reset = false;
@@ -344,7 +355,7 @@ impl CentralTrainer {
                     rewards.push(r.reward);
                     terminated.push(r.terminated);
                     self.returns_so_far[e] += r.reward;
-                    if r.terminated || r.truncated {
+                    if r.ended() {
                         ended.push(Some(final_images.len() / IMAGE_LEN));
                         final_images
                             .extend_from_slice(&self.images[e * IMAGE_LEN..(e + 1) * IMAGE_LEN]);
@@ -355,7 +366,9 @@ impl CentralTrainer {
                             coverage: w.coverage(),
                             t_finish: w.t_finish(),
                             steps: w.steps(),
+                            success: r.terminated,
                         });
+                        self.goals.record(r.terminated);
                         self.returns_so_far[e] = 0.0;
                         w.reset(self.next_seed);
                         self.next_seed += 1;
@@ -578,13 +591,19 @@ impl CentralTrainer {
                 let mut vector = vec![0.0; vlen];
                 let mut cache = CentralCache::default();
                 let mut actions = vec![[0.0f32; 2]; self.agents];
+                let (period, mapping) =
+                    (self.hyper.decision_period.max(1), self.hyper.action_mapping);
                 while !world.terminated() && !world.truncated() {
+                    if !world.steps().is_multiple_of(period) {
+                        world.step(&actions);
+                        continue;
+                    }
                     self.view.observe(&world, &mut image, &mut vector);
                     self.nets.policy.forward(&image, &vector, 1, &mut cache);
                     for (k, a) in actions.iter_mut().enumerate() {
                         *a = [
-                            env_action(cache.out.out[2 * k]),
-                            env_action(cache.out.out[2 * k + 1]),
+                            mapping.apply(cache.out.out[2 * k]),
+                            mapping.apply(cache.out.out[2 * k + 1]),
                         ];
                     }
                     world.step(&actions);

@@ -73,7 +73,23 @@ pub struct CheckpointHeader {
     /// Adam step counters (policy, curiosity worker, curiosity station), when optimizer state is included.
     pub optimizer_steps: Option<[u64; 3]>,
     pub hyperparameters: Option<Hyperparameters>,
+    /// Index of the coverage goal reached by the curriculum (`Hyperparameters::coverage_goals`), for resuming.
+    #[serde(default)]
+    pub coverage_goal_level: usize,
     pub tensors: Vec<TensorInfo>,
+}
+
+impl CheckpointHeader {
+    /// How the actors were trained to act (older files: a decision every step, `clamp3`).
+    pub fn acting(&self) -> crate::planner::Acting {
+        match &self.hyperparameters {
+            Some(h) => crate::planner::Acting::of(h),
+            None => crate::planner::Acting {
+                decision_period: 1,
+                mapping: crate::nets::ActionMapping::Clamp3,
+            },
+        }
+    }
 }
 
 /// A checkpoint in memory.
@@ -94,6 +110,7 @@ pub struct CheckpointMeta {
     pub updates: u64,
     pub seed: u64,
     pub hyperparameters: Option<Hyperparameters>,
+    pub coverage_goal_level: usize,
 }
 
 fn collect(module: &mut dyn Module, prefix: &str, out: &mut Vec<(String, Vec<usize>, Vec<f32>)>) {
@@ -223,6 +240,7 @@ impl Checkpoint {
             curiosity_updates,
             optimizer_steps,
             hyperparameters: meta.hyperparameters,
+            coverage_goal_level: meta.coverage_goal_level,
             tensors: list
                 .iter()
                 .map(|(n, s, _)| TensorInfo {

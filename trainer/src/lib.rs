@@ -7,6 +7,7 @@
 
 pub mod central;
 pub mod checkpoint;
+pub mod episodes;
 pub mod nets;
 pub mod nn;
 pub mod planner;

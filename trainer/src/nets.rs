@@ -316,25 +316,42 @@ impl Actor {
         );
         self.encoder.backward(&mut cache.encoder, &denc);
     }
-    /// Deterministic environment actions: `clamp(mu, −3, 3) / 3` (spec 4).
+    /// Deterministic environment actions: the Gaussian mean through `mapping`.
     pub fn act_deterministic(
         &self,
         obs: &[f32],
         batch: usize,
+        mapping: ActionMapping,
         cache: &mut ActorCache,
         out: &mut [[f32; 2]],
     ) {
         self.forward(obs, batch, cache);
         for (a, mu) in out.iter_mut().zip(cache.mean.out.chunks_exact(ACTIONS)) {
-            *a = [env_action(mu[0]), env_action(mu[1])];
+            *a = [mapping.apply(mu[0]), mapping.apply(mu[1])];
         }
     }
 }
 
-/// The action the environment receives for a raw Gaussian sample (spec 4): clamp to ±3, divide by 3.
-#[inline]
-pub fn env_action(raw: f32) -> f32 {
-    raw.clamp(-3.0, 3.0) / 3.0
+/// How a raw Gaussian sample becomes the action the environment receives (in [-1, 1]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ActionMapping {
+    /// ML-Agents' convention (`clamp(raw, -3, 3) / 3`, its `ActionModel` clips continuous actions to ±3 and
+    /// divides by 3): full speed needs a mean of 3, about three standard deviations from an untrained 0.
+    Clamp3,
+    /// `clamp(raw, -1, 1)`: full speed at a mean of 1, so an untrained policy already drives at full speed
+    /// a third of the time (the choice of CleanRL's continuous PPO, which clips sampled actions to the bounds).
+    Clip,
+}
+
+impl ActionMapping {
+    #[inline]
+    pub fn apply(self, raw: f32) -> f32 {
+        match self {
+            ActionMapping::Clamp3 => raw.clamp(-3.0, 3.0) / 3.0,
+            ActionMapping::Clip => raw.clamp(-1.0, 1.0),
+        }
+    }
 }
 
 impl Module for Actor {

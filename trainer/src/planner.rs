@@ -1,6 +1,9 @@
 //! The learned planner: trained actors behind the common [`Planner`] interface, acting deterministically
-//! (the Gaussian mean, clamped and scaled as in training). Inference reuses its buffers: no allocation per
-//! step once the first step has sized them.
+//! (the Gaussian mean, mapped to the environment's range as in training) once every decision period and
+//! holding the action in between, as in training (`crate::episodes`). A world step whose count is a multiple
+//! of the period is a decision, so every process that mirrors a world (the runtime's agents, recorders)
+//! decides on the same steps. Inference reuses its buffers: no allocation per step once the first step has
+//! sized them.
 
 use std::path::Path;
 
@@ -8,41 +11,69 @@ use tender_agents::Planner;
 use tender_world::{Action, World};
 
 use crate::checkpoint::{Checkpoint, CheckpointError};
-use crate::nets::{Actor, ActorCache, role_index};
-use crate::poca::{Networks, Team};
+use crate::nets::{ActionMapping, Actor, ActorCache, role_index};
+use crate::poca::{Hyperparameters, Networks, Team};
+
+/// How trained actors act: the decision period and the action mapping they were trained with.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Acting {
+    pub decision_period: u32,
+    pub mapping: ActionMapping,
+}
+
+impl Acting {
+    pub fn of(hyper: &Hyperparameters) -> Acting {
+        Acting {
+            decision_period: hyper.decision_period.max(1),
+            mapping: hyper.action_mapping,
+        }
+    }
+}
 
 #[derive(Clone)]
 pub struct LearnedPlanner {
     actors: [Actor; 2],
+    acting: Acting,
     caches: [ActorCache; 2],
     obs: [Vec<f32>; 2],
     actions: [Vec<Action>; 2],
+    /// The actions of the last decision, held until the next one.
+    held: Vec<Action>,
     /// Scenario the checkpoint was trained on (for reports).
     pub trained_on: String,
 }
 
 impl LearnedPlanner {
-    pub fn new(actors: [Actor; 2], trained_on: String) -> LearnedPlanner {
+    pub fn new(actors: [Actor; 2], acting: Acting, trained_on: String) -> LearnedPlanner {
         LearnedPlanner {
             actors,
+            acting,
             caches: Default::default(),
             obs: Default::default(),
             actions: Default::default(),
+            held: Vec::new(),
             trained_on,
         }
     }
 
-    /// Loads the actors of a policy or training checkpoint.
+    /// Loads the actors of a policy or training checkpoint, with the decision period and action mapping
+    /// its header records (a checkpoint from before they were recorded: a decision every step, `clamp3`).
     pub fn from_checkpoint(path: &Path) -> Result<LearnedPlanner, CheckpointError> {
         let checkpoint = Checkpoint::read(path)?;
         let mut nets = Networks::new(0);
         checkpoint.load_module(&mut nets.actors[0], "actor.worker")?;
         checkpoint.load_module(&mut nets.actors[1], "actor.station")?;
         let [worker, station] = nets.actors;
+        let acting = checkpoint.header.acting();
         Ok(LearnedPlanner::new(
             [worker, station],
+            acting,
             checkpoint.header.scenario.clone(),
         ))
+    }
+
+    pub fn acting(&self) -> Acting {
+        self.acting
     }
 }
 
@@ -50,8 +81,15 @@ impl Planner for LearnedPlanner {
     fn name(&self) -> &'static str {
         "learned"
     }
-    fn reset(&mut self, _world: &World) {}
+    fn reset(&mut self, _world: &World) {
+        self.held.clear();
+    }
     fn act(&mut self, world: &World, actions: &mut [Action]) {
+        let decides = world.steps().is_multiple_of(self.acting.decision_period);
+        if !decides && self.held.len() == actions.len() {
+            actions.copy_from_slice(&self.held);
+            return;
+        }
         let team = Team {
             workers: world.worker_count(),
             stations: world.station_count(),
@@ -74,6 +112,7 @@ impl Planner for LearnedPlanner {
                 self.actors[r].act_deterministic(
                     &self.obs[r],
                     count,
+                    self.acting.mapping,
                     &mut self.caches[r],
                     &mut self.actions[r],
                 );
@@ -86,6 +125,8 @@ impl Planner for LearnedPlanner {
                 self.actions[1][agent - team.workers]
             };
         }
+        self.held.clear();
+        self.held.extend_from_slice(actions);
     }
 }
 
@@ -101,6 +142,7 @@ pub struct EvalOutcome {
 /// Runs the actors deterministically in hard energy mode, one episode per seed, in parallel.
 pub fn evaluate_actors(
     actors: &[Actor; 2],
+    acting: Acting,
     scenario: &tender_world::Scenario,
     seeds: &[u64],
 ) -> Vec<EvalOutcome> {
@@ -116,7 +158,7 @@ pub fn evaluate_actors(
                 tender_world::EnergyMode::Hard,
             );
             world.reset(seed);
-            let mut planner = LearnedPlanner::new(actors.clone(), scenario.name.clone());
+            let mut planner = LearnedPlanner::new(actors.clone(), acting, scenario.name.clone());
             planner.reset(&world);
             let mut actions = vec![[0.0f32; 2]; world.agent_count()];
             while !world.terminated() && !world.truncated() {

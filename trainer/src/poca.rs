@@ -8,6 +8,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use tender_world::{Action, EnergyMode, Role, Scenario, World};
 
+use crate::episodes::{EpisodeClock, EpisodeRules, GoalCurriculum, step_decision};
 use crate::nets::*;
 use crate::nn::*;
 
@@ -48,6 +49,40 @@ pub struct Hyperparameters {
     pub use_curiosity: bool,
     /// Parallel environments per rollout (ours: enough team steps per chunk to keep both cores busy).
     pub envs: usize,
+    /// World steps per decision: the action is held and the rewards summed over them; `gamma`, `lambd` and
+    /// `time_horizon` count decisions (ML-Agents' `DecisionRequester.DecisionPeriod`, default 5). Checkpoints
+    /// without this field were trained with a decision every step.
+    #[serde(default = "legacy_decision_period")]
+    pub decision_period: u32,
+    /// How a raw Gaussian sample becomes an environment action (checkpoints without it used `clamp3`).
+    #[serde(default = "legacy_action_mapping")]
+    pub action_mapping: ActionMapping,
+    /// Decisions after which a training episode is cut (a truncation); 0: only the scenario's `max_steps`.
+    #[serde(default)]
+    pub episode_decisions: u32,
+    /// Decisions without new coverage after which a training episode is cut (a truncation); 0: never.
+    #[serde(default)]
+    pub stall_decisions: u32,
+    /// Coverage goals below 1.0, rising, that end a training episode as a success (with the finish bonus)
+    /// before full coverage is required; empty: full coverage only.
+    #[serde(default)]
+    pub coverage_goals: Vec<f64>,
+    /// Success rate over the last [`crate::episodes::GOAL_WINDOW`] episodes that raises the coverage goal.
+    #[serde(default = "default_goal_promotion")]
+    pub goal_promotion: f32,
+    /// Train in hard energy (a worker with no charge stops, as at evaluation) instead of soft.
+    #[serde(default)]
+    pub hard_energy: bool,
+}
+
+fn legacy_decision_period() -> u32 {
+    1
+}
+fn legacy_action_mapping() -> ActionMapping {
+    ActionMapping::Clamp3
+}
+fn default_goal_promotion() -> f32 {
+    0.8
 }
 
 impl Default for Hyperparameters {
@@ -68,6 +103,151 @@ impl Default for Hyperparameters {
             curiosity_learning_rate: 3e-4,
             use_curiosity: true,
             envs: 16,
+            decision_period: 5,
+            action_mapping: ActionMapping::Clip,
+            episode_decisions: 0,
+            stall_decisions: 0,
+            coverage_goals: Vec::new(),
+            goal_promotion: default_goal_promotion(),
+            hard_energy: false,
+        }
+    }
+}
+
+impl Hyperparameters {
+    /// Checks every value; on failure returns `(field, value, reason)`.
+    pub fn validate(&self) -> Result<(), (&'static str, String, &'static str)> {
+        fn check(
+            ok: bool,
+            key: &'static str,
+            value: impl std::fmt::Display,
+            reason: &'static str,
+        ) -> Result<(), (&'static str, String, &'static str)> {
+            if ok {
+                Ok(())
+            } else {
+                Err((key, value.to_string(), reason))
+            }
+        }
+        let unit = |x: f32| x.is_finite() && x > 0.0 && x <= 1.0;
+        check(
+            self.learning_rate.is_finite() && self.learning_rate > 0.0 && self.learning_rate < 1.0,
+            "learning_rate",
+            self.learning_rate,
+            "must be in (0, 1)",
+        )?;
+        check(
+            self.beta.is_finite() && self.beta >= 0.0 && self.beta < 1.0,
+            "beta",
+            self.beta,
+            "must be in [0, 1)",
+        )?;
+        check(
+            self.epsilon.is_finite() && self.epsilon > 0.0 && self.epsilon < 1.0,
+            "epsilon",
+            self.epsilon,
+            "must be in (0, 1)",
+        )?;
+        check(
+            self.lambd.is_finite() && (0.0..=1.0).contains(&self.lambd),
+            "lambd",
+            self.lambd,
+            "must be in [0, 1]",
+        )?;
+        check(unit(self.gamma), "gamma", self.gamma, "must be in (0, 1]")?;
+        check(
+            unit(self.curiosity_gamma),
+            "curiosity_gamma",
+            self.curiosity_gamma,
+            "must be in (0, 1]",
+        )?;
+        check(
+            (1..=100).contains(&self.num_epoch),
+            "num_epoch",
+            self.num_epoch,
+            "must be 1 to 100",
+        )?;
+        check(
+            (1..=1 << 20).contains(&self.batch_size),
+            "batch_size",
+            self.batch_size,
+            "must be 1 to 1048576",
+        )?;
+        check(
+            self.buffer_size >= self.batch_size && self.buffer_size <= 1 << 22,
+            "buffer_size",
+            self.buffer_size,
+            "must be at least batch_size and at most 4194304",
+        )?;
+        check(
+            (1..=100_000).contains(&self.time_horizon),
+            "time_horizon",
+            self.time_horizon,
+            "must be 1 to 100000",
+        )?;
+        check(
+            self.max_steps > 0,
+            "max_steps",
+            self.max_steps,
+            "must be at least 1",
+        )?;
+        check(
+            self.curiosity_strength.is_finite() && self.curiosity_strength >= 0.0,
+            "curiosity_strength",
+            self.curiosity_strength,
+            "must be finite and at least 0",
+        )?;
+        check(
+            self.curiosity_learning_rate.is_finite()
+                && self.curiosity_learning_rate > 0.0
+                && self.curiosity_learning_rate < 1.0,
+            "curiosity_learning_rate",
+            self.curiosity_learning_rate,
+            "must be in (0, 1)",
+        )?;
+        check(
+            (1..=1024).contains(&self.envs),
+            "envs",
+            self.envs,
+            "must be 1 to 1024",
+        )?;
+        check(
+            (1..=1000).contains(&self.decision_period),
+            "decision_period",
+            self.decision_period,
+            "must be 1 to 1000 world steps",
+        )?;
+        let goals = &self.coverage_goals;
+        check(
+            goals.iter().all(|g| g.is_finite() && *g > 0.0 && *g < 1.0)
+                && goals.windows(2).all(|w| w[0] < w[1]),
+            "coverage_goals",
+            format!("{goals:?}"),
+            "must be rising values in (0, 1) (full coverage is always the last goal)",
+        )?;
+        check(
+            unit(self.goal_promotion),
+            "goal_promotion",
+            self.goal_promotion,
+            "must be in (0, 1]",
+        )?;
+        Ok(())
+    }
+
+    /// The training-episode settings of these hyperparameters.
+    pub fn episode_rules(&self) -> EpisodeRules {
+        EpisodeRules {
+            decision_period: self.decision_period.max(1),
+            episode_decisions: self.episode_decisions,
+            stall_decisions: self.stall_decisions,
+        }
+    }
+    /// The energy mode of the training worlds.
+    pub fn energy_mode(&self) -> EnergyMode {
+        if self.hard_energy {
+            EnergyMode::Hard
+        } else {
+            EnergyMode::Soft
         }
     }
 }
@@ -666,6 +846,10 @@ pub struct Rollout {
     /// Running episode return and the finished episodes since the last report.
     pub episode_returns: Vec<f32>,
     pub finished: Vec<EpisodeEnd>,
+    /// Decision counters of each env's episode (for the decision cap and the no-progress cut).
+    pub clocks: Vec<EpisodeClock>,
+    pub rules: EpisodeRules,
+    pub goals: GoalCurriculum,
 }
 
 /// How one training episode ended.
@@ -675,6 +859,8 @@ pub struct EpisodeEnd {
     pub coverage: f64,
     pub t_finish: Option<f32>,
     pub steps: u32,
+    /// Ended as a success (full coverage or the coverage goal of the time).
+    pub success: bool,
 }
 
 /// One processed chunk: `time_horizon` team steps of every env.
@@ -693,9 +879,10 @@ struct Chunk {
 }
 
 impl Rollout {
-    pub fn new(scenario: &Scenario, envs: usize, seed: u64) -> Rollout {
+    pub fn new(scenario: &Scenario, hyper: &Hyperparameters, seed: u64) -> Rollout {
+        let envs = hyper.envs;
         let team = Team::of(scenario);
-        let base = World::new(scenario.clone(), EnergyMode::Soft);
+        let base = World::new(scenario.clone(), hyper.energy_mode());
         let mut worlds = vec![base; envs];
         for (i, w) in worlds.iter_mut().enumerate() {
             w.reset(seed.wrapping_mul(1_000_003).wrapping_add(i as u64));
@@ -708,6 +895,9 @@ impl Rollout {
             next_seed: seed.wrapping_mul(1_000_003).wrapping_add(envs as u64),
             episode_returns: vec![0.0; envs],
             finished: Vec::new(),
+            clocks: vec![EpisodeClock::default(); envs],
+            rules: hyper.episode_rules(),
+            goals: GoalCurriculum::new(&hyper.coverage_goals, hyper.goal_promotion, 0),
         };
         rollout.observe();
         rollout
@@ -786,6 +976,10 @@ pub struct UpdateReport {
     pub episodes: usize,
     pub mean_return: Option<f32>,
     pub mean_coverage: Option<f64>,
+    /// Share of those episodes that ended as a success (full coverage or the coverage goal).
+    pub success_rate: Option<f32>,
+    /// The coverage goal in force after this update (1.0: full coverage).
+    pub coverage_goal: f64,
 }
 
 /// A training run in progress: networks, rollout state and counters. Stepping it advances one update.
@@ -810,7 +1004,7 @@ impl Trainer {
         agent_steps: u64,
         seed: u64,
     ) -> Trainer {
-        let rollout = Rollout::new(scenario, hyper.envs, seed);
+        let rollout = Rollout::new(scenario, &hyper, seed);
         Trainer {
             hyper,
             nets,
@@ -852,7 +1046,9 @@ impl Trainer {
             let n = ended.len() as f32;
             report.mean_return = Some(ended.iter().map(|e| e.extrinsic_return).sum::<f32>() / n);
             report.mean_coverage = Some(ended.iter().map(|e| e.coverage).sum::<f64>() / n as f64);
+            report.success_rate = Some(ended.iter().filter(|e| e.success).count() as f32 / n);
         }
+        report.coverage_goal = self.rollout.goals.goal();
         report
     }
 
@@ -875,6 +1071,7 @@ impl Trainer {
         };
         let mut caches = [ActorCache::default(), ActorCache::default()];
         let mut env_actions: Vec<Action> = vec![[0.0; 2]; envs * slots];
+        let mapping = self.hyper.action_mapping;
         for t in 0..horizon {
             for r in 0..2 {
                 chunk.obs[r].extend_from_slice(&self.rollout.obs[r]);
@@ -903,30 +1100,41 @@ impl Trainer {
                         raw,
                         lp,
                     );
-                    env_actions[e * slots + slot] = [env_action(raw[0]), env_action(raw[1])];
+                    env_actions[e * slots + slot] = [mapping.apply(raw[0]), mapping.apply(raw[1])];
                 }
             }
-            // Step the worlds in parallel; ended episodes keep their final observation and reset.
+            // One decision of every world in parallel (the action held for `decision_period` steps);
+            // ended episodes keep their final observation and reset.
+            let (rules, goal) = (self.rollout.rules, self.rollout.goals.goal());
             let results: Vec<_> = self
                 .rollout
                 .worlds
                 .par_iter_mut()
+                .zip(self.rollout.clocks.par_iter_mut())
                 .enumerate()
-                .map(|(e, world)| world.step(&env_actions[e * slots..(e + 1) * slots]))
+                .map(|(e, (world, clock))| {
+                    step_decision(
+                        world,
+                        &env_actions[e * slots..(e + 1) * slots],
+                        rules,
+                        goal,
+                        clock,
+                    )
+                })
                 .collect();
             let mut ended = Vec::new();
             for (e, result) in results.iter().enumerate() {
                 let i = t * envs + e;
                 chunk.rewards[i] = result.reward;
                 chunk.terminated[i] = result.terminated;
-                chunk.truncated[i] = result.truncated && !result.terminated;
+                chunk.truncated[i] = result.truncated;
                 self.rollout.episode_returns[e] += result.reward;
-                if result.terminated || result.truncated {
-                    ended.push(e);
+                if result.ended() {
+                    ended.push((e, result.terminated));
                 }
             }
             self.rollout.observe();
-            for &e in &ended {
+            for &(e, success) in &ended {
                 let i = t * envs + e;
                 chunk.final_index[i] = Some(chunk.finals);
                 chunk.finals += 1;
@@ -941,7 +1149,9 @@ impl Trainer {
                     coverage: world.coverage(),
                     t_finish: world.t_finish(),
                     steps: world.steps(),
+                    success,
                 });
+                self.rollout.goals.record(success);
                 self.rollout.episode_returns[e] = 0.0;
                 world.reset(self.rollout.next_seed);
                 self.rollout.next_seed += 1;

@@ -12,6 +12,7 @@ fn meta() -> CheckpointMeta {
         updates: 4,
         seed: 7,
         hyperparameters: None,
+        coverage_goal_level: 0,
     }
 }
 

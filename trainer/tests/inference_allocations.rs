@@ -6,7 +6,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use tender_agents::Planner;
 use tender_trainer::LearnedPlanner;
-use tender_trainer::poca::Networks;
+use tender_trainer::planner::Acting;
+use tender_trainer::poca::{Hyperparameters, Networks};
 use tender_world::{EnergyMode, Scenario, World};
 
 struct Counting;
@@ -38,7 +39,11 @@ fn learned_planner_steps_without_allocating() {
     let mut world = World::new(Scenario::load("star").unwrap(), EnergyMode::Hard);
     world.reset(0);
     let [worker, station] = Networks::new(0).actors;
-    let mut planner = LearnedPlanner::new([worker, station], "star".into());
+    let mut planner = LearnedPlanner::new(
+        [worker, station],
+        Acting::of(&Hyperparameters::default()),
+        "star".into(),
+    );
     planner.reset(&world);
     let mut actions = vec![[0.0f32; 2]; world.agent_count()];
     for _ in 0..3 {

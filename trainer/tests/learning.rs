@@ -1,15 +1,15 @@
 //! A real learning signal on a tiny scenario: after a test-sized budget of MA-POCA updates, the
 //! deterministic policy covers clearly more of an open square than the same networks did at the start.
 
-use tender_trainer::planner::evaluate_actors;
+use tender_trainer::planner::{Acting, evaluate_actors};
 use tender_trainer::poca::{Hyperparameters, Networks, Trainer};
 use tender_world::Scenario;
 
 const TINY: &str = include_str!("data/tiny-square.toml");
 
-fn mean_coverage(nets: &Networks, scenario: &Scenario) -> f64 {
+fn mean_coverage(nets: &Networks, hyper: &Hyperparameters, scenario: &Scenario) -> f64 {
     let seeds: Vec<u64> = (0..4).collect();
-    let outcomes = evaluate_actors(&nets.actors, scenario, &seeds);
+    let outcomes = evaluate_actors(&nets.actors, Acting::of(hyper), scenario, &seeds);
     outcomes.iter().map(|o| o.coverage).sum::<f64>() / outcomes.len() as f64
 }
 
@@ -27,12 +27,12 @@ fn poca_learns_to_cover_a_tiny_square() {
         ..Default::default()
     };
     let nets = Networks::new(3);
-    let before = mean_coverage(&nets, &scenario);
+    let before = mean_coverage(&nets, &hyper, &scenario);
     let mut trainer = Trainer::new(&scenario, hyper.clone(), nets, 0, 5);
     while trainer.agent_steps < hyper.max_steps {
         trainer.step();
     }
-    let after = mean_coverage(&trainer.nets, &scenario);
+    let after = mean_coverage(&trainer.nets, &hyper, &scenario);
     println!(
         "coverage before {before:.3}, after {after:.3} ({} agent steps)",
         trainer.agent_steps

@@ -16,6 +16,6 @@ pub mod world;
 pub use batch::WorldBatch;
 pub use map::Map;
 pub use observe::{COMMUNICATION_SIZE, ObservationLayout, PERCEPTION_SIZE, ZERO_RANGE_LEN};
-pub use scenario::{Scenario, ScenarioError};
+pub use scenario::{CoverReward, EnergyPenalty, Scenario, ScenarioError};
 pub use snapshot::SnapshotError;
 pub use world::{Action, BodyKind, EnergyMode, RewardParts, Role, StepResult, World};

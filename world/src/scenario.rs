@@ -204,24 +204,91 @@ impl Default for Observation {
 pub struct Reward {
     /// r_cover, per square metre newly covered (per point: this times raster_resolution squared).
     pub cover_per_m2: f32,
+    /// How the cover reward is spread over an episode: `area` pays every square metre alike (Eq. 4); `log`
+    /// pays the same total, `cover_per_m2` times the coverable area, but in proportion to the fall of
+    /// `ln(u + cover_floor)`, `u` the uncovered fraction, so that every tenfold shrinking of what is left is
+    /// worth the same (the last points of a nearly covered map pay as much as the first tenth).
+    pub cover_form: CoverReward,
+    /// The floor δ of the `log` cover reward, as a fraction of the coverable area (sets how much the last
+    /// points are worth: the last δ of the area pays ln 2 / ln((1 + δ) / δ) of the total).
+    pub cover_floor: f32,
     /// r_finish, once, when every coverable point is covered.
     pub finish: f32,
     /// r_collision, per blocked move (negative).
     pub collision: f32,
     /// r_time, per step while the task is not finished (negative).
     pub time: f32,
-    /// Scale of the truncated-exponential energy penalty -min(1, exp(p - p_e)) per exhausted worker per step.
+    /// Scale of the energy penalty per exhausted worker (charge fraction p < p_e) per step; its shape is
+    /// `energy_form`.
     pub energy: f32,
+    /// Shape of the energy penalty: `paper` is Eq. 6's `-min(1, exp(p - p_e))`, which shrinks as the charge
+    /// falls; `deficit` is `-min(4, (p_e - p) / p_e)`, which grows with the deficit (so that in soft energy a
+    /// worker far below p_e pays more for staying away from a station). See `docs/learning.md`.
+    pub energy_form: EnergyPenalty,
+}
+
+/// How the cover reward is spread over the episode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CoverReward {
+    /// Paper Eq. 4: proportional to the newly covered area.
+    Area,
+    /// Proportional to the fall of `ln(u + floor)`, normalized to the same episode total as `area`.
+    Log,
+}
+
+impl CoverReward {
+    /// The cover reward of a step that took the uncovered fraction from `before` to `after`, on a map whose
+    /// coverable area is `total_area` square metres.
+    pub fn reward(self, per_m2: f32, floor: f32, total_area: f32, before: f64, after: f64) -> f32 {
+        match self {
+            CoverReward::Area => per_m2 * total_area * (before - after) as f32,
+            CoverReward::Log => {
+                let floor = floor.max(1e-9) as f64;
+                let fall = (before + floor).ln() - (after + floor).ln();
+                let whole = (1.0 + floor).ln() - floor.ln();
+                per_m2 * total_area * (fall / whole) as f32
+            }
+        }
+    }
+}
+
+/// Shape of the per-step energy penalty of an exhausted worker.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EnergyPenalty {
+    /// Paper Eq. 6: `min(1, exp(p - p_e))`, at most 1 and falling towards 0 as p falls.
+    Paper,
+    /// `min(DEFICIT_PENALTY_CAP, (p_e - p) / p_e)`: 0 at p_e, 1 at an empty battery, growing below it.
+    Deficit,
+}
+
+/// Cap of the `deficit` energy penalty (in units of `energy`): soft-mode charge can fall far below zero.
+pub const DEFICIT_PENALTY_CAP: f32 = 4.0;
+
+impl EnergyPenalty {
+    /// The penalty's magnitude (before the `energy` scale) at charge fraction `p` below `threshold`.
+    pub fn magnitude(self, p: f32, threshold: f32) -> f32 {
+        match self {
+            EnergyPenalty::Paper => (p - threshold).exp().min(1.0),
+            EnergyPenalty::Deficit => {
+                ((threshold - p) / threshold.max(1e-6)).min(DEFICIT_PENALTY_CAP)
+            }
+        }
+    }
 }
 
 impl Default for Reward {
     fn default() -> Self {
         Reward {
             cover_per_m2: 0.1,
+            cover_form: CoverReward::Area,
+            cover_floor: 0.001,
             finish: 10.0,
             collision: -0.01,
             time: -0.005,
             energy: 0.01,
+            energy_form: EnergyPenalty::Paper,
         }
     }
 }
@@ -522,6 +589,13 @@ impl Scenario {
         c.finite("reward.collision", r.collision)?;
         c.finite("reward.time", r.time)?;
         c.finite("reward.energy", r.energy)?;
+        if !(r.cover_floor.is_finite() && r.cover_floor > 0.0 && r.cover_floor <= 1.0) {
+            return Err(c.fail(
+                "reward.cover_floor",
+                r.cover_floor,
+                "must be in (0, 1] (a fraction of the coverable area)",
+            ));
+        }
 
         // Start poses: finite, inside the area, clear of obstacles and of each other.
         let walls = geometry::Walls::new(&self.area.outer, &self.area.obstacles);

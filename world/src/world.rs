@@ -9,7 +9,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::map::{Map, RowBits, disc_row_span, disc_rows, span_mask};
-use crate::scenario::Scenario;
+use crate::scenario::{CoverReward, Scenario};
 
 /// An agent's action: (linear, angular) velocity, each in [-1, 1], scaled by the robot's max speeds.
 pub type Action = [f32; 2];
@@ -350,8 +350,20 @@ impl World {
 
         // 5. Reward (Eq. 4-6).
         let r = &s.reward;
+        let cover = match r.cover_form {
+            // Kept in the exact form of Eq. 4 (bit for bit as before the `log` form existed).
+            CoverReward::Area => r.cover_per_m2 * self.map.point_area * newly_covered as f32,
+            CoverReward::Log => {
+                let total = self.map.coverable_count.max(1) as f64;
+                let after = 1.0 - self.covered_count as f64 / total;
+                let before = after + newly_covered as f64 / total;
+                let area = self.map.point_area * self.map.coverable_count as f32;
+                r.cover_form
+                    .reward(r.cover_per_m2, r.cover_floor, area, before, after)
+            }
+        };
         let mut parts = RewardParts {
-            cover: r.cover_per_m2 * self.map.point_area * newly_covered as f32,
+            cover,
             collision: r.collision * collisions as f32,
             time: r.time,
             ..RewardParts::default()
@@ -359,7 +371,7 @@ impl World {
         for i in 0..m {
             let p = self.energy[i] / capacity;
             if p < w.exhausted_threshold {
-                parts.energy -= r.energy * (p - w.exhausted_threshold).exp().min(1.0);
+                parts.energy -= r.energy * r.energy_form.magnitude(p, w.exhausted_threshold);
             }
         }
         self.steps += 1;
