@@ -337,17 +337,13 @@ pub fn train(args: TrainArgs) -> Result<()> {
             Some(f) => Some(f),
             None if i > 0 && !stage.centralized => {
                 let folder = args.out.join(&plan.stages[i - 1].name);
-                let with_critic = folder.join("best-training.tck");
-                let previous = if with_critic.exists() {
-                    with_critic
-                } else {
-                    folder.join("best.tck")
-                };
+                let previous = folder.join(stage.start_from.file_name());
                 if !previous.exists() {
                     bail!(
-                        "stage `{}` starts from stage `{}`'s best policy, and {} does not exist: run that stage first (or give --from)",
+                        "stage `{}` starts from stage `{}`'s {}, and {} does not exist: run that stage first (or give --from)",
                         stage.name,
                         plan.stages[i - 1].name,
+                        stage.start_from.file_name(),
                         previous.display()
                     );
                 }

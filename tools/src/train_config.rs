@@ -40,9 +40,35 @@ struct StageFile {
     #[serde(default)]
     centralized: bool,
     #[serde(default)]
+    start_from: StartFrom,
+    #[serde(default)]
     hyperparameters: toml::Table,
     #[serde(default)]
     reward: toml::Table,
+}
+
+/// Which file of the previous stage a stage starts from.
+#[derive(Clone, Copy, Debug, Default, Deserialize, serde::Serialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum StartFrom {
+    /// `best-training.tck`: the best evaluation's actors, critic and curiosity.
+    #[default]
+    Best,
+    /// `best.tck`: the best evaluation's actors only (a fresh critic).
+    BestPolicy,
+    /// `checkpoint.tck`: the previous stage's last training state.
+    Last,
+}
+
+impl StartFrom {
+    /// The file in the previous stage's folder.
+    pub fn file_name(self) -> &'static str {
+        match self {
+            StartFrom::Best => "best-training.tck",
+            StartFrom::BestPolicy => "best.tck",
+            StartFrom::Last => "checkpoint.tck",
+        }
+    }
 }
 
 fn default_eval_every() -> u64 {
@@ -71,6 +97,7 @@ pub struct Stage {
     pub team: Team,
     pub steps: u64,
     pub centralized: bool,
+    pub start_from: StartFrom,
     pub scenario: Scenario,
     pub hyper: Hyperparameters,
     /// The reward table in force (the scenario's, with the overrides), for the copy in the run folder.
@@ -170,7 +197,7 @@ pub fn load(path: &Path, overrides: &Overrides) -> Result<TrainPlan> {
         let mut reward_table = file.reward.clone();
         overlay(&mut reward_table, &stage.reward);
         overlay(&mut reward_table, &set_reward);
-        let resolved = resolve(
+        let mut resolved = resolve(
             &source,
             &base,
             i as u32 + 1,
@@ -181,6 +208,7 @@ pub fn load(path: &Path, overrides: &Overrides) -> Result<TrainPlan> {
             &hyper_table,
             &reward_table,
         )?;
+        resolved.start_from = stage.start_from;
         stages.push(resolved);
     }
     Ok(TrainPlan {
@@ -248,6 +276,7 @@ fn resolve(
         team,
         steps,
         centralized,
+        start_from: StartFrom::Best,
         scenario,
         hyper,
         reward,
@@ -330,6 +359,7 @@ pub fn resolved_text(plan_source: &str, seed: u64, stage: &Stage) -> String {
         team: Team,
         steps: u64,
         centralized: bool,
+        start_from: StartFrom,
         seed: u64,
         hyperparameters: &'a Hyperparameters,
         reward: &'a toml::Table,
@@ -342,6 +372,7 @@ pub fn resolved_text(plan_source: &str, seed: u64, stage: &Stage) -> String {
         team: stage.team,
         steps: stage.steps,
         centralized: stage.centralized,
+        start_from: stage.start_from,
         seed,
         hyperparameters: &stage.hyper,
         reward: &stage.reward,
