@@ -392,39 +392,27 @@ fn bad_configs_name_the_file_the_key_and_the_value() {
     }
     let config = tiny_config(&dir, "", "");
     let config = config.to_str().unwrap();
-    let (ok, _, stderr) = tender(&[
-        "train",
-        "--config",
-        config,
-        "--out",
-        out,
-        "--set",
-        "reward.tme=-1",
-    ]);
-    assert!(
-        !ok && stderr.contains("tme") && stderr.contains("tiny.toml"),
-        "{stderr}"
-    );
-    let (ok, _, stderr) = tender(&["train", "--config", config, "--out", out, "--set", "gamma"]);
-    assert!(!ok && stderr.contains("key=value"), "{stderr}");
-    let (ok, _, stderr) = tender(&[
-        "train",
-        "--config",
-        config,
-        "--out",
-        out,
-        "--set",
-        "action_mapping=tanh",
-    ]);
-    assert!(
-        !ok && stderr.contains("action_mapping") && stderr.contains("tanh"),
-        "{stderr}"
-    );
-    let (ok, _, stderr) = tender(&["train", "--config", config, "--out", out, "--stage", "3"]);
-    assert!(
-        !ok && stderr.contains("--stage 3") && stderr.contains("2 stages"),
-        "{stderr}"
-    );
+    let flag_cases: [(&[&str], &[&str]); 4] = [
+        (&["--set", "reward.tme=-1"], &["tme", "tiny.toml"]),
+        (&["--set", "gamma"], &["key=value"]),
+        (
+            &["--set", "action_mapping=tanh"],
+            &["action_mapping", "tanh"],
+        ),
+        (&["--stage", "3"], &["--stage 3", "2 stages"]),
+    ];
+    for (flags, expected) in flag_cases {
+        let mut args = vec!["train", "--config", config, "--out", out];
+        args.extend_from_slice(flags);
+        let (ok, _, stderr) = tender(&args);
+        assert!(!ok, "{flags:?} was accepted");
+        for needle in expected {
+            assert!(
+                stderr.contains(needle),
+                "`{needle}` missing for {flags:?}: {stderr}"
+            );
+        }
+    }
     let missing = dir.join("nope.toml");
     let (ok, _, stderr) = tender(&["train", "--config", missing.to_str().unwrap(), "--out", out]);
     assert!(!ok && stderr.contains("nope.toml"), "{stderr}");
