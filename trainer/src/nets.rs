@@ -1,6 +1,8 @@
 //! The networks of MA-POCA with curiosity, built from [`crate::nn`]: the per-role actor, the centralized
-//! attention critic with its counterfactual baseline, and the curiosity module (ICM). Shapes follow the
-//! spec (`poca_icm.md`) with ML-Agents' defaults: `hidden_units` 128, `num_layers` 2, `vis_encode_type` simple.
+//! attention critic with its counterfactual baseline, and the curiosity module (ICM). Shapes follow ML-Agents'
+//! PyTorch networks (`ml-agents/mlagents/trainers/torch_entities/networks.py`, `encoders.py`,
+//! `components/reward_providers/curiosity_reward_provider.py`) with its defaults: `hidden_units` 128,
+//! `num_layers` 2, `vis_encode_type` simple.
 
 use rand_chacha::ChaCha8Rng;
 use tender_world::{COMMUNICATION_SIZE, ObservationLayout, PERCEPTION_SIZE, Role, ZERO_RANGE_LEN};

@@ -1,6 +1,9 @@
 //! MA-POCA with curiosity, top to bottom: hyperparameters, the networks it trains, rollout, λ-returns and
-//! advantages, losses and the update. Everything follows `poca_icm.md` (ML-Agents' PyTorch trainers); where
-//! this file departs from it, the comment says so and why.
+//! advantages, losses and the update. Everything follows ML-Agents' PyTorch POCA trainer
+//! (`ml-agents/mlagents/trainers/poca/optimizer_torch.py`, `poca/trainer.py`; Cohen et al., "On the Use and
+//! Misuse of Absorbing States in Multi-agent Reinforcement Learning", 2021) and its curiosity module (Pathak
+//! et al., "Curiosity-driven Exploration by Self-supervised Prediction", ICML 2017); where this file departs
+//! from them, the comment says so and why.
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
