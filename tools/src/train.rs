@@ -382,8 +382,11 @@ fn run_stage(stage: &Stage, settings: &RunSettings, out: &Path, from: Option<&Pa
     let hyper = stage.hyper.clone();
     let steps = stage.steps;
     let seed = settings.seed;
-    if stage.centralized && from.is_some_and(|f| !f.ends_with("checkpoint.tck")) {
-        bail!("--centralized trains from scratch; --from is for MA-POCA checkpoints");
+    if let (true, Some(from)) = (stage.centralized, from) {
+        bail!(
+            "{}: the centralized ablation trains from scratch (it neither starts from nor resumes a checkpoint); give it a new folder",
+            from.display()
+        );
     }
     crate::write_atomically(
         &out.join("config.toml"),
@@ -399,12 +402,6 @@ fn run_stage(stage: &Stage, settings: &RunSettings, out: &Path, from: Option<&Pa
         let resumes = checkpoint.header.scenario == scenario.name
             && checkpoint.header.stage == stage.index
             && checkpoint.header.optimizer_steps.is_some();
-        if stage.centralized {
-            bail!(
-                "{}: resuming the centralized ablation is not supported; start it in a new folder",
-                from.display()
-            );
-        }
         let had_training_state = checkpoint.load_networks(&mut nets)?;
         if resumes && had_training_state {
             start_steps = checkpoint.header.agent_steps;

@@ -221,7 +221,6 @@ pub fn load(path: &Path, overrides: &Overrides) -> Result<TrainPlan> {
 }
 
 /// One stage made from flags alone (no config file): the old `--scenario --stage --steps` form.
-#[allow(clippy::too_many_arguments)]
 pub fn single_stage(
     scenario: &str,
     stage: u32,
