@@ -7,7 +7,9 @@ use tender_world::{Action, World};
 use crate::Planner;
 use crate::control::steer_to;
 use crate::nav::NavGrid;
-use crate::route::{NAV_RESOLUTION, WALL_MARGIN, straight_line_clear};
+use crate::route::{
+    NAV_RESOLUTION, SHADOW_DISTANCE, WALL_MARGIN, dock_approach, straight_line_clear,
+};
 
 /// Steps between re-plans.
 const REPLAN_INTERVAL: u32 = 10;
@@ -15,8 +17,6 @@ const REPLAN_INTERVAL: u32 = 10;
 const TARGET_REACH: f32 = 0.7;
 /// Path cells ahead of the nearest one that the controller aims at.
 const LOOKAHEAD: usize = 8;
-/// A station waits this far (metres) from the low-charge worker it shadows.
-const SHADOW_DISTANCE: f32 = 3.0;
 
 struct Track {
     path: Vec<usize>,
@@ -297,12 +297,22 @@ impl Planner for GreedyPlanner {
             actions[body] = match (target, self.waypoint(world, body, nav)) {
                 (Some(worker), Some(waypoint)) => {
                     let d2 = dist2(world.position(worker), world.position(body));
-                    let stop = if serving { eps * 0.8 } else { SHADOW_DISTANCE };
+                    let stop = if serving {
+                        dock_approach(world)
+                    } else {
+                        SHADOW_DISTANCE
+                    };
                     if d2 < stop * stop {
                         [0.0, 0.0]
-                    } else if serving && d2 < 9.0 {
+                    } else if serving && d2 < SHADOW_DISTANCE * SHADOW_DISTANCE {
                         // Close to the exhausted worker: drive straight at it, not along the grid.
-                        steer_to(world, body, world.position(worker), eps * 0.8, &[worker])
+                        steer_to(
+                            world,
+                            body,
+                            world.position(worker),
+                            dock_approach(world),
+                            &[worker],
+                        )
                     } else {
                         let ignore: &[usize] = if serving { &[worker] } else { &[] };
                         steer_to(world, body, waypoint, 0.0, ignore)

@@ -1,17 +1,24 @@
 //! Planners: everything that turns a world's state into one (linear, angular) action per agent, behind the
 //! one [`Planner`] interface that heuristics, baselines and learned policies share.
 
-pub mod baselines;
 pub mod bcd;
 pub mod control;
+mod follow;
 pub mod greedy;
 pub mod grid;
+pub mod mobile_bcd;
+pub mod mobile_mstc;
 pub mod mstc;
 pub mod nav;
 pub mod route;
+pub mod static_mstc;
 pub mod stc;
+pub mod world_grid;
 
 pub use greedy::GreedyPlanner;
+pub use mobile_bcd::MobileBcd;
+pub use mobile_mstc::MobileMstc;
+pub use static_mstc::StaticMstc;
 use tender_world::{Action, World};
 
 /// Drives every agent of a world (workers, then stations), one step at a time.
@@ -40,9 +47,9 @@ pub const PLANNER_NAMES: [&str; 4] = ["greedy", "mobile-bcd", "static-mstc", "mo
 pub fn planner_by_name(name: &str) -> Result<Box<dyn Planner>, String> {
     match name {
         "greedy" => Ok(Box::new(GreedyPlanner::default())),
-        "mobile-bcd" => Ok(Box::new(baselines::MobileBcd::default())),
-        "mobile-mstc" => Ok(Box::new(baselines::MobileMstc::default())),
-        "static-mstc" => Ok(Box::new(baselines::StaticMstc::default())),
+        "mobile-bcd" => Ok(Box::new(MobileBcd::default())),
+        "mobile-mstc" => Ok(Box::new(MobileMstc::default())),
+        "static-mstc" => Ok(Box::new(StaticMstc::default())),
         other => Err(format!(
             "unknown planner `{other}`; available: {}",
             PLANNER_NAMES.join(", ")

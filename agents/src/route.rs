@@ -22,6 +22,17 @@ const DODGE_STEPS: u32 = 25;
 const REPLAN_STEPS: u32 = 20;
 /// A waypoint counts as reached within this distance, metres.
 pub const REACHED: f32 = 0.4;
+/// A robot shadowing another (a station a released worker, a worker its relocating station) keeps this
+/// distance, metres.
+pub const SHADOW_DISTANCE: f32 = 3.0;
+/// A robot heading for a rendezvous stops at this fraction of the rendezvous radius eps: inside it, with a
+/// margin for the last step's overshoot.
+const DOCK_APPROACH_FRACTION: f32 = 0.8;
+
+/// The distance, metres, at which a station serving a worker (or a worker heading for a station) stops.
+pub fn dock_approach(world: &World) -> f32 {
+    world.scenario().workers.rendezvous_radius * DOCK_APPROACH_FRACTION
+}
 
 struct CachedPath {
     goal: usize,

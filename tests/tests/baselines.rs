@@ -1,8 +1,8 @@
 //! Every baseline finishes every test case with 100% coverage in hard energy mode with interferers, never
 //! strands a worker with an empty battery, and never beats the lower bound.
 
-use tender_agents::baselines::lower_bound;
 use tender_agents::planner_by_name;
+use tender_world::lower_bound;
 use tender_world::{Action, EnergyMode, Scenario, World};
 
 fn finishes(scenario: &str, planner: &str) {

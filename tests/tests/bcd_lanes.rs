@@ -1,7 +1,7 @@
 //! mobile-BCD's lanes reach every free cell: each reachable navigation cell lies within the cover radius of a
 //! lane, on every test case.
 
-use tender_agents::baselines::MobileBcd;
+use tender_agents::MobileBcd;
 use tender_agents::nav::NavGrid;
 use tender_world::{EnergyMode, Scenario, World};
 

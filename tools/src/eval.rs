@@ -9,7 +9,7 @@ use anyhow::{Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
-use tender_agents::baselines::lower_bound;
+use tender_world::lower_bound;
 use tender_world::scenario::builtin_names;
 use tender_world::{Action, EnergyMode, Map, Scenario, World};
 

@@ -307,7 +307,7 @@ fn run(args: RunArgs) -> Result<()> {
         Some(t) => format!("{t:.1} s"),
         None => format!("unfinished (truncated at {:.1} s)", world.time()),
     };
-    let bound = tender_agents::baselines::lower_bound(world.scenario(), world.map());
+    let bound = tender_world::lower_bound(world.scenario(), world.map());
     println!(
         "planner {} seed {} energy {}: T_finish {t_finish} | coverage {:.2}% | recharges {} | collisions {} | waits {} | steps {} | lower bound {:.1} s (sweep) / {:.1} s (with recharge)",
         planner.name(),

@@ -6,6 +6,7 @@
 //! observation into a caller's buffer, and [`WorldBatch`] for many worlds at once.
 
 pub mod batch;
+pub mod bound;
 pub mod geometry;
 pub mod map;
 pub mod observe;
@@ -14,6 +15,7 @@ pub mod snapshot;
 pub mod world;
 
 pub use batch::WorldBatch;
+pub use bound::{LowerBound, lower_bound};
 pub use map::Map;
 pub use observe::{COMMUNICATION_SIZE, ObservationLayout, PERCEPTION_SIZE, ZERO_RANGE_LEN};
 pub use scenario::{CoverReward, EnergyPenalty, Scenario, ScenarioError};

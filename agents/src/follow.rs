@@ -1,0 +1,175 @@
+//! Route following, shared by the three baselines: ride when docked, return to a station in time, follow
+//! the route, then mop up; and the stations' rule of serving the needy worker or shadowing the lowest charge.
+//!
+//! Shared choices (ours, where the paper is silent; `docs/algorithms.md`, "Baselines"):
+//! - Energy becomes travel time (Sec. V-B of Tang, Gao, Lam 2022): a worker heads for the nearest station once
+//!   its charge, less the energy of the trip there (path length / max speed x discharge rate x 1.3), reaches
+//!   p_e; it waits there until exhausted, docks, recharges and resumes its route where it left it.
+//! - Points the grid plan cannot reach (partly blocked blocks near walls) are mopped up at the end by the
+//!   greedy planner's nearest-uncovered rule, so that every planner finishes with 100% coverage.
+
+use tender_world::{Action, World};
+
+use crate::route::{
+    Mover, REACHED, SHADOW_DISTANCE, dist, dock_approach, must_return, nearest_station,
+};
+use crate::{GreedyPlanner, Planner};
+
+/// Steps between refreshes of each worker's trip length to the nearest station.
+const TRIP_REFRESH_STEPS: u32 = 10;
+
+/// One worker's progress along its route, and its energy state.
+#[derive(Default, Clone)]
+pub(crate) struct WorkerRoute {
+    pub(crate) waypoints: Vec<[f32; 2]>,
+    pub(crate) next: usize,
+    pub(crate) returning: bool,
+    trip_checked_at: Option<u32>,
+    trip: f32,
+}
+
+impl WorkerRoute {
+    /// A fresh route along `waypoints`.
+    pub(crate) fn along(waypoints: Vec<[f32; 2]>) -> WorkerRoute {
+        WorkerRoute {
+            waypoints,
+            ..WorkerRoute::default()
+        }
+    }
+
+    pub(crate) fn done(&self) -> bool {
+        self.next >= self.waypoints.len()
+    }
+}
+
+/// The remaining waypoints of every worker's route.
+pub(crate) fn remaining(routes: &[WorkerRoute]) -> Vec<(usize, Vec<[f32; 2]>)> {
+    routes
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| !r.done())
+        .map(|(w, r)| (w, r.waypoints[r.next..].to_vec()))
+        .collect()
+}
+
+/// Worker behaviour shared by the baselines: ride when docked, return to a station in time, follow the
+/// route, then mop up.
+pub(crate) fn worker_action(
+    world: &World,
+    w: usize,
+    route: &mut WorkerRoute,
+    mover: &mut Mover,
+    mop_up: &[Action],
+) -> Action {
+    if world.docked_on(w).is_some() {
+        route.returning = false;
+        return [0.0, 0.0];
+    }
+    let p = world.position(w);
+    if route
+        .trip_checked_at
+        .is_none_or(|at| world.steps() >= at + TRIP_REFRESH_STEPS)
+    {
+        let m = world.worker_count();
+        route.trip = (m..m + world.station_count())
+            .filter_map(|st| mover.path_length(p, world.position(st)))
+            .fold(f32::INFINITY, f32::min);
+        route.trip_checked_at = Some(world.steps());
+    }
+    if route.returning || must_return(world, w, route.trip) {
+        route.returning = true;
+        let Some(station) = nearest_station(world, w) else {
+            return [0.0, 0.0];
+        };
+        return mover.drive(
+            world,
+            w,
+            world.position(station),
+            dock_approach(world),
+            &[station],
+        );
+    }
+    // A waypoint is passed when reached, or when close and occupied by a robot that is not moving away
+    // (a parked station): its cell is covered from nearby anyway.
+    let occupied = |q: [f32; 2]| {
+        (0..world.agent_count()).any(|o| {
+            o != w && dist(world.position(o), q) < world.body_radius(o) + world.body_radius(w) + 0.3
+        })
+    };
+    while !route.done() {
+        let q = route.waypoints[route.next];
+        let d = dist(p, q);
+        if d < REACHED || (d < world.scenario().workers.cover_radius.max(2.5) && occupied(q)) {
+            route.next += 1;
+        } else {
+            break;
+        }
+    }
+    if route.done() {
+        return mop_up[w];
+    }
+    mover.drive(world, w, route.waypoints[route.next], 0.0, &[])
+}
+
+/// Whether worker `w` needs a station to come to it: not docked, and returning or exhausted.
+pub(crate) fn needs_station(world: &World, w: usize, route: &WorkerRoute) -> bool {
+    world.docked_on(w).is_none() && (route.returning || world.is_exhausted(w))
+}
+
+/// Station target: the nearest worker that needs it (exhausted or returning, not docked), else the released
+/// worker with the lowest charge, shadowed at a distance. Each station, in order, takes a different one.
+pub(crate) fn station_actions(
+    world: &World,
+    routes: &[WorkerRoute],
+    mover: &mut Mover,
+    actions: &mut [Action],
+) {
+    let m = world.worker_count();
+    let mut taken = vec![false; m];
+    for s in 0..world.station_count() {
+        let body = m + s;
+        let sp = world.position(body);
+        let needy = (0..m)
+            .filter(|&w| !taken[w] && needs_station(world, w, &routes[w]))
+            .min_by(|&a, &b| dist(world.position(a), sp).total_cmp(&dist(world.position(b), sp)));
+        actions[body] = if let Some(w) = needy {
+            taken[w] = true;
+            mover.drive(world, body, world.position(w), dock_approach(world), &[w])
+        } else if let Some(w) = (0..m)
+            .filter(|&w| world.docked_on(w).is_none())
+            .min_by(|&a, &b| world.charge(a).total_cmp(&world.charge(b)))
+        {
+            mover.drive(world, body, world.position(w), SHADOW_DISTANCE, &[])
+        } else {
+            [0.0, 0.0]
+        };
+    }
+}
+
+/// Actions of every worker following its route (greedy mop-up once the route is done).
+pub(crate) fn route_workers(
+    world: &World,
+    routes: &mut [WorkerRoute],
+    mover: &mut Mover,
+    greedy: &mut GreedyPlanner,
+    mop_up: &mut Vec<Action>,
+    actions: &mut [Action],
+) {
+    mop_up_actions(world, routes, greedy, mop_up);
+    for (w, route) in routes.iter_mut().enumerate() {
+        actions[w] = worker_action(world, w, route, mover, mop_up);
+    }
+}
+
+/// Runs the greedy planner for mop-up when some worker has finished its route.
+pub(crate) fn mop_up_actions(
+    world: &World,
+    routes: &[WorkerRoute],
+    greedy: &mut GreedyPlanner,
+    out: &mut Vec<Action>,
+) {
+    out.resize(world.agent_count(), [0.0, 0.0]);
+    if routes.iter().any(WorkerRoute::done) {
+        greedy.act(world, out);
+    }
+}

@@ -1,0 +1,369 @@
+//! mobile-MSTC* (Sec. V-B of Tang, Gao, Lam 2022; `docs/algorithms.md`, "Baselines"): the area split into
+//! sub-regions by k-means, each station carrying its workers from one sub-region to the next, and the workers
+//! covering each one by static-MSTC* around the parked station.
+
+use tender_world::{Action, World};
+
+use crate::follow::{
+    WorkerRoute, mop_up_actions, needs_station, remaining, station_actions, worker_action,
+};
+use crate::route::{Mover, SHADOW_DISTANCE, dist, dock_approach};
+use crate::static_mstc::mstc_routes;
+use crate::world_grid::WorldGrid;
+use crate::{GreedyPlanner, Planner};
+
+/// Lloyd iterations of the k-means clustering.
+const KMEANS_ITERATIONS: usize = 30;
+/// mobile-MSTC* sizes sub-regions so one worker-charge covers this fraction of a worker's share (the rest
+/// goes to travel and overlap).
+const REGION_WORK_FRACTION: f32 = 0.5;
+/// A station is at its sub-region's centre within this distance, metres.
+const ARRIVED: f32 = 1.5;
+
+/// k-means of `points` with farthest-point initialisation from `seed_point` (deterministic).
+pub fn kmeans(points: &[[f32; 2]], k: usize, seed_point: [f32; 2]) -> (Vec<[f32; 2]>, Vec<usize>) {
+    let k = k.clamp(1, points.len().max(1));
+    let mut centres: Vec<[f32; 2]> = Vec::with_capacity(k);
+    let first = points
+        .iter()
+        .copied()
+        .min_by(|a, b| dist(*a, seed_point).total_cmp(&dist(*b, seed_point)))
+        .unwrap_or(seed_point);
+    centres.push(first);
+    while centres.len() < k {
+        let far = points
+            .iter()
+            .copied()
+            .max_by(|a, b| {
+                let da = centres
+                    .iter()
+                    .map(|c| dist(*a, *c))
+                    .fold(f32::INFINITY, f32::min);
+                let db = centres
+                    .iter()
+                    .map(|c| dist(*b, *c))
+                    .fold(f32::INFINITY, f32::min);
+                da.total_cmp(&db)
+            })
+            .expect("points");
+        centres.push(far);
+    }
+    let mut assignment = vec![0; points.len()];
+    for _ in 0..KMEANS_ITERATIONS {
+        for (p, a) in points.iter().zip(assignment.iter_mut()) {
+            *a = (0..k)
+                .min_by(|&i, &j| dist(*p, centres[i]).total_cmp(&dist(*p, centres[j])))
+                .unwrap();
+        }
+        let mut sums = vec![[0.0f64; 3]; k];
+        for (p, &a) in points.iter().zip(&assignment) {
+            sums[a][0] += p[0] as f64;
+            sums[a][1] += p[1] as f64;
+            sums[a][2] += 1.0;
+        }
+        for (c, s) in centres.iter_mut().zip(&sums) {
+            if s[2] > 0.0 {
+                *c = [(s[0] / s[2]) as f32, (s[1] / s[2]) as f32];
+            }
+        }
+    }
+    (centres, assignment)
+}
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    /// The station drives to the centre of sub-region `0`-based index into the group's order.
+    Relocating(usize),
+    Covering(usize),
+    /// Every sub-region done: mop-up.
+    Done,
+}
+
+/// A sub-region's station target and one route per group worker.
+struct RegionPlan {
+    target: [f32; 2],
+    routes: Vec<Vec<[f32; 2]>>,
+}
+
+struct Group {
+    station: usize,
+    workers: Vec<usize>,
+    /// The sub-regions in visiting order.
+    regions: Vec<RegionPlan>,
+    phase: Phase,
+}
+
+/// mobile-MSTC*: the area's fine cells are clustered into k sub-regions by k-means (k from the energy
+/// capacity); each station (with the workers nearest its start) visits its sub-regions in depth-first order
+/// over their adjacency, parks at each one's centre, and its workers cover it by static-MSTC* around it.
+#[derive(Default)]
+pub struct MobileMstc {
+    groups: Vec<Group>,
+    routes: Vec<WorkerRoute>,
+    worker_mover: Option<Mover>,
+    station_mover: Option<Mover>,
+    greedy: GreedyPlanner,
+    mop_up: Vec<Action>,
+    /// Number of sub-regions, for reports.
+    pub regions: usize,
+}
+
+impl MobileMstc {
+    fn build_groups(&mut self, world: &World) {
+        let s = world.scenario();
+        let (m, n) = (world.worker_count(), world.station_count());
+        let grid = WorldGrid::choose(world);
+        let cells: Vec<usize> = (0..grid.grid.free.len())
+            .filter(|&c| grid.grid.free[c])
+            .collect();
+        let points: Vec<[f32; 2]> = cells.iter().map(|&c| grid.centre(c)).collect();
+        let map = world.map();
+        let area = map.coverable_count as f32 * map.point_area;
+        let per_charge = s.workers.max_linear_speed
+            * 2.0
+            * s.workers.cover_radius
+            * (s.workers.energy_capacity * (1.0 - s.workers.exhausted_threshold)
+                / s.workers.discharge_rate.max(1e-6));
+        let k = ((area / (m as f32 * per_charge * REGION_WORK_FRACTION)).ceil() as usize)
+            .max(n)
+            .max(1);
+        let (centres, assignment) =
+            kmeans(&points, k, world.position(m.min(world.agent_count() - 1)));
+        let k = centres.len();
+        self.regions = k;
+        let mut label = vec![usize::MAX; grid.grid.free.len()];
+        for (&c, &a) in cells.iter().zip(&assignment) {
+            label[c] = a;
+        }
+        // Sub-region adjacency through 4-neighbouring fine cells.
+        let mut adjacent = vec![vec![false; k]; k];
+        for &c in &cells {
+            let (r, col) = grid.grid.row_col(c);
+            for (nr, nc) in [(r + 1, col), (r, col + 1)] {
+                if nr < grid.grid.rows && nc < grid.grid.cols {
+                    let o = label[grid.grid.index(nr, nc)];
+                    if o != usize::MAX && o != label[c] {
+                        adjacent[label[c]][o] = true;
+                        adjacent[o][label[c]] = true;
+                    }
+                }
+            }
+        }
+        let station_mover = self.station_mover.as_ref().expect("movers first");
+        let mut owner = vec![0usize; k];
+        for (region, centre) in centres.iter().enumerate() {
+            owner[region] = (0..n)
+                .min_by(|&a, &b| {
+                    dist(world.position(m + a), *centre)
+                        .total_cmp(&dist(world.position(m + b), *centre))
+                })
+                .unwrap_or(0);
+        }
+        let mut groups: Vec<Group> = (0..n.max(1))
+            .map(|g| Group {
+                station: m + g,
+                workers: Vec::new(),
+                regions: Vec::new(),
+                phase: Phase::Relocating(0),
+            })
+            .collect();
+        for w in 0..m {
+            let g = (0..n.max(1))
+                .min_by(|&a, &b| {
+                    dist(
+                        world.position(w),
+                        world.position((m + a).min(world.body_count() - 1)),
+                    )
+                    .total_cmp(&dist(
+                        world.position(w),
+                        world.position((m + b).min(world.body_count() - 1)),
+                    ))
+                })
+                .unwrap_or(0);
+            groups[g].workers.push(w);
+        }
+        for (g, group) in groups.iter_mut().enumerate() {
+            let mine: Vec<usize> = (0..k).filter(|&r| owner[r] == g).collect();
+            if mine.is_empty() || group.workers.is_empty() {
+                group.phase = Phase::Done;
+                continue;
+            }
+            // Depth-first over adjacency, nearest centre first, from the sub-region nearest the station.
+            let here = world.position(group.station.min(world.body_count() - 1));
+            let first = *mine
+                .iter()
+                .min_by(|&&a, &&b| dist(centres[a], here).total_cmp(&dist(centres[b], here)))
+                .expect("non-empty");
+            let mut order = Vec::new();
+            let mut seen = vec![false; k];
+            let mut stack = vec![first];
+            seen[first] = true;
+            order.push(first);
+            while let Some(&top) = stack.last() {
+                let next = mine
+                    .iter()
+                    .copied()
+                    .filter(|&r| !seen[r] && adjacent[top][r])
+                    .min_by(|&a, &b| {
+                        dist(centres[a], centres[top]).total_cmp(&dist(centres[b], centres[top]))
+                    });
+                match next {
+                    Some(r) => {
+                        seen[r] = true;
+                        order.push(r);
+                        stack.push(r);
+                    }
+                    None => {
+                        stack.pop();
+                    }
+                }
+            }
+            // Sub-regions not adjacent to the rest (separated by walls) come last, nearest first.
+            for &r in &mine {
+                if !seen[r] {
+                    order.push(r);
+                }
+            }
+            for region in order {
+                let target = station_mover
+                    .nav
+                    .nearest_free(centres[region])
+                    .map_or(centres[region], |c| station_mover.nav.centre_of(c));
+                let mask: Vec<bool> = label.iter().map(|&l| l == region).collect();
+                let depots = vec![target; group.workers.len()];
+                let routes = mstc_routes(&grid, Some(&mask), &depots);
+                group.regions.push(RegionPlan { target, routes });
+            }
+        }
+        self.groups = groups;
+    }
+}
+
+impl Planner for MobileMstc {
+    fn name(&self) -> &'static str {
+        "mobile-mstc"
+    }
+
+    fn reset(&mut self, world: &World) {
+        let s = world.scenario();
+        self.worker_mover = Some(Mover::new(world, s.workers.body_radius));
+        self.station_mover = Some(Mover::new(world, s.stations.body_radius));
+        self.build_groups(world);
+        self.routes = vec![WorkerRoute::default(); world.worker_count()];
+        self.greedy.reset(world);
+    }
+
+    fn act(&mut self, world: &World, actions: &mut [Action]) {
+        // Phase changes.
+        for group in &mut self.groups {
+            match group.phase {
+                Phase::Relocating(i)
+                    if dist(world.position(group.station), group.regions[i].target) < ARRIVED =>
+                {
+                    for (slot, &w) in group.workers.iter().enumerate() {
+                        let route = &mut self.routes[w];
+                        route.waypoints = group.regions[i].routes[slot].clone();
+                        route.next = 0;
+                    }
+                    group.phase = Phase::Covering(i);
+                }
+                Phase::Covering(i) if group.workers.iter().all(|&w| self.routes[w].done()) => {
+                    group.phase = if i + 1 < group.regions.len() {
+                        Phase::Relocating(i + 1)
+                    } else {
+                        Phase::Done
+                    };
+                }
+                _ => {}
+            }
+        }
+        let relocating: Vec<Option<[f32; 2]>> = (0..world.worker_count())
+            .map(|w| {
+                self.groups
+                    .iter()
+                    .find(|g| g.workers.contains(&w))
+                    .and_then(|g| match g.phase {
+                        Phase::Relocating(i) => Some(g.regions[i].target),
+                        _ => None,
+                    })
+            })
+            .collect();
+        // Mop-up actions are needed by finished workers, but not while their group relocates.
+        let finished: Vec<WorkerRoute> = self
+            .routes
+            .iter()
+            .zip(&relocating)
+            .map(|(r, moving)| {
+                if moving.is_some() {
+                    WorkerRoute::along(vec![[0.0; 2]])
+                } else {
+                    r.clone()
+                }
+            })
+            .collect();
+        mop_up_actions(world, &finished, &mut self.greedy, &mut self.mop_up);
+        let mover = self.worker_mover.as_mut().expect("reset first");
+        for w in 0..world.worker_count() {
+            actions[w] = match relocating[w] {
+                Some(target)
+                    if world.docked_on(w).is_none()
+                        && !self.routes[w].returning
+                        && !world.is_exhausted(w) =>
+                {
+                    // Follow the station to the next sub-region.
+                    mover.drive(world, w, target, SHADOW_DISTANCE, &[])
+                }
+                _ => worker_action(world, w, &mut self.routes[w], mover, &self.mop_up),
+            };
+        }
+        let station_mover = self.station_mover.as_mut().expect("reset first");
+        let mut free_stations = Vec::new();
+        for group in &self.groups {
+            let body = group.station;
+            if body >= world.agent_count() {
+                continue;
+            }
+            actions[body] = match group.phase {
+                Phase::Relocating(i) => {
+                    // Pick up a worker that needs charge on the way.
+                    let needy = group
+                        .workers
+                        .iter()
+                        .copied()
+                        .filter(|&w| needs_station(world, w, &self.routes[w]))
+                        .min_by(|&a, &b| {
+                            dist(world.position(a), world.position(body))
+                                .total_cmp(&dist(world.position(b), world.position(body)))
+                        });
+                    match needy {
+                        Some(w) => station_mover.drive(
+                            world,
+                            body,
+                            world.position(w),
+                            dock_approach(world),
+                            &[w],
+                        ),
+                        None => station_mover.drive(world, body, group.regions[i].target, 0.5, &[]),
+                    }
+                }
+                Phase::Covering(_) => [0.0, 0.0],
+                Phase::Done => {
+                    free_stations.push(body);
+                    [0.0, 0.0]
+                }
+            };
+        }
+        if !free_stations.is_empty() && self.groups.iter().all(|g| g.phase == Phase::Done) {
+            station_actions(world, &self.routes, station_mover, actions);
+        }
+    }
+
+    fn waits(&self) -> u32 {
+        self.worker_mover.as_ref().map_or(0, |m| m.waits)
+            + self.station_mover.as_ref().map_or(0, |m| m.waits)
+    }
+
+    fn planned_paths(&self) -> Vec<(usize, Vec<[f32; 2]>)> {
+        remaining(&self.routes)
+    }
+}

@@ -1,0 +1,123 @@
+//! static-MSTC* (Sec. V-B of Tang, Gao, Lam 2022; `docs/algorithms.md`, "Baselines"): stations stay where
+//! they start; each worker runs its Balanced-MSTC* piece of one spanning-tree tour over the whole area.
+
+use tender_world::{Action, World};
+
+use crate::follow::{WorkerRoute, remaining, route_workers};
+use crate::grid::FineGrid;
+use crate::mstc::{self, Split};
+use crate::route::Mover;
+use crate::world_grid::WorldGrid;
+use crate::{GreedyPlanner, Planner};
+
+/// Balanced-MSTC* pieces for the workers, as routes of cell centres, over the cells in `allowed` (all if
+/// `None`), with each worker's depot the free block nearest to `depot_near[i]`.
+pub(crate) fn mstc_routes(
+    grid: &WorldGrid,
+    allowed: Option<&[bool]>,
+    depot_near: &[[f32; 2]],
+) -> Vec<Vec<[f32; 2]>> {
+    let masked;
+    let fine = match allowed {
+        Some(mask) => {
+            masked = FineGrid {
+                rows: grid.grid.rows,
+                cols: grid.grid.cols,
+                free: grid
+                    .grid
+                    .free
+                    .iter()
+                    .zip(mask)
+                    .map(|(&f, &a)| f && a)
+                    .collect(),
+            };
+            &masked
+        }
+        None => &grid.grid,
+    };
+    let restricted = grid.with_cells(fine.clone());
+    let mut depots = Vec::new();
+    for &p in depot_near {
+        match restricted.nearest_block(p, None, &depots) {
+            Some(d) => depots.push(d),
+            None => return vec![Vec::new(); depot_near.len()],
+        }
+    }
+    match mstc::plan(fine, &depots, Split::Balanced) {
+        Ok(plan) => plan
+            .robots
+            .iter()
+            .map(|r| {
+                (0..r.piece_len)
+                    .map(|i| restricted.centre(plan.tour[(r.piece_start + i) % plan.tour.len()]))
+                    .collect()
+            })
+            .collect(),
+        // Depots in separate regions: fall back to one plan per depot on its own region.
+        Err(_) => depots
+            .iter()
+            .map(|&d| match mstc::plan(fine, &[d], Split::Balanced) {
+                Ok(plan) => plan.tour.iter().map(|&c| restricted.centre(c)).collect(),
+                Err(_) => Vec::new(),
+            })
+            .collect(),
+    }
+}
+
+/// static-MSTC*: stations stay at their start; each worker runs its Balanced-MSTC* piece of one STC tour over
+/// the whole area and returns to the nearest station to recharge.
+#[derive(Default)]
+pub struct StaticMstc {
+    routes: Vec<WorkerRoute>,
+    worker_mover: Option<Mover>,
+    greedy: GreedyPlanner,
+    mop_up: Vec<Action>,
+}
+
+impl StaticMstc {
+    pub fn waits(&self) -> u32 {
+        self.worker_mover.as_ref().map_or(0, |m| m.waits)
+    }
+}
+
+impl Planner for StaticMstc {
+    fn name(&self) -> &'static str {
+        "static-mstc"
+    }
+
+    fn reset(&mut self, world: &World) {
+        let grid = WorldGrid::choose(world);
+        let starts: Vec<[f32; 2]> = (0..world.worker_count())
+            .map(|w| world.position(w))
+            .collect();
+        self.routes = mstc_routes(&grid, None, &starts)
+            .into_iter()
+            .map(WorkerRoute::along)
+            .collect();
+        self.worker_mover = Some(Mover::new(world, world.scenario().workers.body_radius));
+        self.greedy.reset(world);
+    }
+
+    fn act(&mut self, world: &World, actions: &mut [Action]) {
+        let mover = self.worker_mover.as_mut().expect("reset first");
+        route_workers(
+            world,
+            &mut self.routes,
+            mover,
+            &mut self.greedy,
+            &mut self.mop_up,
+            actions,
+        );
+        for a in &mut actions[world.worker_count()..] {
+            *a = [0.0, 0.0];
+        }
+    }
+
+    fn waits(&self) -> u32 {
+        StaticMstc::waits(self)
+    }
+
+    fn planned_paths(&self) -> Vec<(usize, Vec<[f32; 2]>)> {
+        remaining(&self.routes)
+    }
+}
