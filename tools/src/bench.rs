@@ -8,7 +8,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use tender_world::scenario::builtin_names;
-use tender_world::{Action, EnergyMode, Scenario, StepResult, WorldBatch};
+use tender_world::{Action, EnergyMode, Role, Scenario, StepResult, WorldBatch};
 
 #[derive(clap::Args)]
 pub struct WorldBenchArgs {
@@ -443,7 +443,7 @@ pub fn nn(args: NnBenchArgs) -> Result<()> {
     let team = Team::of(&scenario);
     let hyper = Hyperparameters::default();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let mut obs_of = |role: usize, rows: usize| -> Vec<f32> {
+    let mut obs_of = |role: Role, rows: usize| -> Vec<f32> {
         let len = Team::obs_len(role);
         (0..rows * len)
             .map(|i| {
@@ -483,7 +483,7 @@ pub fn nn(args: NnBenchArgs) -> Result<()> {
         );
     };
     for batch in [1, hyper.envs * team.workers] {
-        let obs = obs_of(0, batch);
+        let obs = obs_of(Role::Worker, batch);
         let mut cache = ActorCache::default();
         let ms = time_ms(args.seconds, || {
             nets.actors[0].forward(&obs, batch, &mut cache)
@@ -492,8 +492,8 @@ pub fn nn(args: NnBenchArgs) -> Result<()> {
     }
     let groups = 256;
     let obs = [
-        obs_of(0, groups * team.workers),
-        obs_of(1, groups * team.stations),
+        obs_of(Role::Worker, groups * team.workers),
+        obs_of(Role::Station, groups * team.stations),
     ];
     let actions = vec![0.1f32; groups * team.slots() * ACTIONS];
     let ms = time_ms(args.seconds, || {
@@ -506,7 +506,7 @@ pub fn nn(args: NnBenchArgs) -> Result<()> {
         ms,
     );
     let rows = 512;
-    let (o, n) = (obs_of(0, rows), obs_of(0, rows));
+    let (o, n) = (obs_of(Role::Worker, rows), obs_of(Role::Worker, rows));
     let a = vec![0.1f32; rows * ACTIONS];
     let mut cache = CuriosityCache::default();
     let ms = time_ms(args.seconds, || {
@@ -518,12 +518,12 @@ pub fn nn(args: NnBenchArgs) -> Result<()> {
     let buffer = UpdateBuffer {
         team_steps: group_batch,
         obs: [
-            obs_of(0, group_batch * team.workers),
-            obs_of(1, group_batch * team.stations),
+            obs_of(Role::Worker, group_batch * team.workers),
+            obs_of(Role::Station, group_batch * team.stations),
         ],
         next_obs: [
-            obs_of(0, group_batch * team.workers),
-            obs_of(1, group_batch * team.stations),
+            obs_of(Role::Worker, group_batch * team.workers),
+            obs_of(Role::Station, group_batch * team.stations),
         ],
         actions: vec![0.1; group_batch * team.slots() * ACTIONS],
         log_probs: vec![-1.0; group_batch * team.slots() * ACTIONS],

@@ -3,7 +3,6 @@
 //! that runs trained actors behind the common planner interface ([`planner`]).
 
 // Per-role arrays (`[worker, station]`) are walked in lockstep by role index throughout.
-#![allow(clippy::needless_range_loop)]
 
 pub mod central;
 pub mod checkpoint;

@@ -20,15 +20,6 @@ pub const STREAMS: usize = 2;
 /// Dense layers of the `simple` visual encoder use Kaiming normal times this gain (spec section 2).
 const VISUAL_DENSE_GAIN: f32 = 1.41;
 
-/// Role index used for per-role arrays: workers 0, stations 1.
-pub fn role_index(role: Role) -> usize {
-    match role {
-        Role::Worker => 0,
-        Role::Station => 1,
-    }
-}
-pub const ROLES: [Role; 2] = [Role::Worker, Role::Station];
-
 // ---------------------------------------------------------------------------------------------------------
 
 /// ML-Agents' `simple` encoder: Conv(C→16, k8, s4) LReLU → Conv(16→32, k4, s2) LReLU → Dense(→h) LReLU.
@@ -479,7 +470,8 @@ impl Critic {
         let counts = [batch.workers, batch.stations];
         let enc_width = ObsEncoder::width();
         // Per-role encodings, absent rows zero-filled before any arithmetic (spec pitfall 7).
-        for r in 0..2 {
+        for role in Role::ALL {
+            let r = role.index();
             let per = counts[r];
             let absent: Vec<f32> = (0..groups * per)
                 .map(|i| {
@@ -714,7 +706,8 @@ impl Critic {
                 }
             }
         }
-        for r in 0..2 {
+        for role in Role::ALL {
+            let r = role.index();
             if counts[r] > 0 {
                 self.encoders[r].backward(&mut cache.encoders[r], &denc[r]);
             }

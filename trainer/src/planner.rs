@@ -8,10 +8,10 @@
 use std::path::Path;
 
 use tender_agents::Planner;
-use tender_world::{Action, World};
+use tender_world::{Action, Role, World};
 
 use crate::checkpoint::{Checkpoint, CheckpointError};
-use crate::nets::{ActionMapping, Actor, ActorCache, role_index};
+use crate::nets::{ActionMapping, Actor, ActorCache};
 use crate::poca::{Hyperparameters, Networks, Team};
 
 /// How trained actors act: the decision period and the action mapping they were trained with.
@@ -94,20 +94,21 @@ impl Planner for LearnedPlanner {
             workers: world.worker_count(),
             stations: world.station_count(),
         };
-        for r in 0..2 {
-            let count = team.count(r);
-            let len = Team::obs_len(r);
+        for role in Role::ALL {
+            let r = role.index();
+            let count = team.count(role);
+            let len = Team::obs_len(role);
             self.obs[r].resize(count * len, 0.0);
             self.actions[r].resize(count, [0.0; 2]);
         }
         for agent in 0..world.agent_count() {
-            let r = role_index(world.role(agent));
-            let k = if r == 0 { agent } else { agent - team.workers };
-            let len = Team::obs_len(r);
-            world.observe(agent, &mut self.obs[r][k * len..(k + 1) * len]);
+            let (role, k) = team.slot_role(agent);
+            let len = Team::obs_len(role);
+            world.observe(agent, &mut self.obs[role.index()][k * len..(k + 1) * len]);
         }
-        for r in 0..2 {
-            let count = team.count(r);
+        for role in Role::ALL {
+            let r = role.index();
+            let count = team.count(role);
             if count > 0 {
                 self.actors[r].act_deterministic(
                     &self.obs[r],
@@ -119,11 +120,8 @@ impl Planner for LearnedPlanner {
             }
         }
         for (agent, action) in actions.iter_mut().enumerate() {
-            *action = if agent < team.workers {
-                self.actions[0][agent]
-            } else {
-                self.actions[1][agent - team.workers]
-            };
+            let (role, k) = team.slot_role(agent);
+            *action = self.actions[role.index()][k];
         }
         self.held.clear();
         self.held.extend_from_slice(actions);

@@ -440,23 +440,31 @@ impl Team {
     pub fn slots(&self) -> usize {
         self.workers + self.stations
     }
-    pub fn count(&self, role: usize) -> usize {
-        if role == 0 {
-            self.workers
-        } else {
-            self.stations
+    /// Agents of `role` in the team.
+    pub fn count(&self, role: Role) -> usize {
+        match role {
+            Role::Worker => self.workers,
+            Role::Station => self.stations,
         }
     }
-    /// `(role index, index within the role)` of slot `s`.
-    pub fn slot_role(&self, s: usize) -> (usize, usize) {
+    /// The slot (and world agent index) of the `k`-th agent of `role`.
+    pub fn slot(&self, role: Role, k: usize) -> usize {
+        match role {
+            Role::Worker => k,
+            Role::Station => self.workers + k,
+        }
+    }
+    /// `(role, index within the role)` of slot `s`.
+    pub fn slot_role(&self, s: usize) -> (Role, usize) {
         if s < self.workers {
-            (0, s)
+            (Role::Worker, s)
         } else {
-            (1, s - self.workers)
+            (Role::Station, s - self.workers)
         }
     }
-    pub fn obs_len(role: usize) -> usize {
-        tender_world::ObservationLayout::for_role(ROLES[role]).len()
+    /// Length of one observation of a `role` agent.
+    pub fn obs_len(role: Role) -> usize {
+        tender_world::ObservationLayout::for_role(role).len()
     }
 }
 
@@ -547,10 +555,11 @@ pub fn gather_into(
 ) {
     let slots = team.slots();
     out.team_steps = team_steps.len();
-    for r in 0..2 {
+    for role in Role::ALL {
+        let r = role.index();
         out.obs[r].clear();
         out.next_obs[r].clear();
-        let width = team.count(r) * Team::obs_len(r);
+        let width = team.count(role) * Team::obs_len(role);
         for &t in team_steps {
             out.obs[r].extend_from_slice(&buffer.obs[r][t * width..(t + 1) * width]);
             out.next_obs[r].extend_from_slice(&buffer.next_obs[r][t * width..(t + 1) * width]);
@@ -606,8 +615,9 @@ pub fn minibatch_gradients(
     let components = ACTIONS as f32;
     let mut report = LossReport::default();
     // Policy: PPO clip per action component (spec pitfall 4) and the entropy bonus.
-    for r in 0..2 {
-        let count = team.count(r);
+    for role in Role::ALL {
+        let r = role.index();
+        let count = team.count(role);
         if count == 0 || groups == 0 {
             continue;
         }
@@ -620,7 +630,7 @@ pub fn minibatch_gradients(
         let mut dlog_std = vec![0.0; ACTIONS];
         for row in 0..rows {
             let (g, k) = (row / count, row % count);
-            let slot = if r == 0 { k } else { team.workers + k };
+            let slot = team.slot(role, k);
             let sample = g * slots + slot;
             let advantage = batch.advantages[sample];
             for a in 0..ACTIONS {
@@ -701,13 +711,14 @@ pub fn minibatch_gradients(
         .backward(cache, &dvalues, &dbaselines, team.workers);
     // Curiosity: the ICM loss on the same samples, its own optimizer (spec 1.7 step 4).
     if settings.use_curiosity {
-        for r in 0..2 {
-            let count = team.count(r);
+        for role in Role::ALL {
+            let r = role.index();
+            let count = team.count(role);
             if count == 0 || groups == 0 {
                 continue;
             }
             let rows = groups * count;
-            let actions = role_actions(team, r, groups, &batch.actions);
+            let actions = role_actions(team, role, groups, &batch.actions);
             let cache = &mut workspace.curiosity[r];
             nets.curiosity[r].forward(&batch.obs[r], &batch.next_obs[r], &actions, rows, cache);
             let loss = nets.curiosity[r].backward(cache, &actions);
@@ -728,10 +739,10 @@ fn scale_gradients(module: &mut dyn Module, factor: f32) {
 }
 
 /// The raw actions of one role's agents, `(groups · count, ACTIONS)`, from slot-ordered actions.
-pub fn role_actions(team: Team, role: usize, groups: usize, actions: &[f32]) -> Vec<f32> {
+pub fn role_actions(team: Team, role: Role, groups: usize, actions: &[f32]) -> Vec<f32> {
     let slots = team.slots();
     let count = team.count(role);
-    let first = if role == 0 { 0 } else { team.workers };
+    let first = team.slot(role, 0);
     let mut out = Vec::with_capacity(groups * count * ACTIONS);
     for g in 0..groups {
         for k in 0..count {
@@ -809,8 +820,9 @@ pub fn update_minibatch(
     optimizer.update(&mut nets.policy_modules(), learning_rate);
     nets.optimizer = optimizer;
     if settings.use_curiosity {
-        for r in 0..2 {
-            if team.count(r) > 0 {
+        for role in Role::ALL {
+            let r = role.index();
+            if team.count(role) > 0 {
                 nets.curiosity_optimizers[r]
                     .update(&mut [&mut nets.curiosity[r]], curiosity_learning_rate);
             }
@@ -908,14 +920,15 @@ impl Rollout {
 
     fn observe(&mut self) {
         let team = self.team;
-        for r in 0..2 {
-            let len = Team::obs_len(r);
-            let count = team.count(r);
+        for role in Role::ALL {
+            let r = role.index();
+            let len = Team::obs_len(role);
+            let count = team.count(role);
             fit(&mut self.obs[r], self.worlds.len() * count * len);
         }
         let [worker_obs, station_obs] = &mut self.obs;
-        let w_len = Team::obs_len(0) * team.workers;
-        let s_len = Team::obs_len(1) * team.stations;
+        let w_len = Team::obs_len(Role::Worker) * team.workers;
+        let s_len = Team::obs_len(Role::Station) * team.stations;
         let worker_chunks: Vec<&mut [f32]> = if w_len > 0 {
             worker_obs.chunks_mut(w_len).collect()
         } else {
@@ -949,13 +962,13 @@ pub fn observe_team(
     stations: Option<&mut [f32]>,
 ) {
     if let Some(out) = workers {
-        let len = Team::obs_len(0);
+        let len = Team::obs_len(Role::Worker);
         for k in 0..team.workers {
             world.observe(k, &mut out[k * len..(k + 1) * len]);
         }
     }
     if let Some(out) = stations {
-        let len = Team::obs_len(1);
+        let len = Team::obs_len(Role::Station);
         for k in 0..team.stations {
             world.observe(team.workers + k, &mut out[k * len..(k + 1) * len]);
         }
@@ -1076,12 +1089,14 @@ impl Trainer {
         let mut env_actions: Vec<Action> = vec![[0.0; 2]; envs * slots];
         let mapping = self.hyper.action_mapping;
         for t in 0..horizon {
-            for r in 0..2 {
+            for role in Role::ALL {
+                let r = role.index();
                 chunk.obs[r].extend_from_slice(&self.rollout.obs[r]);
             }
             // Act.
-            for r in 0..2 {
-                let count = team.count(r);
+            for role in Role::ALL {
+                let r = role.index();
+                let count = team.count(role);
                 if count == 0 {
                     continue;
                 }
@@ -1090,7 +1105,7 @@ impl Trainer {
                 let log_std = actor.head.log_std.value.clone();
                 for row in 0..envs * count {
                     let (e, k) = (row / count, row % count);
-                    let slot = if r == 0 { k } else { team.workers + k };
+                    let slot = team.slot(role, k);
                     let at = ((t * envs + e) * slots + slot) * ACTIONS;
                     let (raw, lp) = (
                         &mut chunk.actions[at..at + ACTIONS],
@@ -1141,8 +1156,9 @@ impl Trainer {
                 let i = t * envs + e;
                 chunk.final_index[i] = Some(chunk.finals);
                 chunk.finals += 1;
-                for r in 0..2 {
-                    let width = team.count(r) * Team::obs_len(r);
+                for role in Role::ALL {
+                    let r = role.index();
+                    let width = team.count(role) * Team::obs_len(role);
                     chunk.final_obs[r]
                         .extend_from_slice(&self.rollout.obs[r][e * width..(e + 1) * width]);
                 }
@@ -1160,8 +1176,8 @@ impl Trainer {
                 self.rollout.next_seed += 1;
                 // Only the reset world needs new observations.
                 let (w_len, s_len) = (
-                    Team::obs_len(0) * team.workers,
-                    Team::obs_len(1) * team.stations,
+                    Team::obs_len(Role::Worker) * team.workers,
+                    Team::obs_len(Role::Station) * team.stations,
                 );
                 let [worker_obs, station_obs] = &mut self.rollout.obs;
                 observe_team(
@@ -1172,7 +1188,8 @@ impl Trainer {
                 );
             }
         }
-        for r in 0..2 {
+        for role in Role::ALL {
+            let r = role.index();
             chunk.obs[r].extend_from_slice(&self.rollout.obs[r]);
         }
         chunk
@@ -1204,8 +1221,9 @@ impl Trainer {
         );
         let zero_actions = vec![0.0; (envs + finals) * slots * ACTIONS];
         let mut tail_obs = [Vec::new(), Vec::new()];
-        for r in 0..2 {
-            let width = team.count(r) * Team::obs_len(r);
+        for role in Role::ALL {
+            let r = role.index();
+            let width = team.count(role) * Team::obs_len(role);
             tail_obs[r].extend_from_slice(&chunk.obs[r][rows * width..]);
             tail_obs[r].extend_from_slice(&chunk.final_obs[r]);
         }
@@ -1219,8 +1237,9 @@ impl Trainer {
         );
         // Next observations per team step.
         let mut next_obs = [Vec::new(), Vec::new()];
-        for r in 0..2 {
-            let width = team.count(r) * Team::obs_len(r);
+        for role in Role::ALL {
+            let r = role.index();
+            let width = team.count(role) * Team::obs_len(role);
             next_obs[r].reserve(rows * width);
             for i in 0..rows {
                 let source = match chunk.final_index[i] {
@@ -1233,13 +1252,14 @@ impl Trainer {
         // Curiosity rewards per agent step, from the ICM before this buffer's update.
         let mut curiosity = vec![0.0; rows * slots];
         if self.hyper.use_curiosity && self.nets.curiosity_updates > 0 {
-            for r in 0..2 {
-                let count = team.count(r);
+            for role in Role::ALL {
+                let r = role.index();
+                let count = team.count(role);
                 if count == 0 {
                     continue;
                 }
-                let actions = role_actions(team, r, rows, &chunk.actions);
-                let len = Team::obs_len(r);
+                let actions = role_actions(team, role, rows, &chunk.actions);
+                let len = Team::obs_len(role);
                 const CURIOSITY_BATCH: usize = 512;
                 let total = rows * count;
                 let icm = &self.nets.curiosity[r];
@@ -1267,7 +1287,7 @@ impl Trainer {
                 .collect();
                 for (row, err) in errors.iter().enumerate() {
                     let (i, k) = (row / count, row % count);
-                    let slot = if r == 0 { k } else { team.workers + k };
+                    let slot = team.slot(role, k);
                     curiosity[i * slots + slot] = (self.hyper.curiosity_strength * err).min(1.0);
                 }
             }
@@ -1334,8 +1354,9 @@ impl Trainer {
         compute_advantages(&returns, &baselines, streams, &mut advantages);
         // Append to the update buffer, dropping the chunk's bootstrap row.
         let buffer = &mut self.buffer;
-        for r in 0..2 {
-            let width = team.count(r) * Team::obs_len(r);
+        for role in Role::ALL {
+            let r = role.index();
+            let width = team.count(role) * Team::obs_len(role);
             buffer.obs[r].extend_from_slice(&chunk.obs[r][..rows * width]);
             buffer.next_obs[r].extend_from_slice(&next_obs[r]);
         }
@@ -1460,8 +1481,8 @@ pub fn critic_in_batches_with(
 ) -> (Vec<f32>, Vec<f32>) {
     let slots = team.slots();
     let w = [
-        team.workers * Team::obs_len(0),
-        team.stations * Team::obs_len(1),
+        team.workers * Team::obs_len(Role::Worker),
+        team.stations * Team::obs_len(Role::Station),
     ];
     let batches = rows.div_ceil(CRITIC_BATCH);
     let parts = over_caches(caches, batches, |i, cache| {

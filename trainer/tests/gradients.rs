@@ -614,18 +614,19 @@ fn poca_buffer(nets: &mut Networks, team: Team, groups: usize, r: &mut ChaCha8Rn
         .map(|x| x + r.random_range(-0.05f32..0.05))
         .collect();
     buffer.log_probs = vec![0.0; groups * slots * ACTIONS];
-    for role in 0..2 {
+    for role in Role::ALL {
         let count = team.count(role);
         let mut cache = ActorCache::default();
-        nets.actors[role].forward(&buffer.obs[role], groups * count, &mut cache);
+        let actor = &nets.actors[role.index()];
+        actor.forward(&buffer.obs[role.index()], groups * count, &mut cache);
         for row in 0..groups * count {
             let (g, k) = (row / count, row % count);
-            let s = g * slots + if role == 0 { k } else { team.workers + k };
+            let s = g * slots + team.slot(role, k);
             for a in 0..ACTIONS {
                 let lp = gaussian_log_prob(
                     buffer.actions[s * ACTIONS + a],
                     cache.mean.out[row * ACTIONS + a],
-                    nets.actors[role].head.log_std.value[a],
+                    actor.head.log_std.value[a],
                 );
                 buffer.log_probs[s * ACTIONS + a] = lp + r.random_range(-0.05f32..0.05);
             }

@@ -30,6 +30,19 @@ pub enum Role {
     Station,
 }
 
+impl Role {
+    /// Both roles in slot order: a team's agents are its workers, then its stations.
+    pub const ALL: [Role; 2] = [Role::Worker, Role::Station];
+
+    /// Index into per-role arrays (actors, observation buffers): workers 0, stations 1.
+    pub const fn index(self) -> usize {
+        match self {
+            Role::Worker => 0,
+            Role::Station => 1,
+        }
+    }
+}
+
 /// What kind of body an index is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BodyKind {
