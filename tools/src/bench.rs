@@ -490,19 +490,19 @@ pub fn nn(args: NnBenchArgs) -> Result<()> {
         });
         row("actor (worker)", "forward", batch, ms);
     }
-    let groups = 256;
+    let team_steps = 256;
     let obs = [
-        obs_of(Role::Worker, groups * team.workers),
-        obs_of(Role::Station, groups * team.stations),
+        obs_of(Role::Worker, team_steps * team.workers),
+        obs_of(Role::Station, team_steps * team.stations),
     ];
-    let actions = vec![0.1f32; groups * team.slots() * ACTIONS];
+    let actions = vec![0.1f32; team_steps * team.slots() * ACTIONS];
     let ms = time_ms(args.seconds, || {
-        critic_in_batches(&nets.critic, team, &obs, &actions, groups);
+        critic_in_batches(&nets.critic, team, &obs, &actions, team_steps);
     });
     row(
         "critic V + baselines (team steps)",
         "forward, both cores",
-        groups,
+        team_steps,
         ms,
     );
     let rows = 512;
@@ -514,32 +514,32 @@ pub fn nn(args: NnBenchArgs) -> Result<()> {
     });
     row("curiosity (worker)", "forward", rows, ms);
     // One optimizer step on a minibatch of `batch_size` agent samples, as in training.
-    let group_batch = hyper.batch_size / team.slots();
+    let team_step_batch = hyper.batch_size / team.slots();
     let buffer = UpdateBuffer {
-        team_steps: group_batch,
+        team_steps: team_step_batch,
         obs: [
-            obs_of(Role::Worker, group_batch * team.workers),
-            obs_of(Role::Station, group_batch * team.stations),
+            obs_of(Role::Worker, team_step_batch * team.workers),
+            obs_of(Role::Station, team_step_batch * team.stations),
         ],
         next_obs: [
-            obs_of(Role::Worker, group_batch * team.workers),
-            obs_of(Role::Station, group_batch * team.stations),
+            obs_of(Role::Worker, team_step_batch * team.workers),
+            obs_of(Role::Station, team_step_batch * team.stations),
         ],
-        actions: vec![0.1; group_batch * team.slots() * ACTIONS],
-        log_probs: vec![-1.0; group_batch * team.slots() * ACTIONS],
-        returns: vec![0.5; group_batch * team.slots() * STREAMS],
-        old_values: vec![0.4; group_batch * STREAMS],
-        old_baselines: vec![0.4; group_batch * team.slots() * STREAMS],
-        advantages: vec![0.3; group_batch * team.slots()],
+        actions: vec![0.1; team_step_batch * team.slots() * ACTIONS],
+        log_probs: vec![-1.0; team_step_batch * team.slots() * ACTIONS],
+        returns: vec![0.5; team_step_batch * team.slots() * STREAMS],
+        old_values: vec![0.4; team_step_batch * STREAMS],
+        old_baselines: vec![0.4; team_step_batch * team.slots() * STREAMS],
+        advantages: vec![0.3; team_step_batch * team.slots()],
     };
     let settings = StepSettings {
         epsilon: 0.2,
         beta: 5e-3,
         streams: STREAMS,
-        total_samples: group_batch * team.slots(),
+        total_samples: team_step_batch * team.slots(),
         use_curiosity: true,
     };
-    let indices: Vec<usize> = (0..group_batch).collect();
+    let indices: Vec<usize> = (0..team_step_batch).collect();
     let mut scratch = StepScratch::default();
     let ms = time_ms(args.seconds, || {
         update_minibatch(
@@ -556,7 +556,7 @@ pub fn nn(args: NnBenchArgs) -> Result<()> {
     row(
         "train step: actors + critic + ICM",
         "forward+backward+Adam, both cores",
-        group_batch * team.slots(),
+        team_step_batch * team.slots(),
         ms,
     );
     let single = rayon::ThreadPoolBuilder::new()
@@ -580,7 +580,7 @@ pub fn nn(args: NnBenchArgs) -> Result<()> {
     row(
         "train step: actors + critic + ICM",
         "forward+backward+Adam, one core",
-        group_batch * team.slots(),
+        team_step_batch * team.slots(),
         ms,
     );
     Ok(())

@@ -362,14 +362,14 @@ impl Module for Actor {
 /// A batch of team states for the critic. Slots are the team's workers then its stations; `absent` marks
 /// slots of agents not (or no longer) in the team.
 pub struct TeamBatch<'a> {
-    pub groups: usize,
+    pub team_steps: usize,
     pub workers: usize,
     pub stations: usize,
-    /// `(groups · workers, worker obs len)` and `(groups · stations, station obs len)`.
+    /// `(team_steps · workers, worker obs len)` and `(team_steps · stations, station obs len)`.
     pub obs: [&'a [f32]; 2],
-    /// `(groups · slots, ACTIONS)`: raw actions; absent slots 0.
+    /// `(team_steps · slots, ACTIONS)`: raw actions; absent slots 0.
     pub actions: &'a [f32],
-    /// `(groups · slots)`: 1 for an absent slot.
+    /// `(team_steps · slots)`: 1 for an absent slot.
     pub absent: &'a [f32],
 }
 
@@ -398,7 +398,7 @@ pub struct Critic {
 
 #[derive(Clone, Debug, Default)]
 pub struct CriticCache {
-    groups: usize,
+    team_steps: usize,
     slots: usize,
     encoders: [ObsCache; 2],
     features: Vec<f32>,
@@ -461,11 +461,11 @@ impl Critic {
         2.0 * present / self.max_agents - 1.0
     }
 
-    /// Values `(groups, STREAMS)` and baselines `(groups · slots, STREAMS)`, read from the cache afterwards
+    /// Values `(team_steps, STREAMS)` and baselines `(team_steps · slots, STREAMS)`, read from the cache afterwards
     /// with [`Critic::values`] and [`Critic::baselines`].
     pub fn forward(&self, batch: &TeamBatch, cache: &mut CriticCache) {
-        let (groups, slots) = (batch.groups, batch.slots());
-        cache.groups = groups;
+        let (team_steps, slots) = (batch.team_steps, batch.slots());
+        cache.team_steps = team_steps;
         cache.slots = slots;
         let counts = [batch.workers, batch.stations];
         let enc_width = ObsEncoder::width();
@@ -473,22 +473,22 @@ impl Critic {
         for role in Role::ALL {
             let r = role.index();
             let per = counts[r];
-            let absent: Vec<f32> = (0..groups * per)
+            let absent: Vec<f32> = (0..team_steps * per)
                 .map(|i| {
                     batch.absent[(i / per.max(1)) * slots + r * batch.workers + i % per.max(1)]
                 })
                 .collect();
             self.encoders[r].forward(
                 batch.obs[r],
-                groups * per,
+                team_steps * per,
                 Some(&absent),
                 &mut cache.encoders[r],
             );
         }
-        let rows = groups * slots;
+        let rows = team_steps * slots;
         fit(&mut cache.features, rows * FEATURES);
         fit(&mut cache.features_action, rows * (FEATURES + ACTIONS));
-        for g in 0..groups {
+        for g in 0..team_steps {
             for s in 0..slots {
                 let (r, within) = if s < batch.workers {
                     (0, s)
@@ -529,15 +529,15 @@ impl Critic {
         );
         // Sets: first every team's value set (all obs-only), then one baseline set per (team, agent i):
         // agent i obs-only, its mates obs+action.
-        let sets = groups * (1 + slots);
+        let sets = team_steps * (1 + slots);
         fit(&mut cache.sets, sets * slots * HIDDEN);
         fit(&mut cache.set_mask, sets * slots);
-        for g in 0..groups {
+        for g in 0..team_steps {
             for set in 0..=slots {
                 let set_index = if set == 0 {
                     g
                 } else {
-                    groups + g * slots + (set - 1)
+                    team_steps + g * slots + (set - 1)
                 };
                 for j in 0..slots {
                     let row = g * slots + j;
@@ -582,16 +582,16 @@ impl Critic {
         self.heads.forward(&cache.head_in, sets, &mut cache.heads);
     }
 
-    /// `(groups, STREAMS)` values of the last forward pass.
+    /// `(team_steps, STREAMS)` values of the last forward pass.
     pub fn values<'c>(&self, cache: &'c CriticCache) -> &'c [f32] {
-        &cache.heads.out[..cache.groups * STREAMS]
+        &cache.heads.out[..cache.team_steps * STREAMS]
     }
-    /// `(groups · slots, STREAMS)` baselines of the last forward pass.
+    /// `(team_steps · slots, STREAMS)` baselines of the last forward pass.
     pub fn baselines<'c>(&self, cache: &'c CriticCache) -> &'c [f32] {
-        &cache.heads.out[cache.groups * STREAMS..]
+        &cache.heads.out[cache.team_steps * STREAMS..]
     }
 
-    /// Back-propagates d values `(groups, STREAMS)` and d baselines `(groups · slots, STREAMS)`.
+    /// Back-propagates d values `(team_steps, STREAMS)` and d baselines `(team_steps · slots, STREAMS)`.
     pub fn backward(
         &mut self,
         cache: &mut CriticCache,
@@ -599,8 +599,8 @@ impl Critic {
         dbaselines: &[f32],
         workers: usize,
     ) {
-        let (groups, slots) = (cache.groups, cache.slots);
-        let sets = groups * (1 + slots);
+        let (team_steps, slots) = (cache.team_steps, cache.slots);
+        let sets = team_steps * (1 + slots);
         let mut dheads = Vec::with_capacity(sets * STREAMS);
         dheads.extend_from_slice(dvalues);
         dheads.extend_from_slice(dbaselines);
@@ -635,15 +635,15 @@ impl Critic {
         let mut dsets = Vec::new();
         self.attention
             .backward(&cache.attention, &dpooled, &mut dsets);
-        let rows = groups * slots;
+        let rows = team_steps * slots;
         let mut dobs = vec![0.0; rows * HIDDEN];
         let mut dobs_action = vec![0.0; rows * HIDDEN];
-        for g in 0..groups {
+        for g in 0..team_steps {
             for set in 0..=slots {
                 let set_index = if set == 0 {
                     g
                 } else {
-                    groups + g * slots + (set - 1)
+                    team_steps + g * slots + (set - 1)
                 };
                 for j in 0..slots {
                     let row = g * slots + j;
@@ -684,10 +684,10 @@ impl Critic {
         let enc_width = ObsEncoder::width();
         let counts = [workers, slots - workers];
         let mut denc = [
-            vec![0.0; groups * counts[0] * enc_width],
-            vec![0.0; groups * counts[1] * enc_width],
+            vec![0.0; team_steps * counts[0] * enc_width],
+            vec![0.0; team_steps * counts[1] * enc_width],
         ];
-        for g in 0..groups {
+        for g in 0..team_steps {
             for s in 0..slots {
                 let row = g * slots + s;
                 if cache.set_mask[g * slots + s] != 0.0 {

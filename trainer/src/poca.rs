@@ -539,35 +539,30 @@ pub struct Workspace {
     pub curiosity: [CuriosityCache; 2],
 }
 
-/// Gathers the rows of `team_steps` from the buffer into a contiguous minibatch.
-pub fn gather(buffer: &UpdateBuffer, team: Team, team_steps: &[usize]) -> UpdateBuffer {
+/// Gathers the team steps numbered in `picked` from the buffer into a contiguous minibatch.
+pub fn gather(buffer: &UpdateBuffer, team: Team, picked: &[usize]) -> UpdateBuffer {
     let mut out = UpdateBuffer::default();
-    gather_into(buffer, team, team_steps, &mut out);
+    gather_into(buffer, team, picked, &mut out);
     out
 }
 
 /// [`gather`] into an existing buffer, reusing its memory.
-pub fn gather_into(
-    buffer: &UpdateBuffer,
-    team: Team,
-    team_steps: &[usize],
-    out: &mut UpdateBuffer,
-) {
+pub fn gather_into(buffer: &UpdateBuffer, team: Team, picked: &[usize], out: &mut UpdateBuffer) {
     let slots = team.slots();
-    out.team_steps = team_steps.len();
+    out.team_steps = picked.len();
     for role in Role::ALL {
         let r = role.index();
         out.obs[r].clear();
         out.next_obs[r].clear();
         let width = team.count(role) * Team::obs_len(role);
-        for &t in team_steps {
+        for &t in picked {
             out.obs[r].extend_from_slice(&buffer.obs[r][t * width..(t + 1) * width]);
             out.next_obs[r].extend_from_slice(&buffer.next_obs[r][t * width..(t + 1) * width]);
         }
     }
     let per_slot = |v: &mut Vec<f32>, source: &[f32], width: usize| {
         v.clear();
-        for &t in team_steps {
+        for &t in picked {
             v.extend_from_slice(&source[t * width..(t + 1) * width]);
         }
     };
@@ -610,7 +605,7 @@ pub fn minibatch_gradients(
     workspace: &mut Workspace,
 ) -> LossReport {
     let slots = team.slots();
-    let groups = batch.team_steps;
+    let team_steps = batch.team_steps;
     let n_total = settings.total_samples as f32;
     let components = ACTIONS as f32;
     let mut report = LossReport::default();
@@ -618,10 +613,10 @@ pub fn minibatch_gradients(
     for role in Role::ALL {
         let r = role.index();
         let count = team.count(role);
-        if count == 0 || groups == 0 {
+        if count == 0 || team_steps == 0 {
             continue;
         }
-        let rows = groups * count;
+        let rows = team_steps * count;
         let actor = &mut nets.actors[r];
         let cache = &mut workspace.actors[r];
         actor.forward(&batch.obs[r], rows, cache);
@@ -666,9 +661,9 @@ pub fn minibatch_gradients(
         }
     }
     // Critic: clipped value and baseline losses against the same λ-return (spec pitfall 1).
-    let absent = vec![0.0; groups * slots];
+    let absent = vec![0.0; team_steps * slots];
     let team_batch = TeamBatch {
-        groups,
+        team_steps,
         workers: team.workers,
         stations: team.stations,
         obs: [&batch.obs[0], &batch.obs[1]],
@@ -679,10 +674,10 @@ pub fn minibatch_gradients(
     nets.critic.forward(&team_batch, cache);
     let values = nets.critic.values(cache).to_vec();
     let baselines = nets.critic.baselines(cache).to_vec();
-    let mut dvalues = vec![0.0; groups * STREAMS];
-    let mut dbaselines = vec![0.0; groups * slots * STREAMS];
+    let mut dvalues = vec![0.0; team_steps * STREAMS];
+    let mut dbaselines = vec![0.0; team_steps * slots * STREAMS];
     let streams = settings.streams as f32;
-    for g in 0..groups {
+    for g in 0..team_steps {
         for s in 0..slots {
             let sample = g * slots + s;
             for k in 0..settings.streams {
@@ -714,11 +709,11 @@ pub fn minibatch_gradients(
         for role in Role::ALL {
             let r = role.index();
             let count = team.count(role);
-            if count == 0 || groups == 0 {
+            if count == 0 || team_steps == 0 {
                 continue;
             }
-            let rows = groups * count;
-            let actions = role_actions(team, role, groups, &batch.actions);
+            let rows = team_steps * count;
+            let actions = role_actions(team, role, team_steps, &batch.actions);
             let cache = &mut workspace.curiosity[r];
             nets.curiosity[r].forward(&batch.obs[r], &batch.next_obs[r], &actions, rows, cache);
             let loss = nets.curiosity[r].backward(cache, &actions);
@@ -738,13 +733,13 @@ fn scale_gradients(module: &mut dyn Module, factor: f32) {
     }
 }
 
-/// The raw actions of one role's agents, `(groups · count, ACTIONS)`, from slot-ordered actions.
-pub fn role_actions(team: Team, role: Role, groups: usize, actions: &[f32]) -> Vec<f32> {
+/// The raw actions of one role's agents, `(team_steps · count, ACTIONS)`, from slot-ordered actions.
+pub fn role_actions(team: Team, role: Role, team_steps: usize, actions: &[f32]) -> Vec<f32> {
     let slots = team.slots();
     let count = team.count(role);
     let first = team.slot(role, 0);
-    let mut out = Vec::with_capacity(groups * count * ACTIONS);
-    for g in 0..groups {
+    let mut out = Vec::with_capacity(team_steps * count * ACTIONS);
+    for g in 0..team_steps {
         for k in 0..count {
             let s = g * slots + first + k;
             out.extend_from_slice(&actions[s * ACTIONS..(s + 1) * ACTIONS]);
@@ -789,8 +784,8 @@ pub fn update_minibatch(
     curiosity_learning_rate: f32,
     scratch: &mut StepScratch,
 ) -> LossReport {
-    let groups = indices.len();
-    let half = groups / 2;
+    let team_steps = indices.len();
+    let half = team_steps / 2;
     let report = if half > 0 && rayon::current_num_threads() > 1 {
         let twin = scratch.twin.get_or_insert_with(|| nets.clone());
         copy_values(nets, twin, &mut scratch.values);
@@ -1383,14 +1378,14 @@ impl Trainer {
         let h = &self.hyper;
         let (learning_rate, epsilon, beta) = scheduled(h, self.agent_steps);
         standardize(&mut self.buffer.advantages);
-        let group_batch = (h.batch_size / slots).max(1);
+        let team_step_batch = (h.batch_size / slots).max(1);
         let total = self.buffer.team_steps;
-        let minibatches = total / group_batch;
+        let minibatches = total / team_step_batch;
         let settings = StepSettings {
             epsilon,
             beta,
             streams: self.streams(),
-            total_samples: group_batch * slots,
+            total_samples: team_step_batch * slots,
             use_curiosity: h.use_curiosity,
         };
         let mut losses = LossReport::default();
@@ -1403,7 +1398,7 @@ impl Trainer {
                     &mut self.nets,
                     team,
                     &self.buffer,
-                    &order[m * group_batch..(m + 1) * group_batch],
+                    &order[m * team_step_batch..(m + 1) * team_step_batch],
                     settings,
                     learning_rate,
                     h.curiosity_learning_rate,
@@ -1490,7 +1485,7 @@ pub fn critic_in_batches_with(
         let n = CRITIC_BATCH.min(rows - start);
         let absent = vec![0.0; n * slots];
         let batch = TeamBatch {
-            groups: n,
+            team_steps: n,
             workers: team.workers,
             stations: team.stations,
             obs: [

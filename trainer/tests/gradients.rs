@@ -377,7 +377,7 @@ fn actor_matches_finite_differences() {
 }
 
 struct TeamData {
-    groups: usize,
+    team_steps: usize,
     workers: usize,
     stations: usize,
     obs: [Vec<f32>; 2],
@@ -386,23 +386,23 @@ struct TeamData {
 }
 
 impl TeamData {
-    fn random(groups: usize, workers: usize, stations: usize, r: &mut ChaCha8Rng) -> TeamData {
+    fn random(team_steps: usize, workers: usize, stations: usize, r: &mut ChaCha8Rng) -> TeamData {
         let slots = workers + stations;
         TeamData {
-            groups,
+            team_steps,
             workers,
             stations,
             obs: [
-                random_obs(Role::Worker, groups * workers, r),
-                random_obs(Role::Station, groups * stations, r),
+                random_obs(Role::Worker, team_steps * workers, r),
+                random_obs(Role::Station, team_steps * stations, r),
             ],
-            actions: random_vec(groups * slots * ACTIONS, r),
-            absent: vec![0.0; groups * slots],
+            actions: random_vec(team_steps * slots * ACTIONS, r),
+            absent: vec![0.0; team_steps * slots],
         }
     }
     fn batch(&self) -> TeamBatch<'_> {
         TeamBatch {
-            groups: self.groups,
+            team_steps: self.team_steps,
             workers: self.workers,
             stations: self.stations,
             obs: [&self.obs[0], &self.obs[1]],
@@ -496,7 +496,7 @@ fn critic_is_invariant_to_groupmate_order_and_padding() {
     let mut padded_obs = data.obs[0].clone();
     padded_obs.extend(random_obs(Role::Worker, 1, &mut r));
     let padded = TeamData {
-        groups: 1,
+        team_steps: 1,
         workers: 3,
         stations: 1,
         obs: [padded_obs, data.obs[1].clone()],
@@ -585,26 +585,31 @@ fn curiosity_matches_finite_differences() {
 
 /// A small buffer of team steps for the POCA objective, with old log-probs, values and baselines near the
 /// current networks' so the clipped terms are in play without sitting on their kinks.
-fn poca_buffer(nets: &mut Networks, team: Team, groups: usize, r: &mut ChaCha8Rng) -> UpdateBuffer {
+fn poca_buffer(
+    nets: &mut Networks,
+    team: Team,
+    team_steps: usize,
+    r: &mut ChaCha8Rng,
+) -> UpdateBuffer {
     let slots = team.slots();
     let mut buffer = UpdateBuffer {
-        team_steps: groups,
+        team_steps,
         obs: [
-            random_obs(Role::Worker, groups * team.workers, r),
-            random_obs(Role::Station, groups * team.stations, r),
+            random_obs(Role::Worker, team_steps * team.workers, r),
+            random_obs(Role::Station, team_steps * team.stations, r),
         ],
         next_obs: [
-            random_obs(Role::Worker, groups * team.workers, r),
-            random_obs(Role::Station, groups * team.stations, r),
+            random_obs(Role::Worker, team_steps * team.workers, r),
+            random_obs(Role::Station, team_steps * team.stations, r),
         ],
-        actions: random_vec(groups * slots * ACTIONS, r),
+        actions: random_vec(team_steps * slots * ACTIONS, r),
         log_probs: Vec::new(),
-        returns: random_vec(groups * slots * STREAMS, r),
+        returns: random_vec(team_steps * slots * STREAMS, r),
         old_values: Vec::new(),
         old_baselines: Vec::new(),
-        advantages: random_vec(groups * slots, r),
+        advantages: random_vec(team_steps * slots, r),
     };
-    let (v, b) = critic_in_batches(&nets.critic, team, &buffer.obs, &buffer.actions, groups);
+    let (v, b) = critic_in_batches(&nets.critic, team, &buffer.obs, &buffer.actions, team_steps);
     buffer.old_values = v
         .iter()
         .map(|x| x + r.random_range(-0.05f32..0.05))
@@ -613,13 +618,13 @@ fn poca_buffer(nets: &mut Networks, team: Team, groups: usize, r: &mut ChaCha8Rn
         .iter()
         .map(|x| x + r.random_range(-0.05f32..0.05))
         .collect();
-    buffer.log_probs = vec![0.0; groups * slots * ACTIONS];
+    buffer.log_probs = vec![0.0; team_steps * slots * ACTIONS];
     for role in Role::ALL {
         let count = team.count(role);
         let mut cache = ActorCache::default();
         let actor = &nets.actors[role.index()];
-        actor.forward(&buffer.obs[role.index()], groups * count, &mut cache);
-        for row in 0..groups * count {
+        actor.forward(&buffer.obs[role.index()], team_steps * count, &mut cache);
+        for row in 0..team_steps * count {
             let (g, k) = (row / count, row % count);
             let s = g * slots + team.slot(role, k);
             for a in 0..ACTIONS {
@@ -644,13 +649,13 @@ fn poca_objective_matches_finite_differences() {
         stations: 1,
     };
     nets.critic.observe_team_sizes(&[0.0; 3], 3);
-    let groups = 3;
-    let buffer = poca_buffer(&mut nets, team, groups, &mut r);
+    let team_steps = 3;
+    let buffer = poca_buffer(&mut nets, team, team_steps, &mut r);
     let settings = StepSettings {
         epsilon: 0.2,
         beta: 5e-3,
         streams: STREAMS,
-        total_samples: groups * 3,
+        total_samples: team_steps * 3,
         use_curiosity: false,
     };
     let objective = |n: &mut Networks| {
