@@ -48,7 +48,7 @@ fn link(adjacent: &mut [[u32; 2]], a: usize, b: usize) {
         if slot[0] == NONE {
             slot[0] = y as u32;
         } else {
-            debug_assert_eq!(slot[1], NONE, "fine cell {x} would get degree 3");
+            assert_eq!(slot[1], NONE, "fine cell {x} would get degree 3");
             slot[1] = y as u32;
         }
     }

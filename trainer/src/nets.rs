@@ -143,7 +143,7 @@ impl ObsEncoder {
     /// `obs` is `(batch, layout.len())`. Rows whose `absent` entry is 1 are read as zeros.
     pub fn forward(&self, obs: &[f32], batch: usize, absent: Option<&[f32]>, cache: &mut ObsCache) {
         let len = self.layout.len();
-        debug_assert_eq!(obs.len(), batch * len);
+        assert_eq!(obs.len(), batch * len);
         let (p_off, p_len) = (
             self.layout.perception_offset(),
             self.layout.perception_len(),

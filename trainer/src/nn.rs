@@ -89,7 +89,7 @@ pub struct Param {
 
 impl Param {
     pub fn new(value: Vec<f32>, shape: Vec<usize>) -> Param {
-        debug_assert_eq!(value.len(), shape.iter().product::<usize>());
+        assert_eq!(value.len(), shape.iter().product::<usize>());
         let grad = vec![0.0; value.len()];
         Param { value, grad, shape }
     }
@@ -251,7 +251,7 @@ impl Dense {
     }
 
     pub fn forward(&self, x: &[f32], rows: usize, cache: &mut DenseCache) {
-        debug_assert_eq!(x.len(), rows * self.inputs);
+        assert_eq!(x.len(), rows * self.inputs);
         cache.rows = rows;
         fit(&mut cache.pre, rows * self.outputs);
         fit(&mut cache.out, rows * self.outputs);
@@ -487,7 +487,7 @@ impl Conv2d {
     }
 
     pub fn forward(&self, x: &[f32], batch: usize, cache: &mut ConvCache) {
-        debug_assert_eq!(x.len(), batch * self.input_len());
+        assert_eq!(x.len(), batch * self.input_len());
         self.forward_strided(x, batch, self.input_len(), 0, cache);
     }
 

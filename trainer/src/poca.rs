@@ -383,7 +383,7 @@ pub fn lambda_returns(
     out: &mut [f32],
 ) {
     let n = rewards.len();
-    debug_assert_eq!(values.len(), n);
+    assert_eq!(values.len(), n);
     if n == 0 {
         return;
     }

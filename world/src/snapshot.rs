@@ -126,7 +126,7 @@ impl World {
         w.u64(self.seed);
         w.put(&self.rng.get_word_pos().to_le_bytes());
         w.u64(self.rng.get_stream());
-        debug_assert_eq!(w.at, w.out.len());
+        assert_eq!(w.at, w.out.len());
     }
 
     /// Replaces this world's dynamic state with a snapshot of a world of the same scenario.
