@@ -10,7 +10,6 @@ use tender_world::{Action, EnergyMode, Role, Scenario, World};
 
 use crate::{
     ActionHeader, PROTOCOL_VERSION, RuntimeError, StateHeader, create_node, ipc, open_services,
-    role_index,
 };
 
 /// How an agent process runs.
@@ -30,10 +29,10 @@ pub struct AgentStats {
 }
 
 /// Runs until the server shuts down (or `idle_exit` passes without state). `make_planner` builds one planner
-/// per world.
+/// per world, for the scenario the server publishes.
 pub fn run(
     config: &AgentConfig,
-    make_planner: impl Fn() -> Result<Box<dyn Planner>, String>,
+    make_planner: impl Fn(&Scenario) -> Result<Box<dyn Planner>, String>,
 ) -> Result<AgentStats, RuntimeError> {
     let node =
         create_node(&format!("tender-agent-{}-{:?}", config.cluster, config.role).to_lowercase())?;
@@ -48,7 +47,7 @@ pub fn run(
     )?;
     let listener = ipc(services.step.listener_builder().create(), "step listener")?;
     let notifier = ipc(services.acted.notifier_builder().create(), "acted notifier")?;
-    let role = role_index(config.role) as usize;
+    let role = config.role.index();
     let mut last_state = Instant::now();
     let idle = |since: Instant| {
         config
@@ -125,7 +124,7 @@ pub fn run(
                 base.map_arc().clone(),
                 EnergyMode::Hard,
             ));
-            planners.push(make_planner().map_err(RuntimeError::Planner)?);
+            planners.push(make_planner(base.scenario()).map_err(RuntimeError::Planner)?);
             last_steps.push(u32::MAX);
         }
         if publisher.is_none() {

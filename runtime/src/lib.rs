@@ -97,14 +97,6 @@ pub(crate) fn ipc<T, E: core::fmt::Debug>(
     })
 }
 
-/// Role index on the wire.
-pub fn role_index(role: tender_world::Role) -> u32 {
-    match role {
-        tender_world::Role::Worker => 0,
-        tender_world::Role::Station => 1,
-    }
-}
-
 /// Checks a cluster name: it becomes part of service names.
 pub fn check_cluster_name(name: &str) -> Result<(), RuntimeError> {
     if name.is_empty()

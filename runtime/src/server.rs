@@ -179,10 +179,7 @@ pub fn run(
         };
         let deadline = Instant::now() + wait;
         let mut answered = [false; 2];
-        let needed: Vec<usize> = roles
-            .iter()
-            .map(|(r, _)| crate::role_index(*r) as usize)
-            .collect();
+        let needed: Vec<usize> = roles.iter().map(|(r, _)| r.index()).collect();
         actions.fill([0.0, 0.0]);
         loop {
             for &role in &needed {
@@ -191,7 +188,7 @@ pub fn run(
                     let h = *sample.user_header();
                     let range = &roles
                         .iter()
-                        .find(|(r, _)| crate::role_index(*r) as usize == role)
+                        .find(|(r, _)| r.index() == role)
                         .expect("role")
                         .1;
                     let valid = h.protocol_version == PROTOCOL_VERSION
@@ -248,7 +245,7 @@ pub fn run(
                 .push(step_start.elapsed().as_secs_f32() * 1e6);
         }
         for (role, range) in &roles {
-            if !answered[crate::role_index(*role) as usize] {
+            if !answered[role.index()] {
                 for per_world in misses.iter_mut() {
                     for agent in range.clone() {
                         per_world[agent] += 1;

@@ -2,7 +2,7 @@
 
 use std::time::Duration;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use tender_agents::planner_by_name;
 use tender_runtime::agent::{self, AgentConfig};
 use tender_runtime::server::{self, ServerConfig};
@@ -56,7 +56,8 @@ pub struct AgentArgs {
     /// Planner: greedy, mobile-bcd, static-mstc, mobile-mstc, learned.
     #[arg(long, default_value = "greedy")]
     planner: String,
-    /// Policy file for `--planner learned` (required with it: the agent learns the scenario only later).
+    /// Policy file for `--planner learned` (default: the shipped `policies/<scenario>.tck` of the scenario the
+    /// world-server publishes, as in `tender run` and `tender eval`).
     #[arg(long)]
     checkpoint: Option<std::path::PathBuf>,
     /// Cluster name.
@@ -121,20 +122,17 @@ pub fn world_server(args: WorldServerArgs) -> Result<()> {
 }
 
 pub fn agent(args: AgentArgs) -> Result<()> {
-    let learned = match (args.planner.as_str(), &args.checkpoint) {
-        ("learned", Some(path)) => Some(
-            tender_trainer::LearnedPlanner::from_checkpoint(path)
-                .with_context(|| format!("--checkpoint {}", path.display()))?,
-        ),
-        ("learned", None) => {
-            bail!("--planner learned needs --checkpoint FILE (a policy from `tender train`)")
+    // The same rule as `tender run` and `tender eval`: `learned` takes --checkpoint, or else the shipped
+    // policy of the scenario the server publishes (known only once attached, so checked there).
+    if args.planner != "learned" {
+        if args.checkpoint.is_some() {
+            bail!(
+                "--checkpoint is only for `--planner learned` (got `{}`)",
+                args.planner
+            );
         }
-        (_, Some(_)) => bail!("--checkpoint is only for `--planner learned`"),
-        (name, None) => {
-            planner_by_name(name).map_err(|e| anyhow::anyhow!("--planner: {e}, learned"))?;
-            None
-        }
-    };
+        planner_by_name(&args.planner).map_err(|e| anyhow::anyhow!("--planner: {e}, learned"))?;
+    }
     let config = AgentConfig {
         cluster: args.cluster,
         role: match args.role {
@@ -143,10 +141,9 @@ pub fn agent(args: AgentArgs) -> Result<()> {
         },
         idle_exit: args.idle_exit.map(Duration::from_secs_f64),
     };
-    let planner = args.planner.clone();
-    let stats = agent::run(&config, || match &learned {
-        Some(policy) => Ok(Box::new(policy.clone()) as Box<dyn tender_agents::Planner>),
-        None => planner_by_name(&planner),
+    let stats = agent::run(&config, |scenario| {
+        crate::planners::make(&args.planner, args.checkpoint.as_deref(), scenario)
+            .map_err(|e| format!("{e:#}"))
     })?;
     println!(
         "agent: answered {} steps, rejected {} state samples",

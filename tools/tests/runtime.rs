@@ -83,7 +83,8 @@ fn t_finish(text: &str) -> String {
 
 #[test]
 fn cross_process_episode_equals_the_single_process_run() {
-    for planner in ["greedy", "static-mstc"] {
+    // `learned` without --checkpoint: the agents load star's shipped policy, as `tender run` does.
+    for planner in ["greedy", "static-mstc", "learned"] {
         let name = cluster(&format!("same-{planner}"));
         let server = world_server(&name, "star", "5000");
         let agents = agents(&name, planner);
