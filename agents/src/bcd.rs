@@ -1,4 +1,4 @@
-//! Boustrophedon cellular decomposition on a grid (spec section 5): a column sweep whose cells change where
+//! Boustrophedon cellular decomposition on a grid (`docs/algorithms.md` §5.4): a column sweep whose cells change where
 //! the free intervals of a column split or merge, the cells' adjacency (Reeb graph), and lawnmower lanes
 //! along the sweep spaced by the cover width.
 

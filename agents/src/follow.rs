@@ -1,7 +1,7 @@
 //! Route following, shared by the three baselines: ride when docked, return to a station in time, follow
 //! the route, then mop up; and the stations' rule of serving the needy worker or shadowing the lowest charge.
 //!
-//! Shared choices (ours, where the paper is silent; `docs/algorithms.md`, "Baselines"):
+//! Shared choices (ours, where the paper is silent; `docs/algorithms.md` §5.5):
 //! - Energy becomes travel time (Sec. V-B of Tang, Gao, Lam 2022): a worker heads for the nearest station once
 //!   its charge, less the energy of the trip there (path length / max speed x discharge rate x 1.3), reaches
 //!   p_e; it waits there until exhausted, docks, recharges and resumes its route where it left it.

@@ -1,4 +1,4 @@
-//! The grid core shared by the graph baselines (spec `baselines.md` section 0): a fine grid of free and
+//! The grid core shared by the graph baselines (`docs/algorithms.md` §5.1): a fine grid of free and
 //! blocked cells (row 0 at the top, as in MovingAI maps), its 2x2 coarse blocks, and 8-connected shortest
 //! transfers (a 4-neighbour step costs 1, a diagonal step sqrt(2), no corner cutting).
 

@@ -1,4 +1,4 @@
-//! mobile-BCD (Sec. V-B of Tang, Gao, Lam 2022; `docs/algorithms.md`, "Baselines"): boustrophedon lanes over
+//! mobile-BCD (Sec. V-B of Tang, Gao, Lam 2022; `docs/algorithms.md` §5.5): boustrophedon lanes over
 //! the free space, one contiguous run of them per worker, and stations that always serve the needy worker.
 
 use tender_world::{Action, World};

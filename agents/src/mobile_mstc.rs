@@ -1,4 +1,4 @@
-//! mobile-MSTC* (Sec. V-B of Tang, Gao, Lam 2022; `docs/algorithms.md`, "Baselines"): the area split into
+//! mobile-MSTC* (Sec. V-B of Tang, Gao, Lam 2022; `docs/algorithms.md` §5.5): the area split into
 //! sub-regions by k-means, each station carrying its workers from one sub-region to the next, and the workers
 //! covering each one by static-MSTC* around the parked station.
 

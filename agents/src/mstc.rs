@@ -1,4 +1,4 @@
-//! MSTC* (spec section 4): one STC tour cut into k contiguous pieces, one per robot; Naive (recursive
+//! MSTC* (`docs/algorithms.md` §5.3): one STC tour cut into k contiguous pieces, one per robot; Naive (recursive
 //! halving) and Balanced (binary-search cut rebalancing between the costliest and cheapest robots), plus
 //! MSTC-NB (each robot from its own depot to the next). Costs: depot -> first piece cell and last cell ->
 //! depot by shortest 8-connected transfers, 1 per step along the piece.
@@ -189,7 +189,7 @@ pub fn plan(grid: &FineGrid, depots: &[usize], split: Split) -> Result<MstcPlan,
     })
 }
 
-/// Balanced-MSTC* (spec 4.4): repeatedly rebalance the chain of pieces between the costliest and the
+/// Balanced-MSTC* (`docs/algorithms.md` §5.3): repeatedly rebalance the chain of pieces between the costliest and the
 /// cheapest robot by a binary-searched cut, while the largest cost keeps falling.
 fn balance(eval: &Evaluator, order: &[usize], pieces: &mut [(usize, usize)]) {
     /// The reference code's iteration cap.

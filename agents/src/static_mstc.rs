@@ -1,4 +1,4 @@
-//! static-MSTC* (Sec. V-B of Tang, Gao, Lam 2022; `docs/algorithms.md`, "Baselines"): stations stay where
+//! static-MSTC* (Sec. V-B of Tang, Gao, Lam 2022; `docs/algorithms.md` §5.5): stations stay where
 //! they start; each worker runs its Balanced-MSTC* piece of one spanning-tree tour over the whole area.
 
 use tender_world::{Action, World};

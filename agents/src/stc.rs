@@ -1,4 +1,4 @@
-//! Spanning Tree Coverage (spec section 1): a spanning tree of the coarse blocks (Kruskal, deterministic
+//! Spanning Tree Coverage (`docs/algorithms.md` §5.2): a spanning tree of the coarse blocks (Kruskal, deterministic
 //! ties), and the closed fine-cell tour around it built without recursion: for every block side, two fine
 //! edges across it if the tree has that edge, otherwise one fine edge along it. Every fine cell gets degree 2
 //! and, the tree being connected and acyclic, the edges form one Hamiltonian cycle of 4n cells.

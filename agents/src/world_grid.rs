@@ -1,6 +1,6 @@
 //! The world-to-grid adapter of the grid baselines (static- and mobile-MSTC*): the fine cells of a world,
 //! their free mask and centres, the cell side chosen per map, and the free 2x2 blocks STC plans over.
-//! The algorithms are described in `docs/algorithms.md` ("Spanning-tree coverage").
+//! The algorithms are described in `docs/algorithms.md` §5.1.
 
 use tender_world::World;
 

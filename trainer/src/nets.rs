@@ -9,15 +9,15 @@ use tender_world::{COMMUNICATION_SIZE, ObservationLayout, PERCEPTION_SIZE, Role,
 
 use crate::nn::*;
 
-/// `hidden_units` (spec section 2 default).
+/// `hidden_units` (ML-Agents' default; `docs/algorithms.md` §2.3).
 pub const HIDDEN: usize = 128;
 /// Continuous action size: (linear, angular).
 pub const ACTIONS: usize = 2;
-/// Width of the ICM's forward and inverse hidden layers (spec section 3).
+/// Width of the ICM's forward and inverse hidden layers (`docs/algorithms.md` §3).
 pub const CURIOSITY_HIDDEN: usize = 256;
 /// Reward streams of the critic: extrinsic and curiosity.
 pub const STREAMS: usize = 2;
-/// Dense layers of the `simple` visual encoder use Kaiming normal times this gain (spec section 2).
+/// Dense layers of the `simple` visual encoder use Kaiming normal times this gain (`docs/algorithms.md` §2.3).
 const VISUAL_DENSE_GAIN: f32 = 1.41;
 
 // ---------------------------------------------------------------------------------------------------------
@@ -227,7 +227,7 @@ impl Module for ObsEncoder {
 
 // ---------------------------------------------------------------------------------------------------------
 
-/// The decentralized actor of one role: encoder → 2 × (Dense h, Swish) → diagonal Gaussian (spec 1.9, 4).
+/// The decentralized actor of one role: encoder → 2 × (Dense h, Swish) → diagonal Gaussian (`docs/algorithms.md` §2.3, §2.8).
 #[derive(Clone, Debug)]
 pub struct Actor {
     pub role: Role,
@@ -379,7 +379,7 @@ impl TeamBatch<'_> {
     }
 }
 
-/// The centralized critic (spec 1.3): per-role observation encoders shared by every agent of the role,
+/// The centralized critic (`docs/algorithms.md` §2.3): per-role observation encoders shared by every agent of the role,
 /// obs-only (g) and obs+action (f) entity embeddings, residual self-attention over the present agents, a
 /// Swish trunk, the normalized agent count, and one value head per reward stream. One pass gives V(s) per
 /// team; the other gives each agent's counterfactual baseline b_i(s, a^{−i}).
@@ -392,7 +392,7 @@ pub struct Critic {
     pub trunk1: Dense,
     pub trunk2: Dense,
     pub heads: Dense,
-    /// Running maximum of present agents (spec pitfall 9); saved in checkpoints.
+    /// Running maximum of present agents (`docs/algorithms.md` §2.3); saved in checkpoints.
     pub max_agents: f32,
 }
 
@@ -469,7 +469,7 @@ impl Critic {
         cache.slots = slots;
         let counts = [batch.workers, batch.stations];
         let enc_width = ObsEncoder::width();
-        // Per-role encodings, absent rows zero-filled before any arithmetic (spec pitfall 7).
+        // Per-role encodings, absent rows zero-filled before any arithmetic (`docs/algorithms.md` §2.3).
         for role in Role::ALL {
             let r = role.index();
             let per = counts[r];
@@ -732,11 +732,11 @@ impl Module for Critic {
 
 // ---------------------------------------------------------------------------------------------------------
 
-/// Multiplier and forward-loss weight of the ICM loss, hard-coded in ML-Agents (spec section 3).
+/// Multiplier and forward-loss weight of the ICM loss, hard-coded in ML-Agents (`docs/algorithms.md` §3).
 pub const CURIOSITY_LOSS_MULTIPLIER: f32 = 10.0;
 pub const CURIOSITY_FORWARD_WEIGHT: f32 = 0.2;
 
-/// The curiosity module of one role (spec section 3): state encoder φ, inverse and forward models.
+/// The curiosity module of one role (`docs/algorithms.md` §3): state encoder φ, inverse and forward models.
 #[derive(Clone, Debug)]
 pub struct Curiosity {
     pub encoder: ObsEncoder,

@@ -120,7 +120,7 @@ pub fn standard_normal(rng: &mut ChaCha8Rng) -> f32 {
     (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
 }
 
-/// Weight initializations named after the ML-Agents code they reproduce (spec sections 1.3, 2, 4).
+/// Weight initializations named after the ML-Agents code they reproduce (`docs/algorithms.md` §2.3, §2.8).
 #[derive(Clone, Copy, Debug)]
 pub enum Init {
     /// Kaiming normal (fan-in, linear gain) times a factor: std = factor / sqrt(fan_in).
@@ -607,7 +607,7 @@ impl Module for Conv2d {
 // ---------------------------------------------------------------------------------------------------------
 // Layer norm without affine parameters
 
-/// Variance epsilon of the attention layer norms (spec 1.3).
+/// Variance epsilon of the attention layer norms (`docs/algorithms.md` §2.3).
 pub const LAYER_NORM_EPS: f32 = 1e-5;
 
 /// `y = (x − mean) / sqrt(var + 1e-5)` per row; `inv_std` keeps 1/sqrt(var + eps) per row.
@@ -641,7 +641,7 @@ pub fn layer_norm_backward(y: &[f32], inv_std: &[f32], dy: &[f32], width: usize,
 }
 
 // ---------------------------------------------------------------------------------------------------------
-// Residual self-attention with masks, then masked mean pooling (spec 1.3)
+// Residual self-attention with masks, then masked mean pooling (`docs/algorithms.md` §2.3)
 
 /// Attention heads of the critic's RSA.
 pub const ATTENTION_HEADS: usize = 4;
@@ -705,7 +705,7 @@ impl ResidualSelfAttention {
         let w = self.width;
         let rows = sets * entities;
         let head = w / ATTENTION_HEADS;
-        let scale = 1.0 / (w as f32).sqrt(); // the full width, not the head size (spec pitfall 8)
+        let scale = 1.0 / (w as f32).sqrt(); // the full width, not the head size (`docs/algorithms.md` §2.3)
         cache.sets = sets;
         cache.entities = entities;
         cache.mask.clear();
@@ -887,9 +887,9 @@ impl Module for ResidualSelfAttention {
 }
 
 // ---------------------------------------------------------------------------------------------------------
-// Diagonal Gaussian with a state-independent learned log-std (spec 4)
+// Diagonal Gaussian with a state-independent learned log-std (`docs/algorithms.md` §2.8)
 
-/// Added in the log-prob's denominators and logs (spec 4).
+/// Added in the log-prob's denominators and logs (`docs/algorithms.md` §2.8).
 pub const GAUSSIAN_EPS: f32 = 1e-7;
 const HALF_LOG_TAU: f32 = 0.918_938_5; // 0.5 · ln(2π)
 

@@ -18,10 +18,10 @@ use crate::nn::*;
 // ---------------------------------------------------------------------------------------------------------
 // Hyperparameters
 
-/// Training settings. Defaults are ML-Agents' POCA defaults (spec section 2) unless the field says otherwise.
+/// Training settings. Defaults are ML-Agents' POCA defaults (`settings.py`; `docs/algorithms.md` §2) unless the field says otherwise.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Hyperparameters {
-    /// Adam learning rate, decayed linearly to [`LEARNING_RATE_FLOOR`] over `max_steps` (spec 1.6).
+    /// Adam learning rate, decayed linearly to [`LEARNING_RATE_FLOOR`] over `max_steps` (`docs/algorithms.md` §2.6).
     pub learning_rate: f32,
     /// Entropy bonus β, decayed linearly to [`BETA_FLOOR`].
     pub beta: f32,
@@ -44,9 +44,9 @@ pub struct Hyperparameters {
     /// Curiosity reward strength. ML-Agents' default is 1.0; its example configs use 0.02 next to small
     /// extrinsic rewards, and our per-step extrinsic rewards are of order 0.01, so 0.02 is the default here.
     pub curiosity_strength: f32,
-    /// Discount of the curiosity stream (spec section 3).
+    /// Discount of the curiosity stream (`docs/algorithms.md` §3).
     pub curiosity_gamma: f32,
-    /// ICM learning rate (own Adam, no schedule; spec section 3).
+    /// ICM learning rate (own Adam, no schedule; `docs/algorithms.md` §3).
     pub curiosity_learning_rate: f32,
     /// Turns the curiosity module off (ablation): a single extrinsic stream.
     pub use_curiosity: bool,
@@ -255,11 +255,11 @@ impl Hyperparameters {
     }
 }
 
-/// Schedule floors as in ML-Agents' code (spec 1.6; its docs say "to 0").
+/// Schedule floors as in ML-Agents' code (`docs/algorithms.md` §2.6; its docs say "to 0").
 pub const LEARNING_RATE_FLOOR: f32 = 1e-10;
 pub const EPSILON_FLOOR: f32 = 0.1;
 pub const BETA_FLOOR: f32 = 1e-5;
-/// Learning rate, ε and β at agent step `step` (spec 1.6).
+/// Learning rate, ε and β at agent step `step` (`docs/algorithms.md` §2.6).
 pub fn scheduled(h: &Hyperparameters, step: u64) -> (f32, f32, f32) {
     (
         linear_schedule(h.learning_rate, LEARNING_RATE_FLOOR, step, h.max_steps),
@@ -287,13 +287,13 @@ pub fn stage_scenario(mut scenario: Scenario, stage: u32) -> Scenario {
     scenario
 }
 
-/// Weights of the value and baseline losses in the combined objective (spec 1.5).
+/// Weights of the value and baseline losses in the combined objective (`docs/algorithms.md` §2.5).
 pub const VALUE_LOSS_WEIGHT: f32 = 0.5;
 pub const BASELINE_LOSS_WEIGHT: f32 = 0.5;
-/// Advantage standardization epsilon (spec 1.4).
+/// Advantage standardization epsilon (`docs/algorithms.md` §2.4).
 pub const ADVANTAGE_EPS: f32 = 1e-10;
 
-/// `linear` decay: `(x0 − floor) · (1 − min(s, max) / max) + floor` (spec 1.6).
+/// `linear` decay: `(x0 − floor) · (1 − min(s, max) / max) + floor` (`docs/algorithms.md` §2.6).
 pub fn linear_schedule(initial: f32, floor: f32, step: u64, max_steps: u64) -> f32 {
     let progress = (step.min(max_steps) as f64 / max_steps.max(1) as f64) as f32;
     (initial - floor) * (1.0 - progress) + floor
@@ -310,7 +310,7 @@ pub struct Networks {
     pub curiosity: [Curiosity; 2],
     pub optimizer: Adam,
     pub curiosity_optimizers: [Adam; 2],
-    /// Curiosity rewards are zero until the ICM has had an update (spec pitfall 12).
+    /// Curiosity rewards are zero until the ICM has had an update (`docs/algorithms.md` §3).
     pub curiosity_updates: u64,
 }
 
@@ -352,7 +352,7 @@ impl Module for Networks {
 }
 
 // ---------------------------------------------------------------------------------------------------------
-// λ-returns and bootstrapping (spec 1.4, pitfalls 1 and 2)
+// λ-returns and bootstrapping (`docs/algorithms.md` §2.4)
 
 /// The value an agent's trajectory bootstraps on at its cut. Zero only when the agent is done, every
 /// groupmate in its last step is done too, and the episode was not interrupted (max steps); a cut at the
@@ -394,7 +394,7 @@ pub fn lambda_returns(
 }
 
 /// Advantage = λ-return − counterfactual baseline (not V), averaged over the first `streams` streams
-/// (spec pitfalls 1 and 12). `returns` and `baselines` are `(samples, STREAMS)`.
+/// (`docs/algorithms.md` §2.4, §3). `returns` and `baselines` are `(samples, STREAMS)`.
 pub fn compute_advantages(returns: &[f32], baselines: &[f32], streams: usize, out: &mut [f32]) {
     for (i, a) in out.iter_mut().enumerate() {
         let mut sum = 0.0;
@@ -405,7 +405,7 @@ pub fn compute_advantages(returns: &[f32], baselines: &[f32], streams: usize, ou
     }
 }
 
-/// Standardizes advantages over the whole update buffer (spec pitfall 3).
+/// Standardizes advantages over the whole update buffer (`docs/algorithms.md` §2.4).
 pub fn standardize(values: &mut [f32]) {
     let n = values.len().max(1) as f64;
     let mean = values.iter().map(|&v| v as f64).sum::<f64>() / n;
@@ -496,7 +496,7 @@ impl UpdateBuffer {
 }
 
 // ---------------------------------------------------------------------------------------------------------
-// Losses and gradients of one minibatch (spec 1.5)
+// Losses and gradients of one minibatch (`docs/algorithms.md` §2.5)
 
 /// Loss terms of one minibatch (or their averages over an update).
 #[derive(Clone, Copy, Debug, Default, Serialize)]
@@ -609,7 +609,7 @@ pub fn minibatch_gradients(
     let n_total = settings.total_samples as f32;
     let components = ACTIONS as f32;
     let mut report = LossReport::default();
-    // Policy: PPO clip per action component (spec pitfall 4) and the entropy bonus.
+    // Policy: PPO clip per action component (`docs/algorithms.md` §2.5) and the entropy bonus.
     for role in Role::ALL {
         let r = role.index();
         let count = team.count(role);
@@ -660,7 +660,7 @@ pub fn minibatch_gradients(
             *g += d;
         }
     }
-    // Critic: clipped value and baseline losses against the same λ-return (spec pitfall 1).
+    // Critic: clipped value and baseline losses against the same λ-return (`docs/algorithms.md` §2.5).
     let absent = vec![0.0; team_steps * slots];
     let team_batch = TeamBatch {
         team_steps,
@@ -704,7 +704,7 @@ pub fn minibatch_gradients(
     }
     nets.critic
         .backward(cache, &dvalues, &dbaselines, team.workers);
-    // Curiosity: the ICM loss on the same samples, its own optimizer (spec 1.7 step 4).
+    // Curiosity: the ICM loss on the same samples, its own optimizer (`docs/algorithms.md` §2.7).
     if settings.use_curiosity {
         for role in Role::ALL {
             let r = role.index();
@@ -830,7 +830,7 @@ pub fn update_minibatch(
 // ---------------------------------------------------------------------------------------------------------
 // Rollout
 
-/// Draws a raw Gaussian action and its per-component log-probs (spec 4).
+/// Draws a raw Gaussian action and its per-component log-probs (`docs/algorithms.md` §2.8).
 pub fn sample_action(
     mean: &[f32],
     log_std: &[f32],
@@ -1200,7 +1200,7 @@ impl Trainer {
         let streams = self.streams();
         let rows = horizon * envs;
         let finals = chunk.finals;
-        // The saved team size grows before any value is computed (spec pitfall 9).
+        // The saved team size grows before any value is computed (`docs/algorithms.md` §2.3).
         self.nets
             .critic
             .observe_team_sizes(&vec![0.0; slots], slots);
@@ -1371,7 +1371,7 @@ impl Trainer {
         (curiosity.iter().sum(), count)
     }
 
-    /// `num_epoch` passes of shuffled minibatches over the buffer, then clears it (spec 1.7).
+    /// `num_epoch` passes of shuffled minibatches over the buffer, then clears it (`docs/algorithms.md` §2.7).
     fn update(&mut self) -> UpdateReport {
         let team = self.rollout.team;
         let slots = team.slots();

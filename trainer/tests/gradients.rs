@@ -221,7 +221,7 @@ fn convolutions_match_finite_differences() {
 }
 
 #[test]
-fn conv_output_sizes_follow_the_spec() {
+fn conv_output_sizes_follow_ml_agents() {
     // `simple` at 20x20 gives 20 -> 4 -> 1 (flatten 32); at 30x30 it gives 30 -> 6 -> 2 (flatten 128).
     let mut r = rng(0);
     let perception = VisualEncoder::new(4, 20, &mut r);

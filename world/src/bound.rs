@@ -1,4 +1,4 @@
-//! Lower bounds on T_finish, from the scenario and its map alone (`docs/algorithms.md`, "Lower bound"):
+//! Lower bounds on T_finish, from the scenario and its map alone (`docs/algorithms.md` §6):
 //! what any planner's result is measured against.
 
 use crate::{Map, Scenario};
