@@ -2,6 +2,8 @@
 //! training coverage) against agent steps, one coloured line per run, drawn with tiny-skia and labelled
 //! with the `font8x8` bitmap font (no system fonts needed).
 
+use std::path::{Path, PathBuf};
+
 use anyhow::{Context, Result};
 use font8x8::UnicodeFonts;
 use tiny_skia::{Color, FillRule, Paint, PathBuilder, Pixmap, Rect, Stroke, Transform};
@@ -223,4 +225,32 @@ pub fn learning_curves(runs: &[(String, String)]) -> Result<Vec<u8>> {
         x += 40.0 + 8.0 * name.len() as f32;
     }
     pixmap.encode_png().context("encoding the curves PNG")
+}
+
+#[derive(clap::Args)]
+pub struct CurvesArgs {
+    /// Runs as `label=folder` (each folder holds a metrics.csv), e.g. `poca=runs/a no-icm=runs/b`.
+    #[arg(required = true)]
+    runs: Vec<String>,
+    /// Where to write the PNG.
+    #[arg(long, default_value = "curves.png")]
+    out: PathBuf,
+}
+
+/// `tender curves`: learning curves of several runs on one set of axes.
+pub fn command(args: CurvesArgs) -> Result<()> {
+    let mut runs = Vec::new();
+    for spec in &args.runs {
+        let (label, dir) = spec
+            .split_once('=')
+            .with_context(|| format!("run `{spec}`: give it as label=folder"))?;
+        let csv = Path::new(dir).join("metrics.csv");
+        let text = std::fs::read_to_string(&csv)
+            .with_context(|| format!("run `{label}`: cannot read {}", csv.display()))?;
+        runs.push((label.to_string(), text));
+    }
+    let png = learning_curves(&runs)?;
+    crate::write_atomically(&args.out, &png)?;
+    println!("wrote {}", args.out.display());
+    Ok(())
 }

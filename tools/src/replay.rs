@@ -10,7 +10,7 @@ use serde_json::Value;
 
 use tender_world::{Action, EnergyMode, Scenario, World};
 
-use crate::record::{RECORDING_VERSION, final_state};
+use crate::recording::{RECORDING_VERSION, final_state};
 use crate::render;
 
 #[derive(clap::Args)]

@@ -7,7 +7,6 @@
 //! modules and the optimizers' moments (`optimizer.*`), so that `--from` continues exactly.
 
 use std::collections::BTreeMap;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -280,15 +279,7 @@ impl Checkpoint {
             path: path.to_path_buf(),
             source,
         };
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(io)?;
-        }
-        let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-        let mut file = std::fs::File::create(&tmp).map_err(io)?;
-        file.write_all(&self.to_bytes()).map_err(io)?;
-        file.sync_all().map_err(io)?;
-        drop(file);
-        std::fs::rename(&tmp, path).map_err(io)
+        tender_world::files::write_atomically(path, &self.to_bytes()).map_err(io)
     }
 
     pub fn read(path: &Path) -> Result<Checkpoint, CheckpointError> {

@@ -7,6 +7,7 @@
 
 pub mod batch;
 pub mod bound;
+pub mod files;
 pub mod geometry;
 pub mod map;
 pub mod observe;

@@ -1,0 +1,215 @@
+//! `tender bench ipc`: the step rate of worlds driven by a planner in this process against the same worlds
+//! driven by agent processes of a local cluster over iceoryx2, and the cluster's round-trip latency.
+
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+
+use tender_world::{Action, EnergyMode, Scenario, WorldBatch};
+
+#[derive(clap::Args)]
+pub struct IpcBenchArgs {
+    /// Steps of the batch per measurement.
+    #[arg(long, default_value_t = 1500)]
+    steps: u64,
+    /// Batch sizes (worlds per message), comma separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [1usize, 16])]
+    worlds: Vec<usize>,
+    /// Test cases, comma separated.
+    #[arg(long, value_delimiter = ',', default_values_t = ["star".to_string(), "cuhksz-2".to_string()])]
+    scenarios: Vec<String>,
+    /// Planner the agents run.
+    #[arg(long, default_value = "greedy")]
+    planner: String,
+}
+
+/// Environment steps per second of `worlds` worlds driven by `planner` in this process.
+fn in_process_rate(scenario: &Scenario, planner: &str, worlds: usize, steps: u64) -> Result<f64> {
+    let mut batch = WorldBatch::new(scenario.clone(), EnergyMode::Hard, worlds, 0);
+    let agents = batch.agents_per_world();
+    let mut planners = Vec::new();
+    for w in batch.worlds() {
+        let mut p = tender_agents::planner_by_name(planner).map_err(anyhow::Error::msg)?;
+        p.reset(w);
+        planners.push(p);
+    }
+    let mut actions: Vec<Action> = vec![[0.0, 0.0]; agents];
+    let start = Instant::now();
+    for _ in 0..steps {
+        for (w, p) in batch.worlds_mut().iter_mut().zip(planners.iter_mut()) {
+            p.act(w, &mut actions);
+            w.step(&actions);
+            if w.terminated() || w.truncated() {
+                let seed = w.seed() + worlds as u64;
+                w.reset(seed);
+                p.reset(w);
+            }
+        }
+    }
+    Ok((steps * worlds as u64) as f64 / start.elapsed().as_secs_f64())
+}
+
+/// Runs a world-server and two agent processes; returns (env-steps/s, round-trip p50 us, p99 us).
+fn cross_process_rate(
+    scenario: &str,
+    planner: &str,
+    worlds: usize,
+    steps: u64,
+    observations: bool,
+    recorder: bool,
+) -> Result<(f64, f64, f64)> {
+    use std::process::{Command, Stdio};
+    let exe = std::env::current_exe()?;
+    let cluster = format!("bench-{}-{scenario}-{worlds}", std::process::id());
+    let server = Command::new(&exe)
+        .args([
+            "world-server",
+            "--cluster",
+            &cluster,
+            "--scenario",
+            scenario,
+            "--worlds",
+            &worlds.to_string(),
+        ])
+        .args([
+            "--steps",
+            &steps.to_string(),
+            "--episodes",
+            "1000000",
+            "--action-timeout",
+            "1000",
+        ])
+        .args(if observations {
+            &[][..]
+        } else {
+            &["--no-observations"][..]
+        })
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()?;
+    let recording = std::env::temp_dir().join(format!("{cluster}.mcap"));
+    let recorder = recorder
+        .then(|| {
+            Command::new(&exe)
+                .args([
+                    "record",
+                    "--cluster",
+                    &cluster,
+                    "--out",
+                    recording.to_str().unwrap_or("bench.mcap"),
+                ])
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+        })
+        .transpose()?;
+    let agents: Vec<_> = ["worker", "station"]
+        .iter()
+        .map(|role| {
+            Command::new(&exe)
+                .args([
+                    "agent",
+                    "--role",
+                    role,
+                    "--planner",
+                    planner,
+                    "--cluster",
+                    &cluster,
+                    "--idle-exit",
+                    "30",
+                ])
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+        })
+        .collect::<Result<_, _>>()?;
+    let out = server.wait_with_output()?;
+    for mut a in agents.into_iter().chain(recorder) {
+        let _ = a.wait();
+    }
+    let _ = std::fs::remove_file(&recording);
+    let text = String::from_utf8_lossy(&out.stdout);
+    if !out.status.success() {
+        anyhow::bail!(
+            "world-server failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let line = text.lines().last().unwrap_or_default();
+    let number_after = |key: &str| -> Option<f64> {
+        let rest = &line[line.find(key)? + key.len()..];
+        rest.split(|c: char| !(c.is_ascii_digit() || c == '.'))
+            .find(|s| !s.is_empty())?
+            .parse()
+            .ok()
+    };
+    let rate = number_after("s (").context("no rate in the world-server's output")?;
+    Ok((
+        rate,
+        number_after("p50 ").unwrap_or(f64::NAN),
+        number_after("p99 ").unwrap_or(f64::NAN),
+    ))
+}
+
+pub fn run(args: IpcBenchArgs) -> Result<()> {
+    tender_agents::planner_by_name(&args.planner).map_err(|e| anyhow::anyhow!("--planner: {e}"))?;
+    if args.steps == 0 || args.worlds.contains(&0) {
+        anyhow::bail!("--steps and every --worlds value must be at least 1");
+    }
+    let scenarios = args
+        .scenarios
+        .iter()
+        .map(|n| Scenario::load(n))
+        .collect::<Result<Vec<_>, _>>()?;
+    println!(
+        "tender bench ipc: planner {} in both, {} steps of the batch; cross-process = world-server + worker agent + station agent processes over iceoryx2",
+        args.planner, args.steps
+    );
+    println!();
+    println!(
+        "| scenario | worlds per message | observations published | in-process env-steps/s | cross-process env-steps/s | ratio | round trip p50 (us) | p99 (us) |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
+    for (name, scenario) in args.scenarios.iter().zip(&scenarios) {
+        for &worlds in &args.worlds {
+            let inside = in_process_rate(scenario, &args.planner, worlds, args.steps)?;
+            for observations in [false, true] {
+                let (across, p50, p99) = cross_process_rate(
+                    name,
+                    &args.planner,
+                    worlds,
+                    args.steps,
+                    observations,
+                    false,
+                )?;
+                println!(
+                    "| {name} | {worlds} | {} | {inside:.0} | {across:.0} | {:.2} | {p50:.0} | {p99:.0} |",
+                    if observations { "yes" } else { "no" },
+                    across / inside
+                );
+            }
+        }
+    }
+    println!();
+    println!(
+        "Live recorder (`tender record --cluster`) attached, observations not published, world 0 recorded:"
+    );
+    println!();
+    println!(
+        "| scenario | worlds per message | without recorder env-steps/s | with recorder | ratio |"
+    );
+    println!("|---|---|---|---|---|");
+    for name in &args.scenarios {
+        for &worlds in &args.worlds {
+            let (without, _, _) =
+                cross_process_rate(name, &args.planner, worlds, args.steps, false, false)?;
+            let (with, _, _) =
+                cross_process_rate(name, &args.planner, worlds, args.steps, false, true)?;
+            println!(
+                "| {name} | {worlds} | {without:.0} | {with:.0} | {:.2} |",
+                with / without
+            );
+        }
+    }
+    Ok(())
+}

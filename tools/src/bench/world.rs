@@ -1,0 +1,130 @@
+//! `tender bench world`: environment steps and agent steps per second, per test case, with and without
+//! observations, on one thread and on all cores. Actions are uniform random from a fixed seed.
+
+use std::time::{Duration, Instant};
+
+use anyhow::Result;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use tender_world::scenario::builtin_names;
+use tender_world::{Action, EnergyMode, Scenario, StepResult, WorldBatch};
+
+#[derive(clap::Args)]
+pub struct WorldBenchArgs {
+    /// Seconds to measure each configuration.
+    #[arg(long, default_value_t = 1.0)]
+    seconds: f64,
+    /// Worlds per batch.
+    #[arg(long, default_value_t = 256)]
+    worlds: usize,
+    /// Only these test cases (comma separated); all by default.
+    #[arg(long, value_delimiter = ',')]
+    scenarios: Vec<String>,
+}
+
+struct Measured {
+    env_steps_per_s: f64,
+    agent_steps_per_s: f64,
+}
+
+fn measure(batch: &mut WorldBatch, parallel: bool, observe: bool, seconds: f64) -> Measured {
+    let agents = batch.agents_per_world();
+    let worlds = batch.len();
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    // A table of random actions, cycled, so the generator is not what is measured.
+    let table: Vec<Action> = (0..agents * worlds * 16)
+        .map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)])
+        .collect();
+    let obs_len = batch.worlds()[0].observations_len();
+    let mut observations = vec![0.0f32; if observe { obs_len * worlds } else { 0 }];
+    let mut results = vec![
+        StepResult {
+            reward: 0.0,
+            parts: Default::default(),
+            terminated: false,
+            truncated: false,
+            newly_covered: 0,
+            collisions: 0,
+        };
+        worlds
+    ];
+    let budget = Duration::from_secs_f64(seconds);
+    let start = Instant::now();
+    let mut iterations = 0u64;
+    while start.elapsed() < budget {
+        for _ in 0..4 {
+            let offset = (iterations as usize % 16) * agents * worlds;
+            let actions = &table[offset..offset + agents * worlds];
+            if parallel {
+                batch.par_step(actions, &mut results);
+                if observe {
+                    batch.par_observe_all(&mut observations);
+                }
+            } else {
+                batch.step(actions, &mut results);
+                if observe {
+                    batch.observe_all(&mut observations);
+                }
+            }
+            for (i, r) in results.iter().enumerate() {
+                if r.terminated || r.truncated {
+                    let w = &mut batch.worlds_mut()[i];
+                    let seed = w.seed() + 1000;
+                    w.reset(seed);
+                }
+            }
+            iterations += 1;
+        }
+    }
+    std::hint::black_box(&observations);
+    let elapsed = start.elapsed().as_secs_f64();
+    let env_steps = iterations as f64 * worlds as f64;
+    Measured {
+        env_steps_per_s: env_steps / elapsed,
+        agent_steps_per_s: env_steps * agents as f64 / elapsed,
+    }
+}
+
+pub fn run(args: WorldBenchArgs) -> Result<()> {
+    let names: Vec<String> = if args.scenarios.is_empty() {
+        builtin_names().map(str::to_string).collect()
+    } else {
+        args.scenarios.clone()
+    };
+    if !(args.seconds.is_finite() && args.seconds > 0.0) {
+        anyhow::bail!("--seconds {}: must be a positive number", args.seconds);
+    }
+    if args.worlds == 0 {
+        anyhow::bail!("--worlds 0: at least one world is needed");
+    }
+    let scenarios = names
+        .iter()
+        .map(|n| Scenario::load(n))
+        .collect::<Result<Vec<_>, _>>()?;
+    let threads = rayon::current_num_threads();
+    println!(
+        "tender bench world: {} worlds per batch, {:.1} s per configuration, random actions, soft energy (as in training, so workers keep moving); {} threads for 'all cores'",
+        args.worlds, args.seconds, threads
+    );
+    println!();
+    println!("| scenario | agents | threads | observations | env-steps/s | agent-steps/s |");
+    println!("|---|---|---|---|---|---|");
+    for (name, scenario) in names.iter().zip(scenarios) {
+        let mut batch = WorldBatch::new(scenario, EnergyMode::Soft, args.worlds, 0);
+        let agents = batch.agents_per_world();
+        for observe in [false, true] {
+            for parallel in [false, true] {
+                let m = measure(&mut batch, parallel, observe, args.seconds);
+                println!(
+                    "| {name} | {agents} | {} | {} | {:.0} | {:.0} |",
+                    if parallel { threads } else { 1 },
+                    if observe { "full" } else { "none" },
+                    m.env_steps_per_s,
+                    m.agent_steps_per_s
+                );
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,150 @@
+//! `tender record`: records a running cluster's episode to MCAP, as an observer that never slows the world.
+
+use std::time::Duration;
+
+use anyhow::{Result, bail};
+
+#[derive(clap::Args)]
+pub struct RecordArgs {
+    /// Cluster to observe.
+    #[arg(long)]
+    cluster: String,
+    /// The MCAP file to write (one episode of one world).
+    #[arg(long)]
+    out: std::path::PathBuf,
+    /// Which world of the batch to record.
+    #[arg(long, default_value_t = 0)]
+    world: usize,
+    /// Steps between recorded frames; actions are recorded every step.
+    #[arg(long, default_value_t = 5)]
+    record_every: u32,
+    /// Give up after this many seconds without a state.
+    #[arg(long, default_value_t = 30.0)]
+    idle_exit: f64,
+}
+
+/// Records one episode of a running cluster: from the first state it sees to the episode's end (or the
+/// server's shutdown). It steps its own copy of the world with the applied actions the server publishes,
+/// checks the copy against every snapshot, and records the copy, so the file replays and verifies.
+pub fn run(args: RecordArgs) -> Result<()> {
+    use tender_runtime::observer::{Observed, StateObserver};
+    use tender_world::World;
+    if args.out.extension().is_none_or(|e| e != "mcap") {
+        bail!("--out {}: give a path ending in .mcap", args.out.display());
+    }
+    // A reader thread (iceoryx2 ports stay on the thread that made them) drains the state stream as fast as it
+    // arrives, so that compressing the file never lets the bounded subscriber buffer overflow.
+    enum Message {
+        Scenario(Box<tender_world::Scenario>),
+        State(Observed),
+    }
+    let (sender, messages) = std::sync::mpsc::channel();
+    let (cluster, index) = (args.cluster.clone(), args.world);
+    let idle = Some(Duration::from_secs_f64(args.idle_exit.max(0.1)));
+    let reader = std::thread::spawn(move || -> Result<u64, tender_runtime::RuntimeError> {
+        let mut observer = StateObserver::attach(&cluster, idle)?;
+        if sender
+            .send(Message::Scenario(Box::new(observer.scenario().clone())))
+            .is_err()
+        {
+            return Ok(observer.rejected);
+        }
+        while let Some(observed) = observer.next(index)? {
+            let shutdown = observed.shutdown;
+            if sender.send(Message::State(observed)).is_err() || shutdown {
+                break;
+            }
+        }
+        Ok(observer.rejected)
+    });
+    let finish_reader = |reader: std::thread::JoinHandle<
+        Result<u64, tender_runtime::RuntimeError>,
+    >|
+     -> Result<u64> {
+        Ok(reader
+            .join()
+            .map_err(|_| anyhow::anyhow!("the state reader thread panicked"))??)
+    };
+    let scenario = match messages.recv() {
+        Ok(Message::Scenario(s)) => *s,
+        _ => {
+            finish_reader(reader)?;
+            bail!("cluster {}: the state reader stopped", args.cluster);
+        }
+    };
+    let first = match messages.recv() {
+        Ok(Message::State(o)) => o,
+        _ => {
+            finish_reader(reader)?;
+            bail!(
+                "cluster {}: no state arrived within {} s",
+                args.cluster,
+                args.idle_exit
+            );
+        }
+    };
+    let mut world = World::new(scenario, first.mode);
+    world
+        .restore_snapshot(&first.snapshot)
+        .map_err(|e| anyhow::anyhow!("cluster {}: {e}", args.cluster))?;
+    let mut recorder = crate::recording::Recorder::create(
+        &args.out,
+        &world,
+        "live",
+        args.record_every,
+        Some(&first.snapshot),
+    )?;
+    let mut last = first.server_step;
+    let mut check = vec![0u8; world.snapshot_len()];
+    let mut mismatches = 0u64;
+    let mut note = "episode finished";
+    while !world.terminated() && !world.truncated() {
+        let Ok(Message::State(observed)) = messages.recv() else {
+            note = "no more states (idle)";
+            break;
+        };
+        if observed.server_step != last + 1 {
+            eprintln!(
+                "warning: missed states {}..{} (the recorder fell behind); the recording ends before them",
+                last + 1,
+                observed.server_step - 1
+            );
+            note = "gap";
+            break;
+        }
+        last = observed.server_step;
+        let result = world.step(&observed.applied);
+        recorder.record_step(&world, &observed.applied, result.reward, Vec::new)?;
+        if observed.shutdown {
+            if !world.terminated() && !world.truncated() {
+                note = "server shut down";
+            }
+            break;
+        }
+        // The server resets a finished world before publishing; otherwise our copy must match bit for bit.
+        if !world.terminated() && !world.truncated() {
+            world.write_snapshot(&mut check);
+            if check != observed.snapshot {
+                mismatches += 1;
+                world
+                    .restore_snapshot(&observed.snapshot)
+                    .map_err(|e| anyhow::anyhow!("{e}"))?;
+            }
+        }
+    }
+    drop(messages);
+    let path = recorder.finish(&world)?;
+    let rejected = finish_reader(reader)?;
+    println!(
+        "recorded {} ({note}): steps {} | T_finish {} | coverage {:.2}% | {} mismatches, {} rejected samples",
+        path.display(),
+        world.steps(),
+        world
+            .t_finish()
+            .map_or("unfinished".to_string(), |t| format!("{t:.1} s")),
+        world.coverage() * 100.0,
+        mismatches,
+        rejected
+    );
+    Ok(())
+}

@@ -1,0 +1,92 @@
+//! `tender world-server`: steps a batch of worlds for a cluster of agent processes over iceoryx2 shared
+//! memory (the loop itself is `tender_runtime::server`).
+
+use std::time::Duration;
+
+use anyhow::{Result, bail};
+use tender_runtime::server::{self, ServerConfig};
+use tender_world::Scenario;
+
+#[derive(clap::Args)]
+pub struct WorldServerArgs {
+    /// Test-case name or scenario TOML path.
+    #[arg(long, default_value = "star")]
+    scenario: String,
+    /// Cluster name: processes of one cluster find each other by it.
+    #[arg(long)]
+    cluster: String,
+    /// Worlds stepped together (one message per step carries all of them).
+    #[arg(long, default_value_t = 1)]
+    worlds: usize,
+    /// Exit after this many episodes (over all worlds).
+    #[arg(long, default_value_t = 1)]
+    episodes: u64,
+    /// Seed of world 0's first episode.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Milliseconds to wait for each role's actions; then its agents stop for that step (a miss).
+    #[arg(long, default_value_t = 5.0)]
+    action_timeout: f64,
+    /// Seconds the first step waits for agent processes to attach.
+    #[arg(long, default_value_t = 10.0)]
+    startup_timeout: f64,
+    /// Also exit after this many steps of the batch.
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Do not publish observations (agents that plan on the mirrored worlds do not read them).
+    #[arg(long)]
+    no_observations: bool,
+    /// Energy model.
+    #[arg(long, value_enum, default_value_t = crate::EnergyArg::Hard)]
+    energy: crate::EnergyArg,
+}
+
+pub fn run(args: WorldServerArgs) -> Result<()> {
+    if !(args.action_timeout.is_finite() && args.action_timeout > 0.0) {
+        bail!(
+            "--action-timeout {}: must be a positive number of milliseconds",
+            args.action_timeout
+        );
+    }
+    if args.worlds == 0 || args.episodes == 0 {
+        bail!("--worlds and --episodes must be at least 1");
+    }
+    let config = ServerConfig {
+        cluster: args.cluster.clone(),
+        scenario: Scenario::load(&args.scenario)?,
+        mode: args.energy.mode(),
+        worlds: args.worlds,
+        seed: args.seed,
+        episodes: args.episodes,
+        action_timeout: Duration::from_secs_f64(args.action_timeout / 1000.0),
+        startup_timeout: Duration::from_secs_f64(args.startup_timeout.max(0.0)),
+        max_steps: args.steps,
+        publish_observations: !args.no_observations,
+    };
+    println!(
+        "world-server: cluster {}, scenario {}, {} world(s)",
+        args.cluster, config.scenario.name, args.worlds
+    );
+    let stats = server::run(&config, |e| {
+        println!(
+            "episode: world {} seed {} | T_finish {} | coverage {:.2}% | steps {} | misses per agent {:?}",
+            e.world,
+            e.seed,
+            e.t_finish
+                .map_or("unfinished".to_string(), |t| format!("{t:.1} s")),
+            e.coverage * 100.0,
+            e.steps,
+            e.misses
+        );
+    })?;
+    println!(
+        "world-server: {} world-steps in {:.3} s ({:.0} per second) | round trip p50 {:.0} us p99 {:.0} us | {} rejected action samples",
+        stats.steps,
+        stats.elapsed.as_secs_f64(),
+        stats.steps as f64 / stats.elapsed.as_secs_f64().max(1e-9),
+        stats.round_trip_quantile(0.5).unwrap_or(f32::NAN),
+        stats.round_trip_quantile(0.99).unwrap_or(f32::NAN),
+        stats.rejected
+    );
+    Ok(())
+}

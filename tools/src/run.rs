@@ -1,0 +1,188 @@
+//! `tender run`: one episode of a scenario with a planner, printed as one line of figures and drawn as a PNG
+//! (optionally recorded to MCAP).
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+
+use tender_world::{Action, EnergyMode, Scenario, World};
+
+use crate::{EnergyArg, planners, recording, render};
+
+#[derive(clap::Args)]
+pub struct RunArgs {
+    /// Test-case name (star, corridor, cuhksz-1, cuhksz-2) or path to a scenario TOML file.
+    #[arg(long, default_value = "star")]
+    scenario: String,
+    /// Planner: greedy, mobile-bcd, static-mstc, mobile-mstc, learned.
+    #[arg(long, default_value = "greedy")]
+    planner: String,
+    /// Policy file for `--planner learned` (default: the shipped `policies/<scenario>.tck`).
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Episode seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Where to write the PNG picture of the episode.
+    #[arg(long, default_value = "tender-run.png")]
+    out: PathBuf,
+    /// Energy model: hard (planning) or soft (training).
+    #[arg(long, value_enum, default_value_t = EnergyArg::Hard)]
+    energy: EnergyArg,
+    /// Record the episode to this MCAP file (opens in Foxglove; `tender replay` re-simulates it).
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Steps between recorded frames (poses, scene, metrics); actions are recorded every step.
+    #[arg(long, default_value_t = 5)]
+    record_every: u32,
+    /// Stop after this many steps (default: the scenario's max_steps).
+    #[arg(long)]
+    max_steps: Option<u32>,
+}
+
+pub fn run(args: RunArgs) -> Result<()> {
+    let mut scenario = Scenario::load(&args.scenario)?;
+    if let Some(max) = args.max_steps {
+        if max == 0 {
+            bail!("--max-steps 0: at least one step is needed");
+        }
+        // Keep the embedded scenario text consistent with the episode, for recordings.
+        scenario.sim.max_steps = max;
+        scenario.text = override_max_steps(&scenario.text, max)?;
+    }
+    if let Some(rec) = &args.record
+        && rec.extension().is_none_or(|e| e != "mcap")
+    {
+        bail!("--record {}: give a path ending in .mcap", rec.display());
+    }
+    if let Some(ext) = args.out.extension()
+        && !ext.eq_ignore_ascii_case("png")
+    {
+        bail!(
+            "--out {}: the picture is a PNG; give a path ending in .png",
+            args.out.display()
+        );
+    }
+    let mut planner = planners::make(&args.planner, args.checkpoint.as_deref(), &scenario)
+        .map_err(|e| anyhow::anyhow!("--planner: {e:#}"))?;
+    let mode = args.energy.mode();
+    let name = scenario.name.clone();
+    let mut world = World::new(scenario, mode);
+    world.reset(args.seed);
+    let map = world.map();
+    println!(
+        "scenario {name}: {} coverable sample points ({:.1} m2), {} dropped as unreachable; {} workers, {} stations, {} interferers",
+        map.coverable_count,
+        map.coverable_count as f32 * map.point_area,
+        map.dropped_count,
+        world.worker_count(),
+        world.station_count(),
+        world.interferer_count()
+    );
+    planner.reset(&world);
+    let mut trails = render::Trails::new(&world, 5);
+    let mut recorder = match &args.record {
+        Some(path) => Some(recording::Recorder::create(
+            path,
+            &world,
+            planner.name(),
+            args.record_every,
+            None,
+        )?),
+        None => None,
+    };
+    let mut actions: Vec<Action> = vec![[0.0, 0.0]; world.agent_count()];
+    while !world.terminated() && !world.truncated() {
+        planner.act(&world, &mut actions);
+        let result = world.step(&actions);
+        trails.record(&world, false);
+        if let Some(r) = recorder.as_mut() {
+            r.record_step(&world, &actions, result.reward, || planner.planned_paths())?;
+        }
+    }
+    trails.record(&world, true);
+    let t_finish = match world.t_finish() {
+        Some(t) => format!("{t:.1} s"),
+        None => format!("unfinished (truncated at {:.1} s)", world.time()),
+    };
+    let bound = tender_world::lower_bound(world.scenario(), world.map());
+    println!(
+        "planner {} seed {} energy {}: T_finish {t_finish} | coverage {:.2}% | recharges {} | collisions {} | waits {} | steps {} | lower bound {:.1} s (sweep) / {:.1} s (with recharge)",
+        planner.name(),
+        args.seed,
+        match mode {
+            EnergyMode::Hard => "hard",
+            EnergyMode::Soft => "soft",
+        },
+        world.coverage() * 100.0,
+        world.total_recharges(),
+        world.total_collisions(),
+        planner.waits(),
+        world.steps(),
+        bound.sweep,
+        bound.with_recharge
+    );
+    render::write_png(&world, &trails, &args.out)?;
+    println!("wrote {}", args.out.display());
+    if let Some(r) = recorder {
+        let path = r.finish(&world)?;
+        println!("recorded {}", path.display());
+    }
+    Ok(())
+}
+
+/// The scenario text with `[sim] max_steps` set (every other line kept as it was), so that a recording
+/// re-simulates the same truncation.
+fn override_max_steps(text: &str, max: u32) -> Result<String> {
+    let mut doc: toml_edit::DocumentMut = text
+        .parse()
+        .context("the scenario's TOML text does not parse")?;
+    doc["sim"]["max_steps"] = toml_edit::value(i64::from(max));
+    Ok(doc.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::override_max_steps;
+    use tender_world::Scenario;
+    use tender_world::scenario::builtin_names;
+
+    #[test]
+    fn max_steps_override_changes_only_max_steps() {
+        for name in builtin_names() {
+            let original = Scenario::load(name).unwrap();
+            let text = override_max_steps(&original.text, 123).unwrap();
+            let edited = Scenario::from_toml(&text, name).unwrap();
+            assert_eq!(edited.sim.max_steps, 123, "{name}");
+            // Everything else reads back the same: only the one line changed.
+            let changed: Vec<_> = original
+                .text
+                .lines()
+                .zip(text.lines())
+                .filter(|(a, b)| a != b)
+                .collect();
+            assert!(changed.len() <= 1, "{name}: {changed:?}");
+            assert_eq!(
+                original.text.lines().count(),
+                text.lines().count(),
+                "{name}"
+            );
+        }
+    }
+
+    #[test]
+    fn max_steps_override_adds_a_missing_sim_table() {
+        let star = Scenario::load("star").unwrap();
+        let without_sim: String = {
+            let mut doc: toml_edit::DocumentMut = star.text.parse().unwrap();
+            doc.remove("sim");
+            doc.to_string()
+        };
+        let text = override_max_steps(&without_sim, 77).unwrap();
+        assert_eq!(
+            Scenario::from_toml(&text, "star").unwrap().sim.max_steps,
+            77
+        );
+        assert!(override_max_steps("not = [toml", 5).is_err());
+    }
+}
