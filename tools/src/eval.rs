@@ -8,6 +8,7 @@ use std::sync::Arc;
 use anyhow::{Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
+use serde::Serialize;
 
 use tender_world::lower_bound;
 use tender_world::scenario::builtin_names;
@@ -31,12 +32,21 @@ pub struct EvalArgs {
     /// Also write one CSV row per run to this file.
     #[arg(long)]
     csv: Option<PathBuf>,
+    /// Print the results as one JSON object (`rows`: the table, `runs`: every run) instead of the table.
+    #[arg(long)]
+    json: bool,
 }
 
+/// One episode's result.
+#[derive(Serialize)]
 struct Run {
-    scenario: usize,
-    planner: usize,
+    /// Indices of the scenario and the planner in this evaluation.
+    #[serde(skip)]
+    pair: (usize, usize),
+    scenario: String,
+    planner: String,
     seed: u64,
+    /// `None`: not finished within the scenario's `max_steps`.
     t_finish: Option<f32>,
     coverage: f64,
     collisions: u64,
@@ -44,30 +54,56 @@ struct Run {
     recharges: u32,
 }
 
+/// One row of the table: a planner on a scenario over every seed.
+#[derive(Serialize)]
+struct Row {
+    scenario: String,
+    planner: String,
+    episodes: usize,
+    finished: usize,
+    /// Mean and standard deviation of T_finish over the finished episodes (seconds).
+    t_finish_mean: Option<f64>,
+    t_finish_std: Option<f64>,
+    coverage_percent: f64,
+    collisions_mean: f64,
+    waits_mean: f64,
+    /// `t_finish_mean` over the larger lower bound.
+    t_finish_over_lower_bound: Option<f64>,
+    lower_bound_sweep: f64,
+    lower_bound_with_recharge: f64,
+}
+
+/// A scenario with its map, built once for every run on it.
+type Loaded = (Arc<Scenario>, Arc<Map>);
+
 fn run_one(
-    scenario: &Arc<Scenario>,
-    map: &Arc<Map>,
-    planner: &str,
+    pair: (usize, usize),
+    (scenario, map): &Loaded,
+    planner_name: &str,
     checkpoint: Option<&std::path::Path>,
     seed: u64,
-) -> Result<(Option<f32>, f64, u64, u32, u32)> {
+) -> Result<Run> {
     let mut world = World::with_map(Arc::clone(scenario), Arc::clone(map), EnergyMode::Hard);
     world.reset(seed);
-    let checkpoint = checkpoint.filter(|_| planner == "learned");
-    let mut planner = crate::planners::make(planner, checkpoint, scenario)?;
+    let checkpoint = checkpoint.filter(|_| planner_name == "learned");
+    let mut planner = crate::planners::make(planner_name, checkpoint, scenario)?;
     planner.reset(&world);
     let mut actions: Vec<Action> = vec![[0.0, 0.0]; world.agent_count()];
     while !world.terminated() && !world.truncated() {
         planner.act(&world, &mut actions);
         world.step(&actions);
     }
-    Ok((
-        world.t_finish(),
-        world.coverage(),
-        world.total_collisions(),
-        planner.waits(),
-        world.total_recharges(),
-    ))
+    Ok(Run {
+        pair,
+        scenario: scenario.name.clone(),
+        planner: planner_name.to_string(),
+        seed,
+        t_finish: world.t_finish(),
+        coverage: world.coverage(),
+        collisions: world.total_collisions(),
+        waits: planner.waits(),
+        recharges: world.total_recharges(),
+    })
 }
 
 fn mean_std(values: &[f64]) -> (f64, f64) {
@@ -77,27 +113,26 @@ fn mean_std(values: &[f64]) -> (f64, f64) {
     (mean, var.sqrt())
 }
 
-pub fn eval(args: EvalArgs) -> Result<()> {
-    let scenario_names: Vec<String> = if args.scenarios == "all" {
-        builtin_names().map(str::to_string).collect()
+/// A comma-separated list, or every name for `all`.
+fn names(list: &str, all: impl Fn() -> Vec<String>) -> Vec<String> {
+    if list == "all" {
+        all()
     } else {
-        args.scenarios
-            .split(',')
-            .map(|s| s.trim().to_string())
-            .collect()
-    };
-    let all = args.planners == "all";
-    let planner_names: Vec<String> = if all {
+        list.split(',').map(|s| s.trim().to_string()).collect()
+    }
+}
+
+pub fn eval(args: EvalArgs) -> Result<()> {
+    let scenario_names = names(&args.scenarios, || {
+        builtin_names().map(str::to_string).collect()
+    });
+    let all_planners = args.planners == "all";
+    let planner_names = names(&args.planners, || {
         crate::planners::names()
             .iter()
             .map(|s| s.to_string())
             .collect()
-    } else {
-        args.planners
-            .split(',')
-            .map(|s| s.trim().to_string())
-            .collect()
-    };
+    });
     for p in &planner_names {
         if !crate::planners::names().contains(&p.as_str()) {
             bail!(
@@ -109,34 +144,76 @@ pub fn eval(args: EvalArgs) -> Result<()> {
     if args.seeds == 0 {
         bail!("--seeds 0: at least one seed is needed");
     }
-    let mut loaded = Vec::new();
+    let mut loaded: Vec<Loaded> = Vec::new();
     for name in &scenario_names {
         let scenario = Scenario::load(name)?;
         let map = Arc::new(Map::build(&scenario));
         loaded.push((Arc::new(scenario), map));
     }
-    // `learned` runs where a policy exists: the given checkpoint, or the scenario's shipped one. With
-    // `all`, scenarios without a shipped policy skip it; named explicitly, a missing policy is an error.
-    let mut skip = vec![vec![false; planner_names.len()]; loaded.len()];
+    let pairs = planned_pairs(&loaded, &planner_names, all_planners, &args)?;
+    let runs = run_all(&loaded, &planner_names, &pairs, &args)?;
+    let rows = summarize(&loaded, &planner_names, &pairs, &runs);
+    if args.json {
+        // Serialized directly (not through `serde_json::Value`), so f32 figures print as short as they are.
+        #[derive(Serialize)]
+        struct Output<'a> {
+            rows: &'a [Row],
+            runs: &'a [Run],
+        }
+        let output = Output {
+            rows: &rows,
+            runs: &runs,
+        };
+        println!("{}", serde_json::to_string_pretty(&output)?);
+    } else {
+        print_table(&rows);
+    }
+    if let Some(path) = &args.csv {
+        write_csv(path, &runs)?;
+        if !args.json {
+            println!("\nwrote {} ({} runs)", path.display(), runs.len());
+        }
+    }
+    Ok(())
+}
+
+/// The (scenario, planner) index pairs that run. `learned` runs where a policy exists: the given checkpoint,
+/// or the scenario's shipped one. With `all`, scenarios without a shipped policy skip it; named explicitly, a
+/// missing policy is an error.
+fn planned_pairs(
+    loaded: &[Loaded],
+    planner_names: &[String],
+    all_planners: bool,
+    args: &EvalArgs,
+) -> Result<Vec<(usize, usize)>> {
+    let mut pairs = Vec::new();
     for (s, (scenario, _)) in loaded.iter().enumerate() {
         for (p, name) in planner_names.iter().enumerate() {
             if name == "learned" {
                 match crate::planners::make(name, args.checkpoint.as_deref(), scenario) {
                     Ok(_) => {}
-                    Err(_) if all => skip[s][p] = true,
+                    Err(_) if all_planners => continue,
                     Err(e) => {
                         return Err(e.context(format!("--planners learned on {}", scenario.name)));
                     }
                 }
             }
+            pairs.push((s, p));
         }
     }
-    let jobs: Vec<(usize, usize, u64)> = (0..loaded.len())
-        .flat_map(|s| {
-            (0..planner_names.len())
-                .flat_map(move |p| (0..args.seeds).map(move |seed| (s, p, seed)))
-        })
-        .filter(|&(s, p, _)| !skip[s][p])
+    Ok(pairs)
+}
+
+/// Every run of every pair and seed, in parallel, with a progress bar.
+fn run_all(
+    loaded: &[Loaded],
+    planner_names: &[String],
+    pairs: &[(usize, usize)],
+    args: &EvalArgs,
+) -> Result<Vec<Run>> {
+    let jobs: Vec<(usize, usize, u64)> = pairs
+        .iter()
+        .flat_map(|&(s, p)| (0..args.seeds).map(move |seed| (s, p, seed)))
         .collect();
     let bar = ProgressBar::new(jobs.len() as u64);
     bar.set_style(
@@ -147,101 +224,108 @@ pub fn eval(args: EvalArgs) -> Result<()> {
     let runs: Vec<Result<Run>> = jobs
         .par_iter()
         .map(|&(s, p, seed)| {
-            let (scenario, map) = &loaded[s];
-            let (t_finish, coverage, collisions, waits, recharges) = run_one(
-                scenario,
-                map,
+            let run = run_one(
+                (s, p),
+                &loaded[s],
                 &planner_names[p],
                 args.checkpoint.as_deref(),
                 seed,
-            )?;
+            );
             bar.inc(1);
-            Ok(Run {
-                scenario: s,
-                planner: p,
-                seed,
-                t_finish,
-                coverage,
-                collisions,
-                waits,
-                recharges,
-            })
+            run
         })
         .collect();
     bar.finish_and_clear();
-    let runs: Vec<Run> = runs.into_iter().collect::<Result<_>>()?;
+    runs.into_iter().collect()
+}
 
-    println!(
-        "| scenario | planner | T_finish mean (s) | std (s) | finished | coverage % | collisions | waits | T_finish / LB | LB sweep (s) | LB with recharge (s) |"
-    );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
-    for (s, (scenario, map)) in loaded.iter().enumerate() {
-        let lb = lower_bound(scenario, map);
-        for (p, planner) in planner_names.iter().enumerate() {
-            if skip[s][p] {
-                continue;
-            }
-            let mine: Vec<&Run> = runs
-                .iter()
-                .filter(|r| r.scenario == s && r.planner == p)
-                .collect();
+/// One row per pair, in the order of the pairs.
+fn summarize(
+    loaded: &[Loaded],
+    planner_names: &[String],
+    pairs: &[(usize, usize)],
+    runs: &[Run],
+) -> Vec<Row> {
+    pairs
+        .iter()
+        .map(|&(s, p)| {
+            let (scenario, map) = &loaded[s];
+            let lb = lower_bound(scenario, map);
+            let planner = &planner_names[p];
+            let mine: Vec<&Run> = runs.iter().filter(|r| r.pair == (s, p)).collect();
             let finished: Vec<f64> = mine
                 .iter()
                 .filter_map(|r| r.t_finish.map(f64::from))
                 .collect();
             let (mean, std) = if finished.is_empty() {
-                (f64::NAN, f64::NAN)
+                (None, None)
             } else {
-                mean_std(&finished)
+                let (mean, std) = mean_std(&finished);
+                (Some(mean), Some(std))
             };
-            let coverage = mine.iter().map(|r| r.coverage).sum::<f64>() / mine.len() as f64 * 100.0;
-            let collisions =
-                mine.iter().map(|r| r.collisions as f64).sum::<f64>() / mine.len() as f64;
-            let waits = mine.iter().map(|r| r.waits as f64).sum::<f64>() / mine.len() as f64;
-            println!(
-                "| {} | {planner} | {} | {} | {}/{} | {coverage:.2} | {collisions:.1} | {waits:.1} | {} | {:.1} | {:.1} |",
-                scenario.name,
-                if mean.is_nan() {
-                    "-".to_string()
-                } else {
-                    format!("{mean:.1}")
-                },
-                if std.is_nan() {
-                    "-".to_string()
-                } else {
-                    format!("{std:.1}")
-                },
-                finished.len(),
-                mine.len(),
-                if mean.is_nan() {
-                    "-".to_string()
-                } else {
-                    format!("{:.2}", mean / lb.with_recharge)
-                },
-                lb.sweep,
-                lb.with_recharge
-            );
-        }
+            let average = |f: &dyn Fn(&Run) -> f64| {
+                mine.iter().map(|r| f(r)).sum::<f64>() / mine.len() as f64
+            };
+            Row {
+                scenario: scenario.name.clone(),
+                planner: planner.clone(),
+                episodes: mine.len(),
+                finished: finished.len(),
+                t_finish_mean: mean,
+                t_finish_std: std,
+                coverage_percent: average(&|r| r.coverage) * 100.0,
+                collisions_mean: average(&|r| r.collisions as f64),
+                waits_mean: average(&|r| f64::from(r.waits)),
+                t_finish_over_lower_bound: mean.map(|m| m / lb.with_recharge),
+                lower_bound_sweep: lb.sweep,
+                lower_bound_with_recharge: lb.with_recharge,
+            }
+        })
+        .collect()
+}
+
+fn print_table(rows: &[Row]) {
+    let or_dash =
+        |v: Option<f64>, digits: usize| v.map_or("-".to_string(), |v| format!("{v:.digits$}"));
+    println!(
+        "| scenario | planner | T_finish mean (s) | std (s) | finished | coverage % | collisions | waits | T_finish / LB | LB sweep (s) | LB with recharge (s) |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    for r in rows {
+        println!(
+            "| {} | {} | {} | {} | {}/{} | {:.2} | {:.1} | {:.1} | {} | {:.1} | {:.1} |",
+            r.scenario,
+            r.planner,
+            or_dash(r.t_finish_mean, 1),
+            or_dash(r.t_finish_std, 1),
+            r.finished,
+            r.episodes,
+            r.coverage_percent,
+            r.collisions_mean,
+            r.waits_mean,
+            or_dash(r.t_finish_over_lower_bound, 2),
+            r.lower_bound_sweep,
+            r.lower_bound_with_recharge
+        );
     }
-    if let Some(path) = &args.csv {
-        let mut text =
-            String::from("scenario,planner,seed,t_finish,coverage,collisions,waits,recharges\n");
-        for r in &runs {
-            let _ = writeln!(
-                text,
-                "{},{},{},{},{:.6},{},{},{}",
-                loaded[r.scenario].0.name,
-                planner_names[r.planner],
-                r.seed,
-                r.t_finish.map_or(String::new(), |t| format!("{t:.1}")),
-                r.coverage,
-                r.collisions,
-                r.waits,
-                r.recharges
-            );
-        }
-        crate::write_atomically(path, text.as_bytes())?;
-        println!("\nwrote {} ({} runs)", path.display(), runs.len());
+}
+
+fn write_csv(path: &std::path::Path, runs: &[Run]) -> Result<()> {
+    let mut text =
+        String::from("scenario,planner,seed,t_finish,coverage,collisions,waits,recharges\n");
+    for r in runs {
+        let _ = writeln!(
+            text,
+            "{},{},{},{},{:.6},{},{},{}",
+            r.scenario,
+            r.planner,
+            r.seed,
+            r.t_finish.map_or(String::new(), |t| format!("{t:.1}")),
+            r.coverage,
+            r.collisions,
+            r.waits,
+            r.recharges
+        );
     }
-    Ok(())
+    crate::write_atomically(path, text.as_bytes())
 }

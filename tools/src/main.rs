@@ -86,7 +86,7 @@ enum ClusterWhat {
     /// Start a world-server and one agent per role, supervise them (restart agents that die) until done.
     Up(cluster::supervise::UpArgs),
     /// Show a cluster's processes.
-    Status(cluster::supervise::NameArgs),
+    Status(cluster::supervise::StatusArgs),
     /// Stop a cluster.
     Down(cluster::supervise::NameArgs),
 }
@@ -121,6 +121,18 @@ fn main() {
             .command
             .expect("`run` parses as a subcommand"),
     };
+    // Printing commands end quietly when their reader goes away (`tender eval | head`), as Unix tools do;
+    // the cluster's long-lived processes keep Rust's default (a write error, not a signal).
+    if !matches!(
+        command,
+        Command::WorldServer(_) | Command::Agent(_) | Command::Record(_) | Command::Cluster { .. }
+    ) {
+        // SAFETY: called before any other thread exists; setting SIGPIPE's disposition back to the
+        // default touches no memory of ours and has no preconditions.
+        unsafe {
+            libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+        }
+    }
     let result = match command {
         Command::Run(args) => run::run(args),
         Command::Eval(args) => eval::eval(args),

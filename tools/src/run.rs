@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
+use serde::Serialize;
 
 use tender_world::{Action, EnergyMode, Scenario, World};
 
@@ -38,47 +39,55 @@ pub struct RunArgs {
     /// Stop after this many steps (default: the scenario's max_steps).
     #[arg(long)]
     max_steps: Option<u32>,
+    /// Print the result as one JSON object instead of the lines of text.
+    #[arg(long)]
+    json: bool,
+}
+
+/// What `tender run` measured, as `--json` prints it.
+#[derive(Serialize)]
+struct RunResult {
+    scenario: String,
+    planner: String,
+    seed: u64,
+    energy: &'static str,
+    /// `None`: not finished when the episode was truncated.
+    t_finish: Option<f32>,
+    /// Simulated seconds when the episode ended.
+    time: f32,
+    coverage: f64,
+    recharges: u32,
+    collisions: u64,
+    waits: u32,
+    steps: u32,
+    coverable_points: u64,
+    dropped_points: u64,
+    lower_bound_sweep: f64,
+    lower_bound_with_recharge: f64,
+    picture: PathBuf,
+    recording: Option<PathBuf>,
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
-    let mut scenario = Scenario::load(&args.scenario)?;
-    if let Some(max) = args.max_steps {
-        if max == 0 {
-            bail!("--max-steps 0: at least one step is needed");
-        }
-        // Keep the embedded scenario text consistent with the episode, for recordings.
-        scenario.sim.max_steps = max;
-        scenario.text = override_max_steps(&scenario.text, max)?;
-    }
-    if let Some(rec) = &args.record
-        && rec.extension().is_none_or(|e| e != "mcap")
-    {
-        bail!("--record {}: give a path ending in .mcap", rec.display());
-    }
-    if let Some(ext) = args.out.extension()
-        && !ext.eq_ignore_ascii_case("png")
-    {
-        bail!(
-            "--out {}: the picture is a PNG; give a path ending in .png",
-            args.out.display()
-        );
-    }
+    let scenario = checked_scenario(&args)?;
     let mut planner = planners::make(&args.planner, args.checkpoint.as_deref(), &scenario)
         .map_err(|e| anyhow::anyhow!("--planner: {e:#}"))?;
     let mode = args.energy.mode();
-    let name = scenario.name.clone();
     let mut world = World::new(scenario, mode);
     world.reset(args.seed);
-    let map = world.map();
-    println!(
-        "scenario {name}: {} coverable sample points ({:.1} m2), {} dropped as unreachable; {} workers, {} stations, {} interferers",
-        map.coverable_count,
-        map.coverable_count as f32 * map.point_area,
-        map.dropped_count,
-        world.worker_count(),
-        world.station_count(),
-        world.interferer_count()
-    );
+    if !args.json {
+        let map = world.map();
+        println!(
+            "scenario {}: {} coverable sample points ({:.1} m2), {} dropped as unreachable; {} workers, {} stations, {} interferers",
+            world.scenario().name,
+            map.coverable_count,
+            map.coverable_count as f32 * map.point_area,
+            map.dropped_count,
+            world.worker_count(),
+            world.station_count(),
+            world.interferer_count()
+        );
+    }
     planner.reset(&world);
     let mut trails = render::Trails::new(&world, 5);
     let mut recorder = match &args.record {
@@ -101,34 +110,88 @@ pub fn run(args: RunArgs) -> Result<()> {
         }
     }
     trails.record(&world, true);
-    let t_finish = match world.t_finish() {
-        Some(t) => format!("{t:.1} s"),
-        None => format!("unfinished (truncated at {:.1} s)", world.time()),
-    };
+    render::write_png(&world, &trails, &args.out)?;
+    let recording = recorder.map(|r| r.finish(&world)).transpose()?;
     let bound = tender_world::lower_bound(world.scenario(), world.map());
-    println!(
-        "planner {} seed {} energy {}: T_finish {t_finish} | coverage {:.2}% | recharges {} | collisions {} | waits {} | steps {} | lower bound {:.1} s (sweep) / {:.1} s (with recharge)",
-        planner.name(),
-        args.seed,
-        match mode {
+    let result = RunResult {
+        scenario: world.scenario().name.clone(),
+        planner: planner.name().to_string(),
+        seed: args.seed,
+        energy: match mode {
             EnergyMode::Hard => "hard",
             EnergyMode::Soft => "soft",
         },
-        world.coverage() * 100.0,
-        world.total_recharges(),
-        world.total_collisions(),
-        planner.waits(),
-        world.steps(),
-        bound.sweep,
-        bound.with_recharge
-    );
-    render::write_png(&world, &trails, &args.out)?;
-    println!("wrote {}", args.out.display());
-    if let Some(r) = recorder {
-        let path = r.finish(&world)?;
-        println!("recorded {}", path.display());
+        t_finish: world.t_finish(),
+        time: world.time(),
+        coverage: world.coverage(),
+        recharges: world.total_recharges(),
+        collisions: world.total_collisions(),
+        waits: planner.waits(),
+        steps: world.steps(),
+        coverable_points: world.map().coverable_count,
+        dropped_points: world.map().dropped_count,
+        lower_bound_sweep: bound.sweep,
+        lower_bound_with_recharge: bound.with_recharge,
+        picture: args.out.clone(),
+        recording,
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&result)?);
+    } else {
+        print_result(&result);
     }
     Ok(())
+}
+
+/// The scenario to run, with `--max-steps` applied; checks the output paths before any work.
+fn checked_scenario(args: &RunArgs) -> Result<Scenario> {
+    let mut scenario = Scenario::load(&args.scenario)?;
+    if let Some(max) = args.max_steps {
+        if max == 0 {
+            bail!("--max-steps 0: at least one step is needed");
+        }
+        // Keep the embedded scenario text consistent with the episode, for recordings.
+        scenario.sim.max_steps = max;
+        scenario.text = override_max_steps(&scenario.text, max)?;
+    }
+    if let Some(rec) = &args.record
+        && rec.extension().is_none_or(|e| e != "mcap")
+    {
+        bail!("--record {}: give a path ending in .mcap", rec.display());
+    }
+    if let Some(ext) = args.out.extension()
+        && !ext.eq_ignore_ascii_case("png")
+    {
+        bail!(
+            "--out {}: the picture is a PNG; give a path ending in .png",
+            args.out.display()
+        );
+    }
+    Ok(scenario)
+}
+
+fn print_result(r: &RunResult) {
+    let t_finish = match r.t_finish {
+        Some(t) => format!("{t:.1} s"),
+        None => format!("unfinished (truncated at {:.1} s)", r.time),
+    };
+    println!(
+        "planner {} seed {} energy {}: T_finish {t_finish} | coverage {:.2}% | recharges {} | collisions {} | waits {} | steps {} | lower bound {:.1} s (sweep) / {:.1} s (with recharge)",
+        r.planner,
+        r.seed,
+        r.energy,
+        r.coverage * 100.0,
+        r.recharges,
+        r.collisions,
+        r.waits,
+        r.steps,
+        r.lower_bound_sweep,
+        r.lower_bound_with_recharge
+    );
+    println!("wrote {}", r.picture.display());
+    if let Some(path) = &r.recording {
+        println!("recorded {}", path.display());
+    }
 }
 
 /// The scenario text with `[sim] max_steps` set (every other line kept as it was), so that a recording

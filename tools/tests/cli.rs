@@ -1,7 +1,7 @@
 //! The `tender` binary as a user runs it: results, pictures, and clear errors with a non-zero exit.
 
 mod common;
-use common::{temp_dir, tender};
+use common::{json, temp_dir, tender};
 
 #[test]
 fn run_star_prints_t_finish_and_writes_a_png() {
@@ -95,16 +95,20 @@ fn bench_world_prints_figures() {
         "4",
         "--scenarios",
         "star",
+        "--json",
     ]);
     assert!(ok, "{stderr}");
-    let rows: Vec<&str> = stdout
-        .lines()
-        .filter(|l| l.starts_with("| star |"))
-        .collect();
+    let rows = json(&stdout)["tables"]["rates"]
+        .as_array()
+        .cloned()
+        .unwrap();
     assert_eq!(rows.len(), 4, "{stdout}");
     for row in rows {
-        let rate: f64 = row.split('|').nth(6).unwrap().trim().parse().unwrap();
-        assert!(rate > 0.0, "{row}");
+        assert_eq!(row["scenario"], "star", "{row}");
+        assert!(
+            row["agent_steps_per_second"].as_f64().unwrap() > 0.0,
+            "{row}"
+        );
     }
 }
 
@@ -222,6 +226,37 @@ fn eval_prints_a_table_and_writes_the_csv() {
         assert_eq!(fields.len(), 8);
         assert!(fields[3].parse::<f64>().unwrap() > 0.0);
     }
+    // The same evaluation as JSON: one row per planner, every run, and the same figures as the CSV.
+    let (ok, stdout, stderr) = tender(&[
+        "eval",
+        "--scenarios",
+        "star",
+        "--planners",
+        "greedy,static-mstc",
+        "--seeds",
+        "2",
+        "--json",
+    ]);
+    assert!(ok, "{stderr}");
+    let value = json(&stdout);
+    let rows = value["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2, "{stdout}");
+    assert!(
+        rows.iter()
+            .all(|r| r["finished"] == 2 && r["episodes"] == 2 && r["coverage_percent"] == 100.0),
+        "{stdout}"
+    );
+    let runs = value["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 4, "{stdout}");
+    let csv_t_finish: Vec<String> = lines[1..]
+        .iter()
+        .map(|l| l.split(',').nth(3).unwrap().to_string())
+        .collect();
+    let json_t_finish: Vec<String> = runs
+        .iter()
+        .map(|r| format!("{:.1}", r["t_finish"].as_f64().unwrap()))
+        .collect();
+    assert_eq!(csv_t_finish, json_t_finish);
     let (ok, _, stderr) = tender(&["eval", "--planners", "nope"]);
     assert!(!ok && stderr.contains("nope"), "{stderr}");
     std::fs::remove_dir_all(dir).unwrap();

@@ -2,46 +2,17 @@
 //! single-process run; an agent killed with SIGKILL mid-episode is replaced and the misses are counted; a
 //! second cluster name sees nothing of the first; a killed world-server's leftovers do not stop a new one.
 
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 mod common;
-use common::tender;
-
-fn spawn(args: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_tender"))
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn tender")
-}
-
-fn finish(child: Child, limit: Duration) -> (bool, String, String) {
-    let start = Instant::now();
-    let mut child = child;
-    loop {
-        if let Some(_status) = child.try_wait().unwrap() {
-            break;
-        }
-        if start.elapsed() > limit {
-            let _ = child.kill();
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let out = child.wait_with_output().unwrap();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+use common::{finish, json, spawn, tender};
 
 fn cluster(name: &str) -> String {
     format!("test-{name}-{}", std::process::id())
 }
 
+/// A world-server that prints its episodes and totals as JSON (`--json`) when it ends.
 fn world_server(cluster: &str, scenario: &str, action_timeout_ms: &str) -> Child {
     spawn(&[
         "world-server",
@@ -51,7 +22,13 @@ fn world_server(cluster: &str, scenario: &str, action_timeout_ms: &str) -> Child
         scenario,
         "--action-timeout",
         action_timeout_ms,
+        "--json",
     ])
+}
+
+/// The first episode of a world-server's `--json` summary.
+fn first_episode(summary: &str) -> serde_json::Value {
+    json(summary)["episodes"][0].clone()
 }
 
 fn agents(cluster: &str, planner: &str) -> Vec<Child> {
@@ -73,14 +50,6 @@ fn agents(cluster: &str, planner: &str) -> Vec<Child> {
         .collect()
 }
 
-fn t_finish(text: &str) -> String {
-    let rest = &text[text
-        .find("T_finish ")
-        .unwrap_or_else(|| panic!("no T_finish in {text}"))
-        + 9..];
-    rest[..rest.find(" |").unwrap()].to_string()
-}
-
 #[test]
 fn cross_process_episode_equals_the_single_process_run() {
     // `learned` without --checkpoint: the agents load star's shipped policy, as `tender run` does.
@@ -94,9 +63,11 @@ fn cross_process_episode_equals_the_single_process_run() {
             assert!(agent_ok, "{agent_err}");
         }
         assert!(ok, "{stderr}");
-        assert!(stdout.contains("misses per agent [0, 0, 0]"), "{stdout}");
+        let episode = first_episode(&stdout);
+        assert_eq!(episode["misses"], serde_json::json!([0, 0, 0]), "{stdout}");
         let (ok, single, stderr) = tender(&[
             "run",
+            "--json",
             "--scenario",
             "star",
             "--planner",
@@ -110,9 +81,10 @@ fn cross_process_episode_equals_the_single_process_run() {
                 .unwrap(),
         ]);
         assert!(ok, "{stderr}");
+        let single = json(&single);
+        assert!(episode["t_finish"].is_f64(), "{planner}: {stdout}");
         assert_eq!(
-            t_finish(&stdout),
-            t_finish(&single),
+            episode["t_finish"], single["t_finish"],
             "{planner}: {stdout} vs {single}"
         );
     }
@@ -141,13 +113,13 @@ fn sigkilled_agent_is_replaced_and_its_misses_are_counted() {
     ]);
     let (ok, stdout, stderr) = finish(server, Duration::from_secs(240));
     assert!(ok, "{stderr}");
-    let line = stdout
-        .lines()
-        .find(|l| l.starts_with("episode:"))
-        .unwrap_or_else(|| panic!("{stdout}"));
-    let misses: Vec<u64> = line[line.find('[').unwrap() + 1..line.find(']').unwrap()]
-        .split(", ")
-        .map(|v| v.parse().unwrap())
+    let episode = first_episode(&stdout);
+    let line = episode.to_string();
+    let misses: Vec<u64> = episode["misses"]
+        .as_array()
+        .unwrap_or_else(|| panic!("{stdout}"))
+        .iter()
+        .map(|m| m.as_u64().unwrap())
         .collect();
     assert_eq!(misses.len(), 4);
     assert!(
@@ -158,8 +130,8 @@ fn sigkilled_agent_is_replaced_and_its_misses_are_counted() {
         misses[3] < misses[0],
         "the station agent kept answering: {line}"
     );
-    assert!(
-        line.contains("coverage 100.00%"),
+    assert_eq!(
+        episode["coverage"], 1.0,
         "the replacement finished the job: {line}"
     );
     let (ok, _, stderr) = finish(replacement, Duration::from_secs(30));
@@ -186,10 +158,8 @@ fn another_cluster_name_sees_nothing() {
     assert!(!ok && stderr.contains("no world-server"), "{stderr}");
     let agents = agents(&a, "greedy");
     let (ok, stdout, stderr) = finish(server, Duration::from_secs(120));
-    assert!(
-        ok && stdout.contains("coverage 100.00%"),
-        "{stdout}{stderr}"
-    );
+    assert!(ok, "{stdout}{stderr}");
+    assert_eq!(first_episode(&stdout)["coverage"], 1.0, "{stdout}");
     for agent in agents {
         finish(agent, Duration::from_secs(30));
     }
@@ -210,9 +180,11 @@ fn a_killed_world_server_leaves_nothing_that_stops_the_next_one() {
     let second = world_server(&name, "star", "5000");
     let agents = agents(&name, "greedy");
     let (ok, stdout, stderr) = finish(second, Duration::from_secs(120));
-    assert!(
-        ok && stdout.contains("misses per agent [0, 0, 0]"),
-        "{stdout}{stderr}"
+    assert!(ok, "{stdout}{stderr}");
+    assert_eq!(
+        first_episode(&stdout)["misses"],
+        serde_json::json!([0, 0, 0]),
+        "{stdout}"
     );
     for agent in agents {
         finish(agent, Duration::from_secs(30));
@@ -233,6 +205,7 @@ fn a_live_recording_of_a_cluster_replays_and_verifies() {
         file.to_str().unwrap(),
         "--idle-exit",
         "20",
+        "--json",
     ]);
     std::thread::sleep(Duration::from_millis(300));
     let agents = agents(&name, "greedy");
@@ -245,15 +218,16 @@ fn a_live_recording_of_a_cluster_replays_and_verifies() {
     }
     let (ok, replayed, stderr) = tender(&["replay", file.to_str().unwrap(), "--verify"]);
     assert!(ok && replayed.contains("verify: OK"), "{replayed}{stderr}");
-    if recorded.contains("(episode finished)") {
+    let recorded = json(&recorded);
+    if recorded["ended"] == "episode finished" {
         assert_eq!(
-            t_finish(&recorded),
-            t_finish(&served),
+            recorded["t_finish"],
+            first_episode(&served)["t_finish"],
             "{recorded} vs {served}"
         );
     } else {
         // On a loaded machine the recorder may fall behind; it must then say so and stop cleanly.
-        assert!(recorded.contains("(gap)"), "{recorded}");
+        assert_eq!(recorded["ended"], "gap", "{recorded}");
     }
     std::fs::remove_dir_all(dir).unwrap();
 }
@@ -272,14 +246,18 @@ fn cluster_up_supervises_restarts_a_killed_agent_and_goes_down() {
         "20",
     ]);
     std::thread::sleep(Duration::from_millis(1500));
-    let (ok, status, stderr) = tender(&["cluster", "status", "--name", &name]);
-    assert!(ok && status.contains("running"), "{status}{stderr}");
-    let worker_pid: u32 = status
-        .lines()
-        .find(|l| l.starts_with("| worker-agent |"))
-        .and_then(|l| l.split('|').nth(2))
-        .and_then(|v| v.trim().parse().ok())
-        .unwrap_or_else(|| panic!("{status}"));
+    let worker_agent = |status: &serde_json::Value| {
+        status["processes"]
+            .as_array()
+            .and_then(|ps| ps.iter().find(|p| p["role"] == "worker-agent"))
+            .cloned()
+            .unwrap_or_else(|| panic!("{status}"))
+    };
+    let (ok, status, stderr) = tender(&["cluster", "status", "--name", &name, "--json"]);
+    assert!(ok, "{status}{stderr}");
+    let status = json(&status);
+    assert_eq!(status["state"], "running", "{status}");
+    let worker_pid = worker_agent(&status)["pid"].as_u64().unwrap();
     Command::new("kill")
         .args(["-9", &worker_pid.to_string()])
         .status()
@@ -287,14 +265,10 @@ fn cluster_up_supervises_restarts_a_killed_agent_and_goes_down() {
     // The supervisor notices within a fraction of a second and starts a new worker agent.
     let start = Instant::now();
     let restarted = loop {
-        let (_, status, _) = tender(&["cluster", "status", "--name", &name]);
-        let line = status
-            .lines()
-            .find(|l| l.starts_with("| worker-agent |"))
-            .unwrap_or("")
-            .to_string();
-        if line.ends_with("| 1 |") && line.contains("| yes |") {
-            break line;
+        let (_, status, _) = tender(&["cluster", "status", "--name", &name, "--json"]);
+        let agent = worker_agent(&json(&status));
+        if agent["restarts"] == 1 && agent["alive"] == true {
+            break agent;
         }
         assert!(
             start.elapsed() < Duration::from_secs(10),
@@ -302,10 +276,7 @@ fn cluster_up_supervises_restarts_a_killed_agent_and_goes_down() {
         );
         std::thread::sleep(Duration::from_millis(100));
     };
-    assert!(
-        !restarted.contains(&format!("| {worker_pid} |")),
-        "{restarted}"
-    );
+    assert_ne!(restarted["pid"], worker_pid, "{restarted}");
     let (ok, out, stderr) = tender(&["cluster", "down", "--name", &name]);
     assert!(ok && out.contains("down"), "{out}{stderr}");
     let (_, _, stderr) = finish(up, Duration::from_secs(30));

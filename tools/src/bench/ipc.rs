@@ -4,8 +4,11 @@
 use std::time::Instant;
 
 use anyhow::{Context, Result};
+use serde_json::json;
 
 use tender_world::{Action, EnergyMode, Scenario, WorldBatch};
+
+use super::{Column, Report, column};
 
 #[derive(clap::Args)]
 pub struct IpcBenchArgs {
@@ -21,6 +24,9 @@ pub struct IpcBenchArgs {
     /// Planner the agents run.
     #[arg(long, default_value = "greedy")]
     planner: String,
+    /// Print one JSON object (the tables as arrays of rows) instead of markdown.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Environment steps per second of `worlds` worlds driven by `planner` in this process.
@@ -78,6 +84,7 @@ fn cross_process_rate(
             "1000000",
             "--action-timeout",
             "1000",
+            "--json",
         ])
         .args(if observations {
             &[][..]
@@ -135,19 +142,14 @@ fn cross_process_rate(
             String::from_utf8_lossy(&out.stderr)
         );
     }
-    let line = text.lines().last().unwrap_or_default();
-    let number_after = |key: &str| -> Option<f64> {
-        let rest = &line[line.find(key)? + key.len()..];
-        rest.split(|c: char| !(c.is_ascii_digit() || c == '.'))
-            .find(|s| !s.is_empty())?
-            .parse()
-            .ok()
-    };
-    let rate = number_after("s (").context("no rate in the world-server's output")?;
+    let summary: serde_json::Value =
+        serde_json::from_str(&text).context("the world-server's --json summary does not parse")?;
+    let number = |key: &str| summary[key].as_f64();
+    let rate = number("world_steps_per_second").context("no rate in the world-server's summary")?;
     Ok((
         rate,
-        number_after("p50 ").unwrap_or(f64::NAN),
-        number_after("p99 ").unwrap_or(f64::NAN),
+        number("round_trip_p50_us").unwrap_or(f64::NAN),
+        number("round_trip_p99_us").unwrap_or(f64::NAN),
     ))
 }
 
@@ -161,15 +163,24 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
         .iter()
         .map(|n| Scenario::load(n))
         .collect::<Result<Vec<_>, _>>()?;
-    println!(
-        "tender bench ipc: planner {} in both, {} steps of the batch; cross-process = world-server + worker agent + station agent processes over iceoryx2",
-        args.planner, args.steps
+    let mut report = Report::new(
+        args.json,
+        format!(
+            "tender bench ipc: planner {} in both, {} steps of the batch; cross-process = world-server + worker agent + station agent processes over iceoryx2",
+            args.planner, args.steps
+        ),
     );
-    println!();
-    println!(
-        "| scenario | worlds per message | observations published | in-process env-steps/s | cross-process env-steps/s | ratio | round trip p50 (us) | p99 (us) |"
-    );
-    println!("|---|---|---|---|---|---|---|---|");
+    const RATES: &[Column] = &[
+        column("scenario", "scenario", 0),
+        column("worlds", "worlds per message", 0),
+        column("observations", "observations published", 0),
+        column("in_process", "in-process env-steps/s", 0),
+        column("cross_process", "cross-process env-steps/s", 0),
+        column("ratio", "ratio", 2),
+        column("round_trip_p50_us", "round trip p50 (us)", 0),
+        column("round_trip_p99_us", "p99 (us)", 0),
+    ];
+    report.table("cross_process", None, RATES);
     for (name, scenario) in args.scenarios.iter().zip(&scenarios) {
         for &worlds in &args.worlds {
             let inside = in_process_rate(scenario, &args.planner, worlds, args.steps)?;
@@ -182,34 +193,47 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                     observations,
                     false,
                 )?;
-                println!(
-                    "| {name} | {worlds} | {} | {inside:.0} | {across:.0} | {:.2} | {p50:.0} | {p99:.0} |",
-                    if observations { "yes" } else { "no" },
-                    across / inside
-                );
+                report.row(&[
+                    json!(name),
+                    json!(worlds),
+                    json!(if observations { "yes" } else { "no" }),
+                    json!(inside),
+                    json!(across),
+                    json!(across / inside),
+                    json!(p50),
+                    json!(p99),
+                ]);
             }
         }
     }
-    println!();
-    println!(
-        "Live recorder (`tender record --cluster`) attached, observations not published, world 0 recorded:"
+    const RECORDER: &[Column] = &[
+        column("scenario", "scenario", 0),
+        column("worlds", "worlds per message", 0),
+        column("without_recorder", "without recorder env-steps/s", 0),
+        column("with_recorder", "with recorder", 0),
+        column("ratio", "ratio", 2),
+    ];
+    report.table(
+        "recorder",
+        Some(
+            "Live recorder (`tender record --cluster`) attached, observations not published, world 0 recorded:",
+        ),
+        RECORDER,
     );
-    println!();
-    println!(
-        "| scenario | worlds per message | without recorder env-steps/s | with recorder | ratio |"
-    );
-    println!("|---|---|---|---|---|");
     for name in &args.scenarios {
         for &worlds in &args.worlds {
             let (without, _, _) =
                 cross_process_rate(name, &args.planner, worlds, args.steps, false, false)?;
             let (with, _, _) =
                 cross_process_rate(name, &args.planner, worlds, args.steps, false, true)?;
-            println!(
-                "| {name} | {worlds} | {without:.0} | {with:.0} | {:.2} |",
-                with / without
-            );
+            report.row(&[
+                json!(name),
+                json!(worlds),
+                json!(without),
+                json!(with),
+                json!(with / without),
+            ]);
         }
     }
-    Ok(())
+    report.finish()
 }

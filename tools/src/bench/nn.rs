@@ -5,8 +5,11 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use serde_json::json;
 
 use tender_world::{Role, Scenario};
+
+use super::{Column, Report, column};
 
 #[derive(clap::Args)]
 pub struct NnBenchArgs {
@@ -16,6 +19,9 @@ pub struct NnBenchArgs {
     /// Seconds per measurement.
     #[arg(long, default_value_t = 1.0)]
     seconds: f64,
+    /// Print one JSON object (the tables as arrays of rows) instead of markdown.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Repeats `f` for about `seconds` and returns the mean time per call in milliseconds.
@@ -61,21 +67,37 @@ pub fn run(args: NnBenchArgs) -> Result<()> {
         ("critic", nets.critic.parameter_count()),
         ("curiosity worker", nets.curiosity[0].parameter_count()),
     ];
-    println!(
-        "parameters: {}",
-        sizes
-            .iter()
-            .map(|(n, c)| format!("{n} {c}"))
-            .collect::<Vec<_>>()
-            .join(", ")
+    let mut report = Report::new(
+        args.json,
+        format!(
+            "tender bench nn: the networks of {} ({} workers, {} stations), {:.1} s per measurement",
+            scenario.name, team.workers, team.stations, args.seconds
+        ),
     );
-    println!("| network | pass | batch | ms per call | samples/s |");
-    println!("|---|---|---|---|---|");
-    let row = |name: &str, pass: &str, batch: usize, ms: f64| {
-        println!(
-            "| {name} | {pass} | {batch} | {ms:.3} | {:.0} |",
-            batch as f64 / (ms / 1e3)
-        );
+    const PARAMETERS: &[Column] = &[
+        column("network", "network", 0),
+        column("parameters", "parameters", 0),
+    ];
+    report.table("parameters", None, PARAMETERS);
+    for (name, count) in sizes {
+        report.row(&[json!(name), json!(count)]);
+    }
+    const TIMES: &[Column] = &[
+        column("network", "network", 0),
+        column("pass", "pass", 0),
+        column("batch", "batch", 0),
+        column("ms_per_call", "ms per call", 3),
+        column("samples_per_second", "samples/s", 0),
+    ];
+    report.table("times", None, TIMES);
+    let mut row = |name: &str, pass: &str, batch: usize, ms: f64| {
+        report.row(&[
+            json!(name),
+            json!(pass),
+            json!(batch),
+            json!(ms),
+            json!(batch as f64 / (ms / 1e3)),
+        ]);
     };
     for batch in [1, hyper.envs * team.workers] {
         let obs = obs_of(Role::Worker, batch);
@@ -178,5 +200,5 @@ pub fn run(args: NnBenchArgs) -> Result<()> {
         team_step_batch * team.slots(),
         ms,
     );
-    Ok(())
+    report.finish()
 }

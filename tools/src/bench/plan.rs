@@ -3,12 +3,18 @@
 use std::time::Instant;
 
 use anyhow::Result;
+use serde_json::json;
+
+use super::{Column, Report, column};
 
 #[derive(clap::Args)]
 pub struct PlanBenchArgs {
     /// Repetitions per planner (the median is printed).
     #[arg(long, default_value_t = 15)]
     repeats: usize,
+    /// Print one JSON object (the tables as arrays of rows) instead of markdown.
+    #[arg(long)]
+    json: bool,
 }
 
 /// A 128x128 fine grid with a few rectangular obstacles (deterministic), and 8 depots spread over it.
@@ -48,13 +54,21 @@ fn bench_grid() -> (tender_agents::grid::FineGrid, Vec<usize>) {
 pub fn run(args: PlanBenchArgs) -> Result<()> {
     use tender_agents::mstc::{Split, plan};
     let (grid, depots) = bench_grid();
-    println!(
-        "tender bench plan: MSTC* on a 128x128 fine grid (64x64 coarse) with 5 obstacles and 8 robots; median of {} runs",
-        args.repeats
+    let mut report = Report::new(
+        args.json,
+        format!(
+            "tender bench plan: MSTC* on a 128x128 fine grid (64x64 coarse) with 5 obstacles and 8 robots; median of {} runs",
+            args.repeats
+        ),
     );
-    println!();
-    println!("| planner | median ms | min ms | max cost | sum cost |");
-    println!("|---|---|---|---|---|");
+    const COLUMNS: &[Column] = &[
+        column("planner", "planner", 0),
+        column("median_ms", "median ms", 2),
+        column("min_ms", "min ms", 2),
+        column("max_cost", "max cost", 1),
+        column("sum_cost", "sum cost", 1),
+    ];
+    report.table("planning", None, COLUMNS);
     for (name, split) in [
         ("MSTC-NB", Split::NonBacktracking),
         ("Naive-MSTC*", Split::Naive),
@@ -70,13 +84,13 @@ pub fn run(args: PlanBenchArgs) -> Result<()> {
         }
         times.sort_by(f64::total_cmp);
         let p = last.expect("at least one run");
-        println!(
-            "| {name} | {:.2} | {:.2} | {:.1} | {:.1} |",
-            times[times.len() / 2],
-            times[0],
-            p.max_cost(),
-            p.sum_cost()
-        );
+        report.row(&[
+            json!(name),
+            json!(times[times.len() / 2]),
+            json!(times[0]),
+            json!(p.max_cost()),
+            json!(p.sum_cost()),
+        ]);
     }
-    Ok(())
+    report.finish()
 }

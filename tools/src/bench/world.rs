@@ -6,9 +6,12 @@ use std::time::{Duration, Instant};
 use anyhow::Result;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use serde_json::json;
 
 use tender_world::scenario::builtin_names;
 use tender_world::{Action, EnergyMode, Scenario, StepResult, WorldBatch};
+
+use super::{Column, Report, column};
 
 #[derive(clap::Args)]
 pub struct WorldBenchArgs {
@@ -21,6 +24,9 @@ pub struct WorldBenchArgs {
     /// Only these test cases (comma separated); all by default.
     #[arg(long, value_delimiter = ',')]
     scenarios: Vec<String>,
+    /// Print one JSON object (the tables as arrays of rows) instead of markdown.
+    #[arg(long)]
+    json: bool,
 }
 
 struct Measured {
@@ -103,28 +109,38 @@ pub fn run(args: WorldBenchArgs) -> Result<()> {
         .map(|n| Scenario::load(n))
         .collect::<Result<Vec<_>, _>>()?;
     let threads = rayon::current_num_threads();
-    println!(
-        "tender bench world: {} worlds per batch, {:.1} s per configuration, random actions, soft energy (as in training, so workers keep moving); {} threads for 'all cores'",
-        args.worlds, args.seconds, threads
+    let mut report = Report::new(
+        args.json,
+        format!(
+            "tender bench world: {} worlds per batch, {:.1} s per configuration, random actions, soft energy (as in training, so workers keep moving); {} threads for 'all cores'",
+            args.worlds, args.seconds, threads
+        ),
     );
-    println!();
-    println!("| scenario | agents | threads | observations | env-steps/s | agent-steps/s |");
-    println!("|---|---|---|---|---|---|");
+    const COLUMNS: &[Column] = &[
+        column("scenario", "scenario", 0),
+        column("agents", "agents", 0),
+        column("threads", "threads", 0),
+        column("observations", "observations", 0),
+        column("env_steps_per_second", "env-steps/s", 0),
+        column("agent_steps_per_second", "agent-steps/s", 0),
+    ];
+    report.table("rates", None, COLUMNS);
     for (name, scenario) in names.iter().zip(scenarios) {
         let mut batch = WorldBatch::new(scenario, EnergyMode::Soft, args.worlds, 0);
         let agents = batch.agents_per_world();
         for observe in [false, true] {
             for parallel in [false, true] {
                 let m = measure(&mut batch, parallel, observe, args.seconds);
-                println!(
-                    "| {name} | {agents} | {} | {} | {:.0} | {:.0} |",
-                    if parallel { threads } else { 1 },
-                    if observe { "full" } else { "none" },
-                    m.env_steps_per_s,
-                    m.agent_steps_per_s
-                );
+                report.row(&[
+                    json!(name),
+                    json!(agents),
+                    json!(if parallel { threads } else { 1 }),
+                    json!(if observe { "full" } else { "none" }),
+                    json!(m.env_steps_per_s),
+                    json!(m.agent_steps_per_s),
+                ]);
             }
         }
     }
-    Ok(())
+    report.finish()
 }

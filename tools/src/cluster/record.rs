@@ -21,6 +21,9 @@ pub struct RecordArgs {
     /// Give up after this many seconds without a state.
     #[arg(long, default_value_t = 30.0)]
     idle_exit: f64,
+    /// Print the result as one JSON object instead of a line of text.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Records one episode of a running cluster: from the first state it sees to the episode's end (or the
@@ -135,6 +138,29 @@ pub fn run(args: RecordArgs) -> Result<()> {
     drop(messages);
     let path = recorder.finish(&world)?;
     let rejected = finish_reader(reader)?;
+    if args.json {
+        #[derive(serde::Serialize)]
+        struct Summary<'a> {
+            recording: &'a std::path::Path,
+            ended: &'a str,
+            steps: u32,
+            t_finish: Option<f32>,
+            coverage: f64,
+            mismatches: u64,
+            rejected_samples: u64,
+        }
+        let summary = Summary {
+            recording: &path,
+            ended: note,
+            steps: world.steps(),
+            t_finish: world.t_finish(),
+            coverage: world.coverage(),
+            mismatches,
+            rejected_samples: rejected,
+        };
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+        return Ok(());
+    }
     println!(
         "recorded {} ({note}): steps {} | T_finish {} | coverage {:.2}% | {} mismatches, {} rejected samples",
         path.display(),

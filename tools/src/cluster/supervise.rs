@@ -48,6 +48,16 @@ pub struct NameArgs {
     name: String,
 }
 
+#[derive(clap::Args)]
+pub struct StatusArgs {
+    /// Cluster name.
+    #[arg(long)]
+    name: String,
+    /// Print the status as one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
 /// Where a cluster's status file lives.
 fn status_path(name: &str) -> PathBuf {
     std::env::temp_dir()
@@ -251,7 +261,7 @@ fn alive(pid: u32) -> bool {
     }
 }
 
-pub fn status(args: NameArgs) -> Result<()> {
+pub fn status(args: StatusArgs) -> Result<()> {
     let path = status_path(&args.name);
     let text = std::fs::read_to_string(&path)
         .with_context(|| format!("cluster `{}`: no status file {}", args.name, path.display()))?;
@@ -263,18 +273,42 @@ pub fn status(args: NameArgs) -> Result<()> {
     } else {
         value["state"].as_str().unwrap_or("?")
     };
+    let processes: Vec<serde_json::Value> = value["processes"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|p| {
+            let pid = p["pid"].as_u64().unwrap_or(0) as u32;
+            json!({
+                "role": p["role"].as_str().unwrap_or("?"),
+                "pid": pid,
+                "alive": alive(pid),
+                "restarts": p["restarts"],
+            })
+        })
+        .collect();
+    if args.json {
+        let summary = json!({
+            "cluster": args.name,
+            "state": state,
+            "supervisor_pid": supervisor,
+            "processes": processes,
+        });
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+        return Ok(());
+    }
     println!(
         "cluster {}: {state} (supervisor pid {supervisor})",
         args.name
     );
     println!("| process | pid | alive | restarts |");
     println!("|---|---|---|---|");
-    for p in value["processes"].as_array().into_iter().flatten() {
-        let pid = p["pid"].as_u64().unwrap_or(0) as u32;
+    for p in &processes {
         println!(
-            "| {} | {pid} | {} | {} |",
+            "| {} | {} | {} | {} |",
             p["role"].as_str().unwrap_or("?"),
-            if alive(pid) { "yes" } else { "no" },
+            p["pid"],
+            if p["alive"] == true { "yes" } else { "no" },
             p["restarts"]
         );
     }

@@ -4,6 +4,7 @@
 use std::time::Duration;
 
 use anyhow::{Result, bail};
+use serde::Serialize;
 use tender_runtime::server::{self, ServerConfig};
 use tender_world::Scenario;
 
@@ -36,9 +37,39 @@ pub struct WorldServerArgs {
     /// Do not publish observations (agents that plan on the mirrored worlds do not read them).
     #[arg(long)]
     no_observations: bool,
+    /// Print the episodes and the totals as one JSON object at the end, instead of lines of text.
+    #[arg(long)]
+    json: bool,
     /// Energy model.
     #[arg(long, value_enum, default_value_t = crate::EnergyArg::Hard)]
     energy: crate::EnergyArg,
+}
+
+/// One finished episode, as `--json` prints it.
+#[derive(Serialize)]
+struct Episode {
+    world: usize,
+    seed: u64,
+    t_finish: Option<f32>,
+    coverage: f64,
+    steps: u32,
+    /// Steps in which each agent's role sent no valid action in time, per agent.
+    misses: Vec<u64>,
+}
+
+/// What `--json` prints when the server ends.
+#[derive(Serialize)]
+struct Summary<'a> {
+    cluster: &'a str,
+    scenario: &'a str,
+    worlds: usize,
+    episodes: Vec<Episode>,
+    world_steps: u64,
+    seconds: f64,
+    world_steps_per_second: f64,
+    round_trip_p50_us: Option<f32>,
+    round_trip_p99_us: Option<f32>,
+    rejected_action_samples: u64,
 }
 
 pub fn run(args: WorldServerArgs) -> Result<()> {
@@ -63,30 +94,62 @@ pub fn run(args: WorldServerArgs) -> Result<()> {
         max_steps: args.steps,
         publish_observations: !args.no_observations,
     };
-    println!(
-        "world-server: cluster {}, scenario {}, {} world(s)",
-        args.cluster, config.scenario.name, args.worlds
-    );
-    let stats = server::run(&config, |e| {
+    if !args.json {
         println!(
-            "episode: world {} seed {} | T_finish {} | coverage {:.2}% | steps {} | misses per agent {:?}",
-            e.world,
-            e.seed,
-            e.t_finish
-                .map_or("unfinished".to_string(), |t| format!("{t:.1} s")),
-            e.coverage * 100.0,
-            e.steps,
-            e.misses
+            "world-server: cluster {}, scenario {}, {} world(s)",
+            args.cluster, config.scenario.name, args.worlds
         );
+    }
+    let mut episodes = Vec::new();
+    let stats = server::run(&config, |e| {
+        if args.json {
+            episodes.push(Episode {
+                world: e.world,
+                seed: e.seed,
+                t_finish: e.t_finish,
+                coverage: e.coverage,
+                steps: e.steps,
+                misses: e.misses.clone(),
+            });
+        } else {
+            println!(
+                "episode: world {} seed {} | T_finish {} | coverage {:.2}% | steps {} | misses per agent {:?}",
+                e.world,
+                e.seed,
+                e.t_finish
+                    .map_or("unfinished".to_string(), |t| format!("{t:.1} s")),
+                e.coverage * 100.0,
+                e.steps,
+                e.misses
+            );
+        }
     })?;
-    println!(
-        "world-server: {} world-steps in {:.3} s ({:.0} per second) | round trip p50 {:.0} us p99 {:.0} us | {} rejected action samples",
-        stats.steps,
-        stats.elapsed.as_secs_f64(),
-        stats.steps as f64 / stats.elapsed.as_secs_f64().max(1e-9),
-        stats.round_trip_quantile(0.5).unwrap_or(f32::NAN),
-        stats.round_trip_quantile(0.99).unwrap_or(f32::NAN),
-        stats.rejected
-    );
+    let seconds = stats.elapsed.as_secs_f64();
+    let rate = stats.steps as f64 / seconds.max(1e-9);
+    let p50 = stats.round_trip_quantile(0.5);
+    let p99 = stats.round_trip_quantile(0.99);
+    if args.json {
+        let summary = Summary {
+            cluster: &args.cluster,
+            scenario: &config.scenario.name,
+            worlds: args.worlds,
+            episodes,
+            world_steps: stats.steps,
+            seconds,
+            world_steps_per_second: rate,
+            round_trip_p50_us: p50,
+            round_trip_p99_us: p99,
+            rejected_action_samples: stats.rejected,
+        };
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        println!(
+            "world-server: {} world-steps in {seconds:.3} s ({rate:.0} per second) | round trip p50 {:.0} us p99 {:.0} us | {} rejected action samples",
+            stats.steps,
+            p50.unwrap_or(f32::NAN),
+            p99.unwrap_or(f32::NAN),
+            stats.rejected
+        );
+    }
     Ok(())
 }
