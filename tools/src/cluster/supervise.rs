@@ -102,11 +102,8 @@ pub fn up(args: UpArgs) -> Result<()> {
     let scenario = tender_world::Scenario::load(&args.scenario)?;
     crate::planners::make(&args.planner, args.checkpoint.as_deref(), &scenario)
         .map_err(|e| anyhow::anyhow!("--planner: {e:#}"))?;
-    let checkpoint = match (&args.checkpoint, args.planner.as_str()) {
-        (Some(p), _) => Some(p.clone()),
-        (None, "learned") => Some(crate::planners::shipped_policy(&scenario.name)),
-        (None, _) => None,
-    };
+    // Agents resolve `learned` without --checkpoint to the shipped policy themselves (the same rule).
+    let checkpoint = args.checkpoint.clone();
     if let Ok(text) = std::fs::read_to_string(status_path(&args.name))
         && let Ok(value) = serde_json::from_str::<serde_json::Value>(&text)
         && value["state"] == "running"
