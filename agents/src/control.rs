@@ -1,5 +1,7 @@
 //! Turning a wanted direction into unicycle actions, with a little local avoidance of nearby bodies.
 
+use glam::Vec2;
+
 use tender_world::world::wrap_angle;
 use tender_world::{Action, World};
 
@@ -15,7 +17,7 @@ const AVOID_GAP: f32 = 0.8;
 pub fn steer_to(
     world: &World,
     body: usize,
-    target: [f32; 2],
+    target: Vec2,
     stop_distance: f32,
     ignore: &[usize],
 ) -> Action {
@@ -64,7 +66,7 @@ pub fn steer_to(
     };
     // A wall right ahead: turn in place rather than push against it.
     let step = (a_v * world.max_linear_speed(body) * world.scenario().sim.dt).max(0.05);
-    let next = [p[0] + facing[0] * step, p[1] + facing[1] * step];
+    let next = Vec2::new(p[0] + facing[0] * step, p[1] + facing[1] * step);
     if a_v > 0.0 && !world.map().disc_is_free(next, radius + 0.01) {
         a_v = 0.0;
     }

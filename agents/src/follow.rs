@@ -8,11 +8,11 @@
 //! - Points the grid plan cannot reach (partly blocked blocks near walls) are mopped up at the end by the
 //!   greedy planner's nearest-uncovered rule, so that every planner finishes with 100% coverage.
 
+use glam::Vec2;
+
 use tender_world::{Action, World};
 
-use crate::route::{
-    Mover, REACHED, SHADOW_DISTANCE, dist, dock_approach, must_return, nearest_station,
-};
+use crate::route::{Mover, REACHED, SHADOW_DISTANCE, dock_approach, must_return, nearest_station};
 use crate::{GreedyPlanner, Planner};
 
 /// Steps between refreshes of each worker's trip length to the nearest station.
@@ -21,7 +21,7 @@ const TRIP_REFRESH_STEPS: u32 = 10;
 /// One worker's progress along its route, and its energy state.
 #[derive(Default, Clone)]
 pub(crate) struct WorkerRoute {
-    pub(crate) waypoints: Vec<[f32; 2]>,
+    pub(crate) waypoints: Vec<Vec2>,
     pub(crate) next: usize,
     pub(crate) returning: bool,
     trip_checked_at: Option<u32>,
@@ -30,7 +30,7 @@ pub(crate) struct WorkerRoute {
 
 impl WorkerRoute {
     /// A fresh route along `waypoints`.
-    pub(crate) fn along(waypoints: Vec<[f32; 2]>) -> WorkerRoute {
+    pub(crate) fn along(waypoints: Vec<Vec2>) -> WorkerRoute {
         WorkerRoute {
             waypoints,
             ..WorkerRoute::default()
@@ -43,7 +43,7 @@ impl WorkerRoute {
 }
 
 /// The remaining waypoints of every worker's route.
-pub(crate) fn remaining(routes: &[WorkerRoute]) -> Vec<(usize, Vec<[f32; 2]>)> {
+pub(crate) fn remaining(routes: &[WorkerRoute]) -> Vec<(usize, Vec<Vec2>)> {
     routes
         .iter()
         .enumerate()
@@ -91,14 +91,15 @@ pub(crate) fn worker_action(
     }
     // A waypoint is passed when reached, or when close and occupied by a robot that is not moving away
     // (a parked station): its cell is covered from nearby anyway.
-    let occupied = |q: [f32; 2]| {
+    let occupied = |q: Vec2| {
         (0..world.agent_count()).any(|o| {
-            o != w && dist(world.position(o), q) < world.body_radius(o) + world.body_radius(w) + 0.3
+            o != w
+                && world.position(o).distance(q) < world.body_radius(o) + world.body_radius(w) + 0.3
         })
     };
     while !route.done() {
         let q = route.waypoints[route.next];
-        let d = dist(p, q);
+        let d = p.distance(q);
         if d < REACHED || (d < world.scenario().workers.cover_radius.max(2.5) && occupied(q)) {
             route.next += 1;
         } else {
@@ -131,7 +132,12 @@ pub(crate) fn station_actions(
         let sp = world.position(body);
         let needy = (0..m)
             .filter(|&w| !taken[w] && needs_station(world, w, &routes[w]))
-            .min_by(|&a, &b| dist(world.position(a), sp).total_cmp(&dist(world.position(b), sp)));
+            .min_by(|&a, &b| {
+                world
+                    .position(a)
+                    .distance(sp)
+                    .total_cmp(&world.position(b).distance(sp))
+            });
         actions[body] = if let Some(w) = needy {
             taken[w] = true;
             mover.drive(world, body, world.position(w), dock_approach(world), &[w])

@@ -2,6 +2,8 @@
 //! nearest station; stations head for the nearest exhausted worker (and otherwise shadow the worker with the
 //! lowest charge). Paths come from breadth-first search on navigation grids, re-planned every few steps.
 
+use glam::Vec2;
+
 use tender_world::{Action, World};
 
 use crate::Planner;
@@ -90,7 +92,7 @@ impl GreedyPlanner {
         }
     }
 
-    fn plan_worker(&mut self, world: &World, worker: usize, claimed: &[[f32; 2]]) {
+    fn plan_worker(&mut self, world: &World, worker: usize, claimed: &[Vec2]) {
         let nav = self.worker_nav.as_mut().expect("reset first");
         let p = world.position(worker);
         let Some(start) = nav.nearest_free(p) else {
@@ -114,7 +116,7 @@ impl GreedyPlanner {
                 let q = grid.centre(c % grid.cols, c / grid.cols);
                 claimed
                     .iter()
-                    .all(|o| (o[0] - q[0]).powi(2) + (o[1] - q[1]).powi(2) > spacing * spacing)
+                    .all(|o| o.distance_squared(q) > spacing * spacing)
             };
             nav.search(start, |c| target[c] && unclaimed(c), limit)
                 .or_else(|| nav.search(start, |c| target[c], limit))
@@ -154,7 +156,7 @@ impl GreedyPlanner {
 
     /// Next waypoint along a body's path: the farthest of the next few path cells that the body can reach
     /// in a straight line without touching a wall.
-    fn waypoint(&self, world: &World, body: usize, nav: &NavGrid) -> Option<[f32; 2]> {
+    fn waypoint(&self, world: &World, body: usize, nav: &NavGrid) -> Option<Vec2> {
         let path = &self.tracks[body].path;
         if path.is_empty() {
             return None;
@@ -165,8 +167,8 @@ impl GreedyPlanner {
             .enumerate()
             .take(LOOKAHEAD * 4)
             .min_by(|a, b| {
-                let da = dist2(nav.centre_of(*a.1), p);
-                let db = dist2(nav.centre_of(*b.1), p);
+                let da = nav.centre_of(*a.1).distance_squared(p);
+                let db = nav.centre_of(*b.1).distance_squared(p);
                 da.total_cmp(&db)
             })
             .map_or(0, |(i, _)| i);
@@ -192,7 +194,10 @@ impl GreedyPlanner {
                 let exhausted = (0..m)
                     .filter(|&w| !taken[w] && world.is_exhausted(w) && world.docked_on(w).is_none())
                     .min_by(|&a, &b| {
-                        dist2(world.position(a), sp).total_cmp(&dist2(world.position(b), sp))
+                        world
+                            .position(a)
+                            .distance_squared(sp)
+                            .total_cmp(&world.position(b).distance_squared(sp))
                     });
                 if let Some(w) = exhausted {
                     taken[w] = true;
@@ -205,10 +210,6 @@ impl GreedyPlanner {
             })
             .collect()
     }
-}
-
-fn dist2(a: [f32; 2], b: [f32; 2]) -> f32 {
-    (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)
 }
 
 impl Planner for GreedyPlanner {
@@ -249,7 +250,7 @@ impl Planner for GreedyPlanner {
         if due {
             self.last_plan_step = Some(step);
             self.refresh_targets(world);
-            let mut claimed: Vec<[f32; 2]> = Vec::new();
+            let mut claimed: Vec<Vec2> = Vec::new();
             for w in 0..m {
                 if world.docked_on(w).is_some() {
                     continue;
@@ -274,7 +275,7 @@ impl Planner for GreedyPlanner {
                 let stations: Vec<usize> = (m..m + world.station_count()).collect();
                 let near_station = world.is_exhausted(w)
                     && stations.iter().any(|&s| {
-                        dist2(world.position(s), world.position(w)) < (eps * 0.9).powi(2)
+                        world.position(s).distance_squared(world.position(w)) < (eps * 0.9).powi(2)
                     });
                 match self.waypoint(world, w, nav) {
                     Some(_) if near_station => [0.0, 0.0],
@@ -296,7 +297,9 @@ impl Planner for GreedyPlanner {
             let nav = self.station_nav.as_ref().expect("reset first");
             actions[body] = match (target, self.waypoint(world, body, nav)) {
                 (Some(worker), Some(waypoint)) => {
-                    let d2 = dist2(world.position(worker), world.position(body));
+                    let d2 = world
+                        .position(worker)
+                        .distance_squared(world.position(body));
                     let stop = if serving {
                         dock_approach(world)
                     } else {

@@ -1,6 +1,8 @@
 //! Planners: everything that turns a world's state into one (linear, angular) action per agent, behind the
 //! one [`Planner`] interface that heuristics, baselines and learned policies share.
 
+use glam::Vec2;
+
 pub mod bcd;
 pub mod control;
 mod follow;
@@ -35,7 +37,7 @@ pub trait Planner: Send {
     }
     /// The paths the planner intends each worker to follow from now on, as `(worker, points)`; empty for
     /// planners without explicit paths.
-    fn planned_paths(&self) -> Vec<(usize, Vec<[f32; 2]>)> {
+    fn planned_paths(&self) -> Vec<(usize, Vec<Vec2>)> {
         Vec::new()
     }
 }

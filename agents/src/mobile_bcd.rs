@@ -1,17 +1,19 @@
 //! mobile-BCD (Sec. V-B of Tang, Gao, Lam 2022; `docs/algorithms.md` §5.5): boustrophedon lanes over
 //! the free space, one contiguous run of them per worker, and stations that always serve the needy worker.
 
+use glam::Vec2;
+
 use tender_world::{Action, World};
 
 use crate::follow::{WorkerRoute, remaining, route_workers, station_actions};
-use crate::route::{Mover, dist};
+use crate::route::Mover;
 use crate::{GreedyPlanner, Planner};
 
 /// Lanes reach this fraction of the cover radius: a little overlap absorbs path-following wobble.
 const LANE_OVERLAP: f32 = 0.9;
 
 /// Free navigation cells reachable from `start`, as a mask.
-fn reachable(nav: &crate::nav::NavGrid, start: [f32; 2]) -> Vec<bool> {
+fn reachable(nav: &crate::nav::NavGrid, start: Vec2) -> Vec<bool> {
     let mut seen = vec![false; nav.free.len()];
     let Some(s) = nav.nearest_free(start) else {
         return seen;
@@ -59,7 +61,7 @@ pub struct MobileBcd {
 
 impl MobileBcd {
     /// The lanes (start, end) in visiting order over the free cells of `nav` reachable from worker 0.
-    pub fn lanes(&mut self, world: &World, nav: &crate::nav::NavGrid) -> Vec<[[f32; 2]; 2]> {
+    pub fn lanes(&mut self, world: &World, nav: &crate::nav::NavGrid) -> Vec<[Vec2; 2]> {
         let free = reachable(nav, world.position(0));
         let (rows, cols) = (nav.grid.rows, nav.grid.cols);
         let decomposition = crate::bcd::decompose(&free, rows, cols);
@@ -80,7 +82,7 @@ impl MobileBcd {
                 let (lo, hi) = cell.intervals[col - cell.first_col];
                 let a = nav.grid.centre(col, lo);
                 let b = nav.grid.centre(col, hi);
-                let lane = if dist(last_point, a) <= dist(last_point, b) {
+                let lane = if last_point.distance(a) <= last_point.distance(b) {
                     [a, b]
                 } else {
                     [b, a]
@@ -102,12 +104,12 @@ impl Planner for MobileBcd {
         let s = world.scenario();
         let mover = Mover::new(world, s.workers.body_radius);
         let lanes = self.lanes(world, &mover.nav);
-        let total: f32 = lanes.iter().map(|l| dist(l[0], l[1])).sum();
+        let total: f32 = lanes.iter().map(|l| l[0].distance(l[1])).sum();
         let m = world.worker_count();
         self.routes = vec![WorkerRoute::default(); m];
         let mut done = 0.0;
         for lane in lanes {
-            let length = dist(lane[0], lane[1]);
+            let length = lane[0].distance(lane[1]);
             // The worker whose share the middle of this lane falls in.
             let w = (((done + 0.5 * length) / total.max(1e-6)) * m as f32).floor() as usize;
             self.routes[w.min(m - 1)].waypoints.extend(lane);
@@ -141,7 +143,7 @@ impl Planner for MobileBcd {
             + self.station_mover.as_ref().map_or(0, |m| m.waits)
     }
 
-    fn planned_paths(&self) -> Vec<(usize, Vec<[f32; 2]>)> {
+    fn planned_paths(&self) -> Vec<(usize, Vec<Vec2>)> {
         remaining(&self.routes)
     }
 }

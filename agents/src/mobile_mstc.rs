@@ -2,12 +2,14 @@
 //! sub-regions by k-means, each station carrying its workers from one sub-region to the next, and the workers
 //! covering each one by static-MSTC* around the parked station.
 
+use glam::Vec2;
+
 use tender_world::{Action, World};
 
 use crate::follow::{
     WorkerRoute, mop_up_actions, needs_station, remaining, station_actions, worker_action,
 };
-use crate::route::{Mover, SHADOW_DISTANCE, dist, dock_approach};
+use crate::route::{Mover, SHADOW_DISTANCE, dock_approach};
 use crate::static_mstc::mstc_routes;
 use crate::world_grid::WorldGrid;
 use crate::{GreedyPlanner, Planner};
@@ -21,13 +23,16 @@ const REGION_WORK_FRACTION: f32 = 0.5;
 const ARRIVED: f32 = 1.5;
 
 /// k-means of `points` with farthest-point initialisation from `seed_point` (deterministic).
-pub fn kmeans(points: &[[f32; 2]], k: usize, seed_point: [f32; 2]) -> (Vec<[f32; 2]>, Vec<usize>) {
+pub fn kmeans(points: &[Vec2], k: usize, seed_point: Vec2) -> (Vec<Vec2>, Vec<usize>) {
     let k = k.clamp(1, points.len().max(1));
-    let mut centres: Vec<[f32; 2]> = Vec::with_capacity(k);
+    let mut centres: Vec<Vec2> = Vec::with_capacity(k);
     let first = points
         .iter()
         .copied()
-        .min_by(|a, b| dist(*a, seed_point).total_cmp(&dist(*b, seed_point)))
+        .min_by(|a, b| {
+            (*a).distance(seed_point)
+                .total_cmp(&(*b).distance(seed_point))
+        })
         .unwrap_or(seed_point);
     centres.push(first);
     while centres.len() < k {
@@ -37,11 +42,11 @@ pub fn kmeans(points: &[[f32; 2]], k: usize, seed_point: [f32; 2]) -> (Vec<[f32;
             .max_by(|a, b| {
                 let da = centres
                     .iter()
-                    .map(|c| dist(*a, *c))
+                    .map(|c| (*a).distance(*c))
                     .fold(f32::INFINITY, f32::min);
                 let db = centres
                     .iter()
-                    .map(|c| dist(*b, *c))
+                    .map(|c| (*b).distance(*c))
                     .fold(f32::INFINITY, f32::min);
                 da.total_cmp(&db)
             })
@@ -52,7 +57,10 @@ pub fn kmeans(points: &[[f32; 2]], k: usize, seed_point: [f32; 2]) -> (Vec<[f32;
     for _ in 0..KMEANS_ITERATIONS {
         for (p, a) in points.iter().zip(assignment.iter_mut()) {
             *a = (0..k)
-                .min_by(|&i, &j| dist(*p, centres[i]).total_cmp(&dist(*p, centres[j])))
+                .min_by(|&i, &j| {
+                    (*p).distance(centres[i])
+                        .total_cmp(&(*p).distance(centres[j]))
+                })
                 .unwrap();
         }
         let mut sums = vec![[0.0f64; 3]; k];
@@ -63,7 +71,7 @@ pub fn kmeans(points: &[[f32; 2]], k: usize, seed_point: [f32; 2]) -> (Vec<[f32;
         }
         for (c, s) in centres.iter_mut().zip(&sums) {
             if s[2] > 0.0 {
-                *c = [(s[0] / s[2]) as f32, (s[1] / s[2]) as f32];
+                *c = Vec2::new((s[0] / s[2]) as f32, (s[1] / s[2]) as f32);
             }
         }
     }
@@ -81,8 +89,8 @@ enum Phase {
 
 /// A sub-region's station target and one route per group worker.
 struct RegionPlan {
-    target: [f32; 2],
-    routes: Vec<Vec<[f32; 2]>>,
+    target: Vec2,
+    routes: Vec<Vec<Vec2>>,
 }
 
 struct Group {
@@ -116,7 +124,7 @@ impl MobileMstc {
         let cells: Vec<usize> = (0..grid.grid.free.len())
             .filter(|&c| grid.grid.free[c])
             .collect();
-        let points: Vec<[f32; 2]> = cells.iter().map(|&c| grid.centre(c)).collect();
+        let points: Vec<Vec2> = cells.iter().map(|&c| grid.centre(c)).collect();
         let map = world.map();
         let area = map.coverable_count as f32 * map.point_area;
         let per_charge = s.workers.max_linear_speed
@@ -154,8 +162,10 @@ impl MobileMstc {
         for (region, centre) in centres.iter().enumerate() {
             owner[region] = (0..n)
                 .min_by(|&a, &b| {
-                    dist(world.position(m + a), *centre)
-                        .total_cmp(&dist(world.position(m + b), *centre))
+                    world
+                        .position(m + a)
+                        .distance(*centre)
+                        .total_cmp(&world.position(m + b).distance(*centre))
                 })
                 .unwrap_or(0);
         }
@@ -170,14 +180,12 @@ impl MobileMstc {
         for w in 0..m {
             let g = (0..n.max(1))
                 .min_by(|&a, &b| {
-                    dist(
-                        world.position(w),
-                        world.position((m + a).min(world.body_count() - 1)),
-                    )
-                    .total_cmp(&dist(
-                        world.position(w),
-                        world.position((m + b).min(world.body_count() - 1)),
-                    ))
+                    let to = |g: usize| {
+                        world
+                            .position(w)
+                            .distance(world.position((m + g).min(world.body_count() - 1)))
+                    };
+                    to(a).total_cmp(&to(b))
                 })
                 .unwrap_or(0);
             groups[g].workers.push(w);
@@ -192,7 +200,11 @@ impl MobileMstc {
             let here = world.position(group.station.min(world.body_count() - 1));
             let first = *mine
                 .iter()
-                .min_by(|&&a, &&b| dist(centres[a], here).total_cmp(&dist(centres[b], here)))
+                .min_by(|&&a, &&b| {
+                    centres[a]
+                        .distance(here)
+                        .total_cmp(&centres[b].distance(here))
+                })
                 .expect("non-empty");
             let mut order = Vec::new();
             let mut seen = vec![false; k];
@@ -205,7 +217,9 @@ impl MobileMstc {
                     .copied()
                     .filter(|&r| !seen[r] && adjacent[top][r])
                     .min_by(|&a, &b| {
-                        dist(centres[a], centres[top]).total_cmp(&dist(centres[b], centres[top]))
+                        centres[a]
+                            .distance(centres[top])
+                            .total_cmp(&centres[b].distance(centres[top]))
                     });
                 match next {
                     Some(r) => {
@@ -258,7 +272,10 @@ impl Planner for MobileMstc {
         for group in &mut self.groups {
             match group.phase {
                 Phase::Relocating(i)
-                    if dist(world.position(group.station), group.regions[i].target) < ARRIVED =>
+                    if world
+                        .position(group.station)
+                        .distance(group.regions[i].target)
+                        < ARRIVED =>
                 {
                     for (slot, &w) in group.workers.iter().enumerate() {
                         let route = &mut self.routes[w];
@@ -277,7 +294,7 @@ impl Planner for MobileMstc {
                 _ => {}
             }
         }
-        let relocating: Vec<Option<[f32; 2]>> = (0..world.worker_count())
+        let relocating: Vec<Option<Vec2>> = (0..world.worker_count())
             .map(|w| {
                 self.groups
                     .iter()
@@ -295,7 +312,7 @@ impl Planner for MobileMstc {
             .zip(&relocating)
             .map(|(r, moving)| {
                 if moving.is_some() {
-                    WorkerRoute::along(vec![[0.0; 2]])
+                    WorkerRoute::along(vec![Vec2::ZERO])
                 } else {
                     r.clone()
                 }
@@ -332,8 +349,10 @@ impl Planner for MobileMstc {
                         .copied()
                         .filter(|&w| needs_station(world, w, &self.routes[w]))
                         .min_by(|&a, &b| {
-                            dist(world.position(a), world.position(body))
-                                .total_cmp(&dist(world.position(b), world.position(body)))
+                            world
+                                .position(a)
+                                .distance(world.position(body))
+                                .total_cmp(&world.position(b).distance(world.position(body)))
                         });
                     match needy {
                         Some(w) => station_mover.drive(
@@ -363,7 +382,7 @@ impl Planner for MobileMstc {
             + self.station_mover.as_ref().map_or(0, |m| m.waits)
     }
 
-    fn planned_paths(&self) -> Vec<(usize, Vec<[f32; 2]>)> {
+    fn planned_paths(&self) -> Vec<(usize, Vec<Vec2>)> {
         remaining(&self.routes)
     }
 }

@@ -1,6 +1,8 @@
 //! A navigation grid over the area for one body radius, with breadth-first search (8-connected, no corner
 //! cutting) to the nearest cell that satisfies a goal test.
 
+use glam::Vec2;
+
 use std::collections::VecDeque;
 
 use tender_world::map::{Grid, Map};
@@ -22,10 +24,10 @@ impl NavGrid {
     /// Cells of `resolution` metres whose centre has at least `radius + margin` clearance from every wall.
     pub fn new(map: &Map, resolution: f32, radius: f32, margin: f32) -> NavGrid {
         let raster = &map.raster;
-        let max = [
+        let max = Vec2::new(
             raster.origin[0] + raster.cols as f32 * raster.resolution,
             raster.origin[1] + raster.rows as f32 * raster.resolution,
-        ];
+        );
         let grid = Grid::covering(raster.origin, max, resolution);
         let mut free = vec![false; grid.len()];
         for row in 0..grid.rows {
@@ -50,13 +52,13 @@ impl NavGrid {
         row * self.grid.cols + col
     }
 
-    pub fn centre_of(&self, index: usize) -> [f32; 2] {
+    pub fn centre_of(&self, index: usize) -> Vec2 {
         self.grid
             .centre(index % self.grid.cols, index / self.grid.cols)
     }
 
     /// The free cell nearest to `p` (searching outward a few rings), if any.
-    pub fn nearest_free(&self, p: [f32; 2]) -> Option<usize> {
+    pub fn nearest_free(&self, p: Vec2) -> Option<usize> {
         let g = &self.grid;
         let col = (((p[0] - g.origin[0]) / g.resolution).floor().max(0.0) as usize).min(g.cols - 1);
         let row = (((p[1] - g.origin[1]) / g.resolution).floor().max(0.0) as usize).min(g.rows - 1);
@@ -67,7 +69,7 @@ impl NavGrid {
                     let i = self.index(c, r);
                     if self.free[i] {
                         let q = self.centre_of(i);
-                        let d = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
+                        let d = q.distance_squared(p);
                         if best.is_none_or(|(_, bd)| d < bd) {
                             best = Some((i, d));
                         }

@@ -2,6 +2,8 @@
 //! otherwise along a breadth-first path), wait-and-move around other bodies, and the energy rule that sends a
 //! worker back to a station early enough to get there.
 
+use glam::Vec2;
+
 use tender_world::{Action, World};
 
 use crate::control::steer_to;
@@ -46,25 +48,19 @@ pub struct Mover {
     paths: Vec<Option<CachedPath>>,
     waiting: Vec<u32>,
     /// A sideways point a long-blocked robot steps to, and until which step.
-    dodge: Vec<Option<([f32; 2], u32)>>,
+    dodge: Vec<Option<(Vec2, u32)>>,
     /// Wait events: a robot stopped because another body blocked its way.
     pub waits: u32,
 }
 
 /// Whether a disc of `radius` can move straight from `a` to `b` without touching a wall (sampled every 0.1 m).
-pub fn straight_line_clear(world: &World, a: [f32; 2], b: [f32; 2], radius: f32) -> bool {
-    let d = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
+pub fn straight_line_clear(world: &World, a: Vec2, b: Vec2, radius: f32) -> bool {
+    let d = a.distance(b);
     let samples = (d / 0.1).ceil().max(1.0) as usize;
     (1..=samples).all(|i| {
         let t = i as f32 / samples as f32;
-        world
-            .map()
-            .disc_is_free([a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t], radius)
+        world.map().disc_is_free(a + (b - a) * t, radius)
     })
-}
-
-pub fn dist(a: [f32; 2], b: [f32; 2]) -> f32 {
-    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
 }
 
 impl Mover {
@@ -79,18 +75,21 @@ impl Mover {
     }
 
     /// Length (metres) of the navigation path from `from` to `to`, if one exists.
-    pub fn path_length(&mut self, from: [f32; 2], to: [f32; 2]) -> Option<f32> {
+    pub fn path_length(&mut self, from: Vec2, to: Vec2) -> Option<f32> {
         let (start, goal) = (self.nav.nearest_free(from)?, self.nav.nearest_free(to)?);
         let cells = self.nav.search(start, |c| c == goal, usize::MAX)?;
-        let mut length = dist(from, self.nav.centre_of(cells[0]));
+        let mut length = from.distance(self.nav.centre_of(cells[0]));
         for pair in cells.windows(2) {
-            length += dist(self.nav.centre_of(pair[0]), self.nav.centre_of(pair[1]));
+            length += self
+                .nav
+                .centre_of(pair[0])
+                .distance(self.nav.centre_of(pair[1]));
         }
-        Some(length + dist(self.nav.centre_of(*cells.last()?), to))
+        Some(length + self.nav.centre_of(*cells.last()?).distance(to))
     }
 
     /// The point to head for now on the way from `body`'s position to `target`.
-    fn next_point(&mut self, world: &World, body: usize, target: [f32; 2]) -> [f32; 2] {
+    fn next_point(&mut self, world: &World, body: usize, target: Vec2) -> Vec2 {
         let p = world.position(body);
         let radius = world.body_radius(body) + WALL_MARGIN;
         if straight_line_clear(world, p, target, radius) {
@@ -126,7 +125,10 @@ impl Mover {
             .enumerate()
             .take(40)
             .min_by(|a, b| {
-                dist(self.nav.centre_of(*a.1), p).total_cmp(&dist(self.nav.centre_of(*b.1), p))
+                self.nav
+                    .centre_of(*a.1)
+                    .distance(p)
+                    .total_cmp(&self.nav.centre_of(*b.1).distance(p))
             })
             .map_or(0, |(i, _)| i);
         let last = (nearest + 8).min(cells.len() - 1);
@@ -147,17 +149,17 @@ impl Mover {
         &mut self,
         world: &World,
         body: usize,
-        target: [f32; 2],
+        target: Vec2,
         stop: f32,
         ignore: &[usize],
     ) -> Action {
         let p = world.position(body);
-        if dist(p, target) <= stop {
+        if p.distance(target) <= stop {
             self.waiting[body] = 0;
             return [0.0, 0.0];
         }
         if let Some((aside, until)) = self.dodge[body] {
-            if world.steps() < until && dist(p, aside) > 0.2 {
+            if world.steps() < until && p.distance(aside) > 0.2 {
                 return steer_to(world, body, aside, 0.0, ignore);
             }
             self.dodge[body] = None;
@@ -202,14 +204,14 @@ impl Mover {
         let side = [-to[1] / len, to[0] / len];
         let radius = world.body_radius(body) + WALL_MARGIN;
         let candidates = [
-            [p[0] + side[0] * DODGE, p[1] + side[1] * DODGE],
-            [p[0] - side[0] * DODGE, p[1] - side[1] * DODGE],
-            [p[0] + away[0] / norm * DODGE, p[1] + away[1] / norm * DODGE],
+            Vec2::new(p[0] + side[0] * DODGE, p[1] + side[1] * DODGE),
+            Vec2::new(p[0] - side[0] * DODGE, p[1] - side[1] * DODGE),
+            Vec2::new(p[0] + away[0] / norm * DODGE, p[1] + away[1] / norm * DODGE),
         ];
         let best = candidates
             .iter()
             .filter(|c| straight_line_clear(world, p, **c, radius))
-            .max_by(|a, b| dist(**a, q).total_cmp(&dist(**b, q)));
+            .max_by(|a, b| (**a).distance(q).total_cmp(&(**b).distance(q)));
         if let Some(&aside) = best {
             self.dodge[body] = Some((aside, world.steps() + DODGE_STEPS));
             return steer_to(world, body, aside, 0.0, ignore);
@@ -237,7 +239,9 @@ pub fn must_return(world: &World, w: usize, trip: f32) -> bool {
 pub fn nearest_station(world: &World, w: usize) -> Option<usize> {
     let m = world.worker_count();
     (m..m + world.station_count()).min_by(|&a, &b| {
-        dist(world.position(a), world.position(w))
-            .total_cmp(&dist(world.position(b), world.position(w)))
+        world
+            .position(a)
+            .distance(world.position(w))
+            .total_cmp(&world.position(b).distance(world.position(w)))
     })
 }

@@ -1,6 +1,8 @@
 //! static-MSTC* (Sec. V-B of Tang, Gao, Lam 2022; `docs/algorithms.md` §5.5): stations stay where
 //! they start; each worker runs its Balanced-MSTC* piece of one spanning-tree tour over the whole area.
 
+use glam::Vec2;
+
 use tender_world::{Action, World};
 
 use crate::follow::{WorkerRoute, remaining, route_workers};
@@ -15,8 +17,8 @@ use crate::{GreedyPlanner, Planner};
 pub(crate) fn mstc_routes(
     grid: &WorldGrid,
     allowed: Option<&[bool]>,
-    depot_near: &[[f32; 2]],
-) -> Vec<Vec<[f32; 2]>> {
+    depot_near: &[Vec2],
+) -> Vec<Vec<Vec2>> {
     let masked;
     let fine = match allowed {
         Some(mask) => {
@@ -87,7 +89,7 @@ impl Planner for StaticMstc {
 
     fn reset(&mut self, world: &World) {
         let grid = WorldGrid::choose(world);
-        let starts: Vec<[f32; 2]> = (0..world.worker_count())
+        let starts: Vec<Vec2> = (0..world.worker_count())
             .map(|w| world.position(w))
             .collect();
         self.routes = mstc_routes(&grid, None, &starts)
@@ -117,7 +119,7 @@ impl Planner for StaticMstc {
         StaticMstc::waits(self)
     }
 
-    fn planned_paths(&self) -> Vec<(usize, Vec<[f32; 2]>)> {
+    fn planned_paths(&self) -> Vec<(usize, Vec<Vec2>)> {
         remaining(&self.routes)
     }
 }

@@ -2,10 +2,11 @@
 //! their free mask and centres, the cell side chosen per map, and the free 2x2 blocks STC plans over.
 //! The algorithms are described in `docs/algorithms.md` §5.1.
 
+use glam::Vec2;
+
 use tender_world::World;
 
 use crate::grid::FineGrid;
-use crate::route::dist;
 
 /// Fine cell sides tried, over the cover radius, largest first: sqrt(2) is the largest side a worker at the
 /// centre covers whole; smaller ones fit narrow maps (star's arms) with more overlap.
@@ -21,7 +22,7 @@ const GRID_AREA_SHARE: f32 = 0.6;
 pub struct WorldGrid {
     pub grid: FineGrid,
     pub side: f32,
-    origin: [f32; 2],
+    origin: Vec2,
     top: f32,
 }
 
@@ -68,10 +69,10 @@ impl WorldGrid {
         let mut free = vec![false; rows * cols];
         for r in 0..rows {
             for c in 0..cols {
-                let p = [
+                let p = Vec2::new(
                     origin[0] + (c as f32 + 0.5) * side,
                     top - (r as f32 + 0.5) * side,
-                ];
+                );
                 free[r * cols + c] = world.map().disc_is_free(p, radius);
             }
         }
@@ -93,19 +94,19 @@ impl WorldGrid {
         }
     }
 
-    pub fn centre(&self, cell: usize) -> [f32; 2] {
+    pub fn centre(&self, cell: usize) -> Vec2 {
         let (r, c) = self.grid.row_col(cell);
-        [
+        Vec2::new(
             self.origin[0] + (c as f32 + 0.5) * self.side,
             self.top - (r as f32 + 0.5) * self.side,
-        ]
+        )
     }
 
     /// The top-left cell of the free 2x2 block nearest to `p` (among `allowed` cells, if given), skipping
     /// blocks in `taken`.
     pub fn nearest_block(
         &self,
-        p: [f32; 2],
+        p: Vec2,
         allowed: Option<&[bool]>,
         taken: &[usize],
     ) -> Option<usize> {
@@ -122,8 +123,8 @@ impl WorldGrid {
                 continue;
             }
             let c = self.centre(cell);
-            let centre = [c[0] + 0.5 * self.side, c[1] - 0.5 * self.side];
-            let d = dist(centre, p);
+            let centre = Vec2::new(c[0] + 0.5 * self.side, c[1] - 0.5 * self.side);
+            let d = centre.distance(p);
             if best.is_none_or(|(_, bd)| d < bd) {
                 best = Some((cell, d));
             }

@@ -1,20 +1,20 @@
 //! mobile-BCD's lanes reach every free cell: each reachable navigation cell lies within the cover radius of a
 //! lane, on every test case.
 
+use glam::Vec2;
 use tender_agents::MobileBcd;
 use tender_agents::nav::NavGrid;
 use tender_world::{EnergyMode, Scenario, World};
 
-fn segment_distance(p: [f32; 2], a: [f32; 2], b: [f32; 2]) -> f32 {
-    let ab = [b[0] - a[0], b[1] - a[1]];
-    let len2 = ab[0] * ab[0] + ab[1] * ab[1];
+fn segment_distance(p: Vec2, a: Vec2, b: Vec2) -> f32 {
+    let ab = b - a;
+    let len2 = ab.length_squared();
     let t = if len2 > 0.0 {
-        (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / len2).clamp(0.0, 1.0)
+        ((p - a).dot(ab) / len2).clamp(0.0, 1.0)
     } else {
         0.0
     };
-    let q = [a[0] + ab[0] * t, a[1] + ab[1] * t];
-    ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt()
+    p.distance(a + ab * t)
 }
 
 #[test]

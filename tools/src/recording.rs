@@ -16,6 +16,7 @@
 //! The file is written as `F.part` and renamed to `F` when complete; a killed run leaves `F.part`, whose
 //! complete chunks replay. Chunks are flushed every [`FLUSH_STEPS`] steps.
 
+use glam::Vec2;
 use std::collections::{BTreeMap, VecDeque};
 use std::fs::File;
 use std::io::BufWriter;
@@ -143,7 +144,7 @@ pub struct Recorder {
     sequence: u32,
     frame_every: u32,
     frames: u32,
-    trails: Vec<VecDeque<[f32; 2]>>,
+    trails: Vec<VecDeque<Vec2>>,
     last_reward: f32,
 }
 
@@ -300,7 +301,7 @@ impl Recorder {
             "data": base64::engine::general_purpose::STANDARD.encode(&data)})
     }
 
-    fn frame(&mut self, world: &World, paths: &[(usize, Vec<[f32; 2]>)]) -> Result<()> {
+    fn frame(&mut self, world: &World, paths: &[(usize, Vec<Vec2>)]) -> Result<()> {
         let (_, stamp) = time(world);
         let mut entities = Vec::new();
         for body in 0..world.body_count() {
@@ -401,7 +402,7 @@ impl Recorder {
         world: &World,
         actions: &[Action],
         reward: f32,
-        paths: impl FnOnce() -> Vec<(usize, Vec<[f32; 2]>)>,
+        paths: impl FnOnce() -> Vec<(usize, Vec<Vec2>)>,
     ) -> Result<()> {
         self.last_reward = reward;
         let message = json!({"step": world.steps(), "actions": actions});

@@ -1,6 +1,7 @@
 //! PNG pictures of an episode: the area, obstacles, coverage and every robot's trajectory.
 
 use anyhow::{Context, Result};
+use glam::Vec2;
 use tiny_skia::{
     Color, FillRule, FilterQuality, LineCap, LineJoin, Paint, PathBuilder, Pixmap, PixmapPaint,
     Stroke, Transform,
@@ -15,7 +16,7 @@ const MARGIN: f32 = 16.0;
 /// Positions of every body over an episode, sampled every `stride` steps.
 pub struct Trails {
     pub stride: u32,
-    pub points: Vec<Vec<[f32; 2]>>,
+    pub points: Vec<Vec<Vec2>>,
 }
 
 impl Trails {

@@ -7,6 +7,7 @@
 //! [`crate::poca`] with a single agent: λ-returns, advantage = return − V, clip per action component, clipped
 //! value loss, entropy bonus, the same schedules and defaults.
 
+use glam::Vec2;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -30,7 +31,7 @@ pub const GLOBAL_CHANNELS: usize = 6;
 #[derive(Clone, Debug)]
 pub struct GlobalView {
     cells: Vec<Option<(usize, usize)>>,
-    origin: [f32; 2],
+    origin: Vec2,
     pixel: f32,
 }
 
@@ -47,10 +48,10 @@ impl GlobalView {
         let mut cells = Vec::with_capacity(GLOBAL_SIDE * GLOBAL_SIDE);
         for row in 0..GLOBAL_SIDE {
             for col in 0..GLOBAL_SIDE {
-                let p = [
+                let p = Vec2::new(
                     origin[0] + (col as f32 + 0.5) * pixel,
                     origin[1] + side - (row as f32 + 0.5) * pixel,
-                ];
+                );
                 cells.push(raster.cell_of(p));
             }
         }
@@ -61,7 +62,7 @@ impl GlobalView {
         }
     }
 
-    fn pixel_of(&self, p: [f32; 2]) -> Option<usize> {
+    fn pixel_of(&self, p: Vec2) -> Option<usize> {
         let side = self.pixel * GLOBAL_SIDE as f32;
         let col = ((p[0] - self.origin[0]) / self.pixel).floor();
         let row = ((self.origin[1] + side - p[1]) / self.pixel).floor();

@@ -1,5 +1,6 @@
 //! Static geometry: polygon checks, and the walls (area outline plus obstacles) as one parry2d polyline.
 
+use glam::Vec2;
 use parry2d::math::Vector;
 use parry2d::query::PointQuery;
 use parry2d::shape::Polyline;
@@ -27,16 +28,12 @@ pub fn signed_area(polygon: &[[f32; 2]]) -> f64 {
 }
 
 /// Axis-aligned bounds `(min, max)` of a point list.
-pub fn bounds(points: &[[f32; 2]]) -> ([f32; 2], [f32; 2]) {
-    let mut min = [f32::INFINITY; 2];
-    let mut max = [f32::NEG_INFINITY; 2];
-    for p in points {
-        for k in 0..2 {
-            min[k] = min[k].min(p[k]);
-            max[k] = max[k].max(p[k]);
-        }
-    }
-    (min, max)
+pub fn bounds(points: &[[f32; 2]]) -> (Vec2, Vec2) {
+    points
+        .iter()
+        .fold((Vec2::INFINITY, Vec2::NEG_INFINITY), |(min, max), &p| {
+            (min.min(p.into()), max.max(p.into()))
+        })
 }
 
 fn orient(a: [f32; 2], b: [f32; 2], c: [f32; 2]) -> f64 {
@@ -111,13 +108,14 @@ pub fn polygons_cross(a: &[[f32; 2]], b: &[[f32; 2]]) -> bool {
     (0..na).any(|i| (0..nb).any(|j| segments_touch(a[i], a[(i + 1) % na], b[j], b[(j + 1) % nb])))
 }
 
-/// Even-odd point-in-polygon test.
-pub fn point_in_polygon(p: [f32; 2], polygon: &[[f32; 2]]) -> bool {
+/// Even-odd point-in-polygon test (`polygon` as a scenario's vertices or as `Vec2`s).
+pub fn point_in_polygon<P: Copy + Into<Vec2>>(p: impl Into<Vec2>, polygon: &[P]) -> bool {
+    let p: Vec2 = p.into();
     let n = polygon.len();
     let mut inside = false;
     let mut j = n - 1;
     for i in 0..n {
-        let (pi, pj) = (polygon[i], polygon[j]);
+        let (pi, pj): (Vec2, Vec2) = (polygon[i].into(), polygon[j].into());
         if (pi[1] > p[1]) != (pj[1] > p[1]) {
             let x = pj[0] + (p[1] - pj[1]) / (pi[1] - pj[1]) * (pi[0] - pj[0]);
             if p[0] < x {
@@ -133,8 +131,8 @@ pub fn point_in_polygon(p: [f32; 2], polygon: &[[f32; 2]]) -> bool {
 /// queries, plus the polygons for inside tests.
 #[derive(Clone)]
 pub struct Walls {
-    outer: Vec<[f32; 2]>,
-    obstacles: Vec<Vec<[f32; 2]>>,
+    outer: Vec<Vec2>,
+    obstacles: Vec<Vec<Vec2>>,
     polyline: Polyline,
 }
 
@@ -148,29 +146,30 @@ impl Walls {
             vertices.extend(ring.iter().map(|p| Vector::new(p[0], p[1])));
             indices.extend((0..n).map(|i| [base + i, base + (i + 1) % n]));
         }
+        let points = |ring: &[[f32; 2]]| ring.iter().map(|&p| Vec2::from(p)).collect::<Vec<_>>();
         Walls {
-            outer: outer.to_vec(),
-            obstacles: obstacles.to_vec(),
+            outer: points(outer),
+            obstacles: obstacles.iter().map(|o| points(o)).collect(),
             polyline: Polyline::new(vertices, Some(indices)),
         }
     }
 
     /// Whether `p` is inside the outer outline and outside every obstacle.
-    pub fn inside(&self, p: [f32; 2]) -> bool {
+    pub fn inside(&self, p: Vec2) -> bool {
         point_in_polygon(p, &self.outer) && !self.obstacles.iter().any(|o| point_in_polygon(p, o))
     }
 
     /// Distance from `p` to the nearest wall segment (parry2d polyline projection).
-    pub fn distance(&self, p: [f32; 2]) -> f32 {
+    pub fn distance(&self, p: Vec2) -> f32 {
         self.polyline
             .distance_to_local_point(Vector::new(p[0], p[1]), false)
     }
 
-    pub fn outer(&self) -> &[[f32; 2]] {
+    pub fn outer(&self) -> &[Vec2] {
         &self.outer
     }
 
-    pub fn obstacles(&self) -> &[Vec<[f32; 2]>] {
+    pub fn obstacles(&self) -> &[Vec<Vec2>] {
         &self.obstacles
     }
 }
@@ -196,10 +195,10 @@ mod tests {
         let outer = [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]];
         let hole = vec![[4.0, 4.0], [6.0, 4.0], [6.0, 6.0], [4.0, 6.0]];
         let walls = Walls::new(&outer, &[hole]);
-        assert!(walls.inside([1.0, 1.0]));
-        assert!(!walls.inside([5.0, 5.0]));
-        assert!(!walls.inside([11.0, 5.0]));
-        assert!((walls.distance([1.0, 5.0]) - 1.0).abs() < 1e-5);
-        assert!((walls.distance([3.0, 5.0]) - 1.0).abs() < 1e-5);
+        assert!(walls.inside(Vec2::new(1.0, 1.0)));
+        assert!(!walls.inside(Vec2::new(5.0, 5.0)));
+        assert!(!walls.inside(Vec2::new(11.0, 5.0)));
+        assert!((walls.distance(Vec2::new(1.0, 5.0)) - 1.0).abs() < 1e-5);
+        assert!((walls.distance(Vec2::new(3.0, 5.0)) - 1.0).abs() < 1e-5);
     }
 }

@@ -3,6 +3,8 @@
 //!
 //! Built once per scenario and shared (`Arc`) by every world of a batch.
 
+use glam::Vec2;
+
 use crate::geometry::Walls;
 use crate::scenario::Scenario;
 
@@ -10,14 +12,14 @@ use crate::scenario::Scenario;
 /// `origin + ((col + 0.5) * resolution, (row + 0.5) * resolution)`. Row 0 is the bottom (smallest y).
 #[derive(Debug, Clone, Copy)]
 pub struct Grid {
-    pub origin: [f32; 2],
+    pub origin: Vec2,
     pub resolution: f32,
     pub cols: usize,
     pub rows: usize,
 }
 
 impl Grid {
-    pub fn covering(min: [f32; 2], max: [f32; 2], resolution: f32) -> Grid {
+    pub fn covering(min: Vec2, max: Vec2, resolution: f32) -> Grid {
         let cols = (((max[0] - min[0]) / resolution).ceil() as usize).max(1);
         let rows = (((max[1] - min[1]) / resolution).ceil() as usize).max(1);
         Grid {
@@ -36,16 +38,16 @@ impl Grid {
         self.len() == 0
     }
 
-    pub fn centre(&self, col: usize, row: usize) -> [f32; 2] {
-        [
+    pub fn centre(&self, col: usize, row: usize) -> Vec2 {
+        Vec2::new(
             self.origin[0] + (col as f32 + 0.5) * self.resolution,
             self.origin[1] + (row as f32 + 0.5) * self.resolution,
-        ]
+        )
     }
 
     /// The cell containing `p`, if inside the grid.
     #[inline]
-    pub fn cell_of(&self, p: [f32; 2]) -> Option<(usize, usize)> {
+    pub fn cell_of(&self, p: Vec2) -> Option<(usize, usize)> {
         let c = ((p[0] - self.origin[0]) / self.resolution).floor();
         let r = ((p[1] - self.origin[1]) / self.resolution).floor();
         if c >= 0.0 && r >= 0.0 && (c as usize) < self.cols && (r as usize) < self.rows {
@@ -105,12 +107,7 @@ pub fn span_mask(lo: usize, hi: usize) -> u64 {
 
 /// The columns `lo..=hi` of `row` whose centres lie within `radius` of `centre`, or `None` for an empty row.
 #[inline]
-pub fn disc_row_span(
-    grid: &Grid,
-    centre: [f32; 2],
-    radius: f32,
-    row: usize,
-) -> Option<(usize, usize)> {
+pub fn disc_row_span(grid: &Grid, centre: Vec2, radius: f32, row: usize) -> Option<(usize, usize)> {
     let y = grid.origin[1] + (row as f32 + 0.5) * grid.resolution;
     let dy = y - centre[1];
     let h2 = radius * radius - dy * dy;
@@ -128,7 +125,7 @@ pub fn disc_row_span(
 
 /// The rows whose centres may lie within `radius` of `centre`.
 #[inline]
-pub fn disc_rows(grid: &Grid, centre: [f32; 2], radius: f32) -> std::ops::Range<usize> {
+pub fn disc_rows(grid: &Grid, centre: Vec2, radius: f32) -> std::ops::Range<usize> {
     let lo = ((centre[1] - radius - grid.origin[1]) / grid.resolution - 0.5)
         .ceil()
         .max(0.0) as usize;
@@ -140,7 +137,7 @@ pub fn disc_rows(grid: &Grid, centre: [f32; 2], radius: f32) -> std::ops::Range<
 }
 
 /// Sets every bit of `bits` whose cell centre is within `radius` of `centre`.
-pub fn stamp_disc(grid: &Grid, bits: &mut RowBits, centre: [f32; 2], radius: f32) {
+pub fn stamp_disc(grid: &Grid, bits: &mut RowBits, centre: Vec2, radius: f32) {
     for row in disc_rows(grid, centre, radius) {
         if let Some((lo, hi)) = disc_row_span(grid, centre, radius, row) {
             let base = row * bits.words_per_row;
@@ -206,7 +203,7 @@ impl Map {
         let mut reached = vec![false; raster.len()];
         let mut stack = Vec::new();
         for start in &scenario.workers.start {
-            if let Some(seed) = nearest_free_cell(&raster, [start[0], start[1]], &free)
+            if let Some(seed) = nearest_free_cell(&raster, Vec2::new(start[0], start[1]), &free)
                 && !reached[seed.1 * raster.cols + seed.0]
             {
                 reached[seed.1 * raster.cols + seed.0] = true;
@@ -284,7 +281,7 @@ impl Map {
     ///
     /// The raster's clearance bound answers most queries; near walls, parry2d's exact distance decides.
     #[inline]
-    pub fn disc_is_free(&self, p: [f32; 2], radius: f32) -> bool {
+    pub fn disc_is_free(&self, p: Vec2, radius: f32) -> bool {
         let Some((col, row)) = self.raster.cell_of(p) else {
             return false;
         };
@@ -307,7 +304,7 @@ impl Map {
 
 fn nearest_free_cell(
     grid: &Grid,
-    p: [f32; 2],
+    p: Vec2,
     free: &impl Fn(usize, usize) -> bool,
 ) -> Option<(usize, usize)> {
     let (c0, r0) = grid.cell_of(p)?;
@@ -316,7 +313,7 @@ fn nearest_free_cell(
         for c in c0.saturating_sub(3)..(c0 + 4).min(grid.cols) {
             if free(c, r) {
                 let q = grid.centre(c, r);
-                let d = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
+                let d = q.distance_squared(p);
                 if best.is_none_or(|(_, bd)| d < bd) {
                     best = Some(((c, r), d));
                 }
@@ -340,14 +337,14 @@ mod tests {
 
     #[test]
     fn stamped_disc_matches_brute_force() {
-        let grid = Grid::covering([0.0, 0.0], [40.0, 20.0], 0.25);
+        let grid = Grid::covering(Vec2::ZERO, Vec2::new(40.0, 20.0), 0.25);
         let mut bits = RowBits::new(&grid);
-        let centre = [17.3, 9.1];
+        let centre = Vec2::new(17.3, 9.1);
         stamp_disc(&grid, &mut bits, centre, 4.0);
         for row in 0..grid.rows {
             for col in 0..grid.cols {
                 let q = grid.centre(col, row);
-                let d2 = (q[0] - centre[0]).powi(2) + (q[1] - centre[1]).powi(2);
+                let d2 = q.distance_squared(centre);
                 // Points exactly on the rim may go either way in f32.
                 if (d2 - 16.0).abs() > 1e-3 {
                     assert_eq!(bits.get(col, row), d2 < 16.0, "cell {col},{row}");

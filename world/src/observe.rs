@@ -7,6 +7,8 @@
 //! image of `size` pixels at `res` metres per pixel has its centre at `forward = (size/2 - row - 0.5) * res`,
 //! `right = (col + 0.5 - size/2) * res` in the ego frame.
 
+use glam::Vec2;
+
 use crate::world::{BodyKind, Role, World};
 
 /// Side of the perception image in pixels.
@@ -200,8 +202,8 @@ impl World {
         let raster = &map.raster;
         let p = self.pos[ego];
         let (sin, cos) = self.heading[ego].sin_cos();
-        let forward_dir = [cos, sin];
-        let right_dir = [sin, -cos];
+        let forward_dir = Vec2::new(cos, sin);
+        let right_dir = Vec2::new(sin, -cos);
         let inv = 1.0 / raster.resolution;
         let (step_x, step_y) = (
             to_fixed(right_dir[0] * res * inv),
@@ -257,10 +259,9 @@ impl World {
                 }
                 (Role::Station, _) => channel::station_perception::OBSTACLE,
             };
-            let q = self.pos[body];
-            let rel = [q[0] - p[0], q[1] - p[1]];
-            let fwd = rel[0] * forward_dir[0] + rel[1] * forward_dir[1];
-            let right = rel[0] * right_dir[0] + rel[1] * right_dir[1];
+            let rel = self.pos[body] - p;
+            let fwd = rel.dot(forward_dir);
+            let right = rel.dot(right_dir);
             let radius = self.radius[body];
             let reach = half * res + radius;
             if fwd.abs() > reach || right.abs() > reach {
@@ -294,8 +295,8 @@ impl World {
         let role = self.role(ego);
         let p = self.pos[ego];
         let (sin, cos) = self.heading[ego].sin_cos();
-        let forward_dir = [cos, sin];
-        let right_dir = [sin, -cos];
+        let forward_dir = Vec2::new(cos, sin);
+        let right_dir = Vec2::new(sin, -cos);
         let half = size as f32 * 0.5;
         if role == Role::Worker {
             let map = self.map();
@@ -328,9 +329,8 @@ impl World {
             if body == ego {
                 continue;
             }
-            let q = self.pos[body];
-            let rel = [q[0] - p[0], q[1] - p[1]];
-            if rel[0] * rel[0] + rel[1] * rel[1] > range * range {
+            let rel = self.pos[body] - p;
+            if rel.length_squared() > range * range {
                 continue;
             }
             let ch = match (role, self.kind(body)) {
@@ -345,8 +345,8 @@ impl World {
                 }
                 (Role::Station, _) => channel::station_communication::STATION,
             };
-            let fwd = rel[0] * forward_dir[0] + rel[1] * forward_dir[1];
-            let right = rel[0] * right_dir[0] + rel[1] * right_dir[1];
+            let fwd = rel.dot(forward_dir);
+            let right = rel.dot(right_dir);
             if let Some((r, c)) = pixel_of(fwd, right, size, res) {
                 out[ch * plane + r * size + c] = 1.0;
             }

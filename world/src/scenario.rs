@@ -6,6 +6,7 @@
 use std::fmt;
 use std::path::Path;
 
+use glam::Vec2;
 use serde::Deserialize;
 
 use crate::geometry::{self, PolygonProblem};
@@ -633,14 +634,14 @@ impl Scenario {
             if !pos.iter().chain(heading.iter()).all(|v| v.is_finite()) {
                 return Err(c.fail(&key, shown, "must be finite numbers"));
             }
-            if !walls.inside(pos) {
+            if !walls.inside(pos.into()) {
                 return Err(c.fail(
                     &key,
                     shown,
                     "start lies outside the area or inside an obstacle",
                 ));
             }
-            let clearance = walls.distance(pos);
+            let clearance = walls.distance(pos.into());
             if clearance < radius {
                 return Err(c.fail(
                     &key,
@@ -649,7 +650,7 @@ impl Scenario {
                 ));
             }
             for (other, other_radius, other_key) in &placed {
-                let d = ((pos[0] - other[0]).powi(2) + (pos[1] - other[1]).powi(2)).sqrt();
+                let d = Vec2::from(pos).distance(Vec2::from(*other));
                 if d < radius + other_radius {
                     return Err(c.fail(&key, shown, &format!("body overlaps {other_key}")));
                 }

@@ -5,6 +5,8 @@
 //! field in a fixed order. [`World::restore_snapshot`] checks the shape against its own map and rejects
 //! anything else with an error.
 
+use glam::Vec2;
+
 use crate::world::World;
 
 const MAGIC: u32 = u32::from_le_bytes(*b"TWS1");
@@ -151,7 +153,7 @@ impl World {
             return Err(SnapshotError::Shape("coverage raster differs"));
         }
         for b in 0..self.body_count() {
-            self.pos[b] = [r.f32(), r.f32()];
+            self.pos[b] = Vec2::new(r.f32(), r.f32());
             self.heading[b] = r.f32();
             self.linear[b] = r.f32();
             self.angular[b] = r.f32();
@@ -159,7 +161,7 @@ impl World {
         for i in 0..self.worker_count() {
             self.energy[i] = r.f32();
             self.docked[i] = r.take::<1>()[0];
-            self.dock_offset[i] = [r.f32(), r.f32()];
+            self.dock_offset[i] = Vec2::new(r.f32(), r.f32());
             self.recharges[i] = r.u32();
             self.coverage_credit[i] = r.u32();
         }

@@ -5,6 +5,8 @@
 
 use std::sync::Arc;
 
+use glam::Vec2;
+
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -100,7 +102,7 @@ pub struct World {
     workers: usize,
     stations: usize,
     // Bodies, struct-of-arrays.
-    pub(crate) pos: Vec<[f32; 2]>,
+    pub(crate) pos: Vec<Vec2>,
     pub(crate) heading: Vec<f32>,
     pub(crate) linear: Vec<f32>,
     pub(crate) angular: Vec<f32>,
@@ -110,7 +112,7 @@ pub struct World {
     // Workers.
     pub(crate) energy: Vec<f32>,
     pub(crate) docked: Vec<u8>,
-    pub(crate) dock_offset: Vec<[f32; 2]>,
+    pub(crate) dock_offset: Vec<Vec2>,
     pub(crate) recharges: Vec<u32>,
     pub(crate) coverage_credit: Vec<u32>,
     // Interferers.
@@ -146,7 +148,7 @@ impl World {
         let mut world = World {
             workers: m,
             stations: n,
-            pos: vec![[0.0; 2]; total],
+            pos: vec![Vec2::ZERO; total],
             heading: vec![0.0; total],
             linear: vec![0.0; total],
             angular: vec![0.0; total],
@@ -155,7 +157,7 @@ impl World {
             max_angular: Vec::with_capacity(total),
             energy: vec![0.0; m],
             docked: vec![NOT_DOCKED; m],
-            dock_offset: vec![[0.0; 2]; m],
+            dock_offset: vec![Vec2::ZERO; m],
             recharges: vec![0; m],
             coverage_credit: vec![0; m],
             turn_timer: vec![0.0; k],
@@ -205,11 +207,11 @@ impl World {
         self.rng = ChaCha8Rng::seed_from_u64(seed);
         let (m, n) = (self.workers, self.stations);
         for (i, p) in s.workers.start.iter().chain(&s.stations.start).enumerate() {
-            self.pos[i] = [p[0], p[1]];
+            self.pos[i] = Vec2::new(p[0], p[1]);
             self.heading[i] = p[2].to_radians();
         }
         for (j, p) in s.interferers.start.iter().enumerate() {
-            self.pos[m + n + j] = *p;
+            self.pos[m + n + j] = Vec2::from(*p);
             self.heading[m + n + j] = self
                 .rng
                 .random_range(-std::f32::consts::PI..std::f32::consts::PI);
@@ -219,7 +221,7 @@ impl World {
         self.angular.fill(0.0);
         self.energy.fill(s.workers.energy_capacity);
         self.docked.fill(NOT_DOCKED);
-        self.dock_offset.fill([0.0; 2]);
+        self.dock_offset.fill(Vec2::ZERO);
         self.recharges.fill(0);
         self.coverage_credit.fill(0);
         self.covered.clear();
@@ -288,7 +290,7 @@ impl World {
             let v = a_v * self.max_linear[agent];
             let w = a_w * self.max_angular[agent];
             let heading = self.heading[agent];
-            let delta = [v * dt * heading.cos(), v * dt * heading.sin()];
+            let delta = Vec2::new(v * dt * heading.cos(), v * dt * heading.sin());
             self.heading[agent] = wrap_angle(heading + w * dt);
             self.angular[agent] = w;
             let (fraction, blocked) = self.try_move(agent, delta);
@@ -310,7 +312,7 @@ impl World {
             }
             let speed = self.max_linear[body];
             let h = self.heading[body];
-            let delta = [speed * dt * h.cos(), speed * dt * h.sin()];
+            let delta = Vec2::new(speed * dt * h.cos(), speed * dt * h.sin());
             let (fraction, blocked) = self.try_move(body, delta);
             self.linear[body] = speed * fraction;
             if let Some(blocked) = blocked {
@@ -344,13 +346,12 @@ impl World {
             if self.energy[i] / capacity < w.exhausted_threshold {
                 let p = self.pos[i];
                 let nearest = (m..m + n)
-                    .map(|st| (st, dist2(p, self.pos[st])))
+                    .map(|st| (st, p.distance_squared(self.pos[st])))
                     .filter(|&(_, d2)| d2 <= w.rendezvous_radius * w.rendezvous_radius)
                     .min_by(|a, b| a.1.total_cmp(&b.1));
                 if let Some((station, _)) = nearest {
                     self.docked[i] = (station - m) as u8;
-                    self.dock_offset[i] =
-                        [p[0] - self.pos[station][0], p[1] - self.pos[station][1]];
+                    self.dock_offset[i] = p - self.pos[station];
                     self.recharges[i] += 1;
                     self.linear[i] = 0.0;
                     self.angular[i] = 0.0;
@@ -417,8 +418,8 @@ impl World {
     /// Moves `body` (with any workers docked on it, if a station) by up to `delta`, as far as it stays clear:
     /// the whole move if free, else the largest free fraction found by bisection. Returns the fraction moved
     /// and what blocked the rest.
-    fn try_move(&mut self, body: usize, delta: [f32; 2]) -> (f32, Option<Blocked>) {
-        if delta == [0.0, 0.0] {
+    fn try_move(&mut self, body: usize, delta: Vec2) -> (f32, Option<Blocked>) {
+        if delta == Vec2::ZERO {
             return (0.0, None);
         }
         let (m, n) = (self.workers, self.stations);
@@ -458,29 +459,21 @@ impl World {
         (lo, Some(blocked))
     }
 
-    fn place_unit(&mut self, members: &[usize], start: [f32; 2], delta: [f32; 2], t: f32) {
-        let lead = [start[0] + delta[0] * t, start[1] + delta[1] * t];
+    fn place_unit(&mut self, members: &[usize], start: Vec2, delta: Vec2, t: f32) {
+        let lead = start + delta * t;
         self.pos[members[0]] = lead;
         for &w in &members[1..] {
-            let o = self.dock_offset[w];
-            self.pos[w] = [lead[0] + o[0], lead[1] + o[1]];
+            self.pos[w] = lead + self.dock_offset[w];
         }
     }
 
-    fn unit_blocked(
-        &self,
-        members: &[usize],
-        start: [f32; 2],
-        delta: [f32; 2],
-        t: f32,
-    ) -> Option<Blocked> {
-        let lead = [start[0] + delta[0] * t, start[1] + delta[1] * t];
+    fn unit_blocked(&self, members: &[usize], start: Vec2, delta: Vec2, t: f32) -> Option<Blocked> {
+        let lead = start + delta * t;
         for (k, &b) in members.iter().enumerate() {
             let p = if k == 0 {
                 lead
             } else {
-                let o = self.dock_offset[b];
-                [lead[0] + o[0], lead[1] + o[1]]
+                lead + self.dock_offset[b]
             };
             let r = self.radius[b];
             if !self.map.disc_is_free(p, r) {
@@ -491,7 +484,7 @@ impl World {
                     continue;
                 }
                 let reach = r + self.radius[other];
-                if dist2(p, self.pos[other]) < reach * reach {
+                if p.distance_squared(self.pos[other]) < reach * reach {
                     return Some(Blocked::Body(other));
                 }
             }
@@ -516,7 +509,7 @@ impl World {
 
     /// Covers the sample points within `radius` of `centre`; returns how many were newly covered and keeps
     /// the coarse uncovered counts current.
-    fn cover_disc(&mut self, centre: [f32; 2], radius: f32) -> u32 {
+    fn cover_disc(&mut self, centre: Vec2, radius: f32) -> u32 {
         let map = &self.map;
         let grid = &map.raster;
         let wpr = self.covered.words_per_row;
@@ -603,7 +596,7 @@ impl World {
             BodyKind::Interferer
         }
     }
-    pub fn position(&self, body: usize) -> [f32; 2] {
+    pub fn position(&self, body: usize) -> Vec2 {
         self.pos[body]
     }
     pub fn heading(&self, body: usize) -> f32 {
@@ -698,13 +691,6 @@ impl World {
     pub fn is_uncovered(&self, col: usize, row: usize) -> bool {
         self.map.coverable.get(col, row) && !self.covered.get(col, row)
     }
-}
-
-#[inline]
-pub(crate) fn dist2(a: [f32; 2], b: [f32; 2]) -> f32 {
-    let dx = a[0] - b[0];
-    let dy = a[1] - b[1];
-    dx * dx + dy * dy
 }
 
 /// Wraps an angle into [-pi, pi).

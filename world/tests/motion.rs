@@ -96,7 +96,7 @@ fn trajectory(seed: u64) -> Vec<[f32; 2]> {
             .map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)])
             .collect();
         world.step(&actions);
-        out.extend((0..world.body_count()).map(|b| world.position(b)));
+        out.extend((0..world.body_count()).map(|b| world.position(b).to_array()));
     }
     out.push([
         world.covered_count() as f32,
@@ -116,13 +116,17 @@ fn same_seed_same_trajectory_other_seed_other_interferers() {
 fn reset_restores_the_start() {
     let mut world = World::new(Scenario::load("star").unwrap(), EnergyMode::Hard);
     world.reset(1);
-    let start: Vec<[f32; 2]> = (0..world.body_count()).map(|b| world.position(b)).collect();
+    let start: Vec<[f32; 2]> = (0..world.body_count())
+        .map(|b| world.position(b).to_array())
+        .collect();
     let covered = world.covered_count();
     for _ in 0..100 {
         world.step(&[[1.0, 0.3], [1.0, -0.3], [1.0, 0.0]]);
     }
     world.reset(1);
-    let again: Vec<[f32; 2]> = (0..world.body_count()).map(|b| world.position(b)).collect();
+    let again: Vec<[f32; 2]> = (0..world.body_count())
+        .map(|b| world.position(b).to_array())
+        .collect();
     assert_eq!(start, again);
     assert_eq!(world.covered_count(), covered);
     assert_eq!(world.steps(), 0);
