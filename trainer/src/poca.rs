@@ -9,11 +9,19 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use tender_world::{Action, EnergyMode, Role, Scenario, World};
+use tender_world::{Action, EnergyMode, Role, Scenario};
 
-use crate::episodes::{EpisodeClock, EpisodeRules, GoalCurriculum, step_decision};
+use crate::episodes::{EpisodeRules, step_decision};
 use crate::nets::*;
 use crate::nn::*;
+// The data layout, the training worlds and the two-core plumbing live beside this file; re-exported so
+// that `poca::*` is the whole algorithm's interface.
+use crate::parallel::over_caches;
+pub use crate::parallel::{
+    StepScratch, critic_in_batches, critic_in_batches_with, update_minibatch,
+};
+pub use crate::rollout::{EpisodeEnd, Rollout, observe_team};
+pub use crate::team::{Team, UpdateBuffer, gather, gather_into, role_actions};
 
 // ---------------------------------------------------------------------------------------------------------
 // Hyperparameters
@@ -334,7 +342,7 @@ impl Networks {
     }
 
     /// The modules the policy optimizer steps, in a fixed order: actors, then the critic.
-    fn policy_modules(&mut self) -> [&mut dyn Module; 3] {
+    pub(crate) fn policy_modules(&mut self) -> [&mut dyn Module; 3] {
         let [worker, station] = &mut self.actors;
         [worker, station, &mut self.critic]
     }
@@ -421,81 +429,6 @@ pub fn standardize(values: &mut [f32]) {
 }
 
 // ---------------------------------------------------------------------------------------------------------
-// Team layout and the update buffer
-
-/// Who is in a team: `workers` then `stations` agent slots.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Team {
-    pub workers: usize,
-    pub stations: usize,
-}
-
-impl Team {
-    pub fn of(scenario: &Scenario) -> Team {
-        Team {
-            workers: scenario.workers.count,
-            stations: scenario.stations.count,
-        }
-    }
-    pub fn slots(&self) -> usize {
-        self.workers + self.stations
-    }
-    /// Agents of `role` in the team.
-    pub fn count(&self, role: Role) -> usize {
-        match role {
-            Role::Worker => self.workers,
-            Role::Station => self.stations,
-        }
-    }
-    /// The slot (and world agent index) of the `k`-th agent of `role`.
-    pub fn slot(&self, role: Role, k: usize) -> usize {
-        match role {
-            Role::Worker => k,
-            Role::Station => self.workers + k,
-        }
-    }
-    /// `(role, index within the role)` of slot `s`.
-    pub fn slot_role(&self, s: usize) -> (Role, usize) {
-        if s < self.workers {
-            (Role::Worker, s)
-        } else {
-            (Role::Station, s - self.workers)
-        }
-    }
-    /// Length of one observation of a `role` agent.
-    pub fn obs_len(role: Role) -> usize {
-        tender_world::ObservationLayout::for_role(role).len()
-    }
-}
-
-/// Team steps ready for the update: per team step the observations and next observations of every agent
-/// (per role, slot order), raw actions, old log-probs, per-stream λ-returns, old values and baselines, and
-/// advantages. Rows are team steps; agent rows are `team_step · count(role) + k`.
-#[derive(Clone, Debug, Default)]
-pub struct UpdateBuffer {
-    pub team_steps: usize,
-    pub obs: [Vec<f32>; 2],
-    pub next_obs: [Vec<f32>; 2],
-    /// `(team_steps · slots, ACTIONS)`.
-    pub actions: Vec<f32>,
-    pub log_probs: Vec<f32>,
-    /// `(team_steps · slots, STREAMS)`.
-    pub returns: Vec<f32>,
-    /// `(team_steps, STREAMS)`.
-    pub old_values: Vec<f32>,
-    /// `(team_steps · slots, STREAMS)`.
-    pub old_baselines: Vec<f32>,
-    /// `(team_steps · slots)`.
-    pub advantages: Vec<f32>,
-}
-
-impl UpdateBuffer {
-    pub fn clear(&mut self) {
-        *self = UpdateBuffer::default();
-    }
-}
-
-// ---------------------------------------------------------------------------------------------------------
 // Losses and gradients of one minibatch (`docs/algorithms.md` §2.5)
 
 /// Loss terms of one minibatch (or their averages over an update).
@@ -510,7 +443,7 @@ pub struct LossReport {
 }
 
 impl LossReport {
-    fn add(&mut self, other: &LossReport, weight: f32) {
+    pub(crate) fn add(&mut self, other: &LossReport, weight: f32) {
         self.policy += weight * other.policy;
         self.value += weight * other.value;
         self.baseline += weight * other.baseline;
@@ -537,45 +470,6 @@ pub struct Workspace {
     pub actors: [ActorCache; 2],
     pub critic: CriticCache,
     pub curiosity: [CuriosityCache; 2],
-}
-
-/// Gathers the team steps numbered in `picked` from the buffer into a contiguous minibatch.
-pub fn gather(buffer: &UpdateBuffer, team: Team, picked: &[usize]) -> UpdateBuffer {
-    let mut out = UpdateBuffer::default();
-    gather_into(buffer, team, picked, &mut out);
-    out
-}
-
-/// [`gather`] into an existing buffer, reusing its memory.
-pub fn gather_into(buffer: &UpdateBuffer, team: Team, picked: &[usize], out: &mut UpdateBuffer) {
-    let slots = team.slots();
-    out.team_steps = picked.len();
-    for role in Role::ALL {
-        let r = role.index();
-        out.obs[r].clear();
-        out.next_obs[r].clear();
-        let width = team.count(role) * Team::obs_len(role);
-        for &t in picked {
-            out.obs[r].extend_from_slice(&buffer.obs[r][t * width..(t + 1) * width]);
-            out.next_obs[r].extend_from_slice(&buffer.next_obs[r][t * width..(t + 1) * width]);
-        }
-    }
-    let per_slot = |v: &mut Vec<f32>, source: &[f32], width: usize| {
-        v.clear();
-        for &t in picked {
-            v.extend_from_slice(&source[t * width..(t + 1) * width]);
-        }
-    };
-    per_slot(&mut out.actions, &buffer.actions, slots * ACTIONS);
-    per_slot(&mut out.log_probs, &buffer.log_probs, slots * ACTIONS);
-    per_slot(&mut out.returns, &buffer.returns, slots * STREAMS);
-    per_slot(&mut out.old_values, &buffer.old_values, STREAMS);
-    per_slot(
-        &mut out.old_baselines,
-        &buffer.old_baselines,
-        slots * STREAMS,
-    );
-    per_slot(&mut out.advantages, &buffer.advantages, slots);
 }
 
 /// Gradient of the clipped regression `max((G − x)², (G − x̃)²)`, `x̃ = x_old + clip(x − x_old, ±ε)`,
@@ -733,100 +627,6 @@ fn scale_gradients(module: &mut dyn Module, factor: f32) {
     }
 }
 
-/// The raw actions of one role's agents, `(team_steps · count, ACTIONS)`, from slot-ordered actions.
-pub fn role_actions(team: Team, role: Role, team_steps: usize, actions: &[f32]) -> Vec<f32> {
-    let slots = team.slots();
-    let count = team.count(role);
-    let first = team.slot(role, 0);
-    let mut out = Vec::with_capacity(team_steps * count * ACTIONS);
-    for g in 0..team_steps {
-        for k in 0..count {
-            let s = g * slots + first + k;
-            out.extend_from_slice(&actions[s * ACTIONS..(s + 1) * ACTIONS]);
-        }
-    }
-    out
-}
-
-/// What a data-parallel optimizer step keeps between minibatches: a twin of the networks for the second
-/// thread, the two half-minibatches and the forward caches of each thread.
-#[derive(Default)]
-pub struct StepScratch {
-    twin: Option<Networks>,
-    halves: [UpdateBuffer; 2],
-    workspaces: [Workspace; 2],
-    values: Vec<f32>,
-}
-
-/// Copies the parameter values of `from` into `to` (same architecture) through `flat`.
-fn copy_values(from: &mut Networks, to: &mut Networks, flat: &mut Vec<f32>) {
-    flat.clear();
-    from.visit("", &mut |_, p| flat.extend_from_slice(&p.value));
-    let mut at = 0;
-    to.visit("", &mut |_, p| {
-        let n = p.value.len();
-        p.value.copy_from_slice(&flat[at..at + n]);
-        at += n;
-    });
-    to.critic.max_agents = from.critic.max_agents;
-}
-
-/// One optimizer step on the team steps `indices` of `buffer`, data-parallel over two halves on two
-/// threads (the second half on a twin of the networks; gradients are summed before the step).
-#[allow(clippy::too_many_arguments)]
-pub fn update_minibatch(
-    nets: &mut Networks,
-    team: Team,
-    buffer: &UpdateBuffer,
-    indices: &[usize],
-    settings: StepSettings,
-    learning_rate: f32,
-    curiosity_learning_rate: f32,
-    scratch: &mut StepScratch,
-) -> LossReport {
-    let team_steps = indices.len();
-    let half = team_steps / 2;
-    let report = if half > 0 && rayon::current_num_threads() > 1 {
-        let twin = scratch.twin.get_or_insert_with(|| nets.clone());
-        copy_values(nets, twin, &mut scratch.values);
-        let [first, second] = &mut scratch.halves;
-        gather_into(buffer, team, &indices[..half], first);
-        gather_into(buffer, team, &indices[half..], second);
-        let [ws_a, ws_b] = &mut scratch.workspaces;
-        let (ra, rb) = rayon::join(
-            || minibatch_gradients(nets, team, first, settings, ws_a),
-            || minibatch_gradients(twin, team, second, settings, ws_b),
-        );
-        add_gradients(&mut nets.actors[0], &mut twin.actors[0]);
-        add_gradients(&mut nets.actors[1], &mut twin.actors[1]);
-        add_gradients(&mut nets.critic, &mut twin.critic);
-        add_gradients(&mut nets.curiosity[0], &mut twin.curiosity[0]);
-        add_gradients(&mut nets.curiosity[1], &mut twin.curiosity[1]);
-        twin.zero_grad();
-        let mut report = ra;
-        report.add(&rb, 1.0);
-        report
-    } else {
-        let [first, _] = &mut scratch.halves;
-        gather_into(buffer, team, indices, first);
-        minibatch_gradients(nets, team, first, settings, &mut scratch.workspaces[0])
-    };
-    let mut optimizer = std::mem::take(&mut nets.optimizer);
-    optimizer.update(&mut nets.policy_modules(), learning_rate);
-    nets.optimizer = optimizer;
-    if settings.use_curiosity {
-        for role in Role::ALL {
-            let r = role.index();
-            if team.count(role) > 0 {
-                nets.curiosity_optimizers[r]
-                    .update(&mut [&mut nets.curiosity[r]], curiosity_learning_rate);
-            }
-        }
-        nets.curiosity_updates += 1;
-    }
-    report
-}
-
 // ---------------------------------------------------------------------------------------------------------
 // Rollout
 
@@ -845,34 +645,6 @@ pub fn sample_action(
     }
 }
 
-/// Parallel worlds and the observations of their current states.
-pub struct Rollout {
-    pub team: Team,
-    pub worlds: Vec<World>,
-    /// Per role `(envs · count, obs len)`.
-    pub obs: [Vec<f32>; 2],
-    pub rng: ChaCha8Rng,
-    pub next_seed: u64,
-    /// Running episode return and the finished episodes since the last report.
-    pub episode_returns: Vec<f32>,
-    pub finished: Vec<EpisodeEnd>,
-    /// Decision counters of each env's episode (for the decision cap and the no-progress cut).
-    pub clocks: Vec<EpisodeClock>,
-    pub rules: EpisodeRules,
-    pub goals: GoalCurriculum,
-}
-
-/// How one training episode ended.
-#[derive(Clone, Copy, Debug)]
-pub struct EpisodeEnd {
-    pub extrinsic_return: f32,
-    pub coverage: f64,
-    pub t_finish: Option<f32>,
-    pub steps: u32,
-    /// Ended as a success (full coverage or the coverage goal of the time).
-    pub success: bool,
-}
-
 /// One processed chunk: `time_horizon` team steps of every env.
 struct Chunk {
     /// `[t][env]` team rows; row `time_horizon` is the state after the chunk.
@@ -886,88 +658,6 @@ struct Chunk {
     final_obs: [Vec<f32>; 2],
     final_index: Vec<Option<usize>>,
     finals: usize,
-}
-
-impl Rollout {
-    pub fn new(scenario: &Scenario, hyper: &Hyperparameters, seed: u64) -> Rollout {
-        let envs = hyper.envs;
-        let team = Team::of(scenario);
-        let base = World::new(scenario.clone(), hyper.energy_mode());
-        let mut worlds = vec![base; envs];
-        for (i, w) in worlds.iter_mut().enumerate() {
-            w.reset(seed.wrapping_mul(1_000_003).wrapping_add(i as u64));
-        }
-        let mut rollout = Rollout {
-            team,
-            worlds,
-            obs: [Vec::new(), Vec::new()],
-            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed),
-            next_seed: seed.wrapping_mul(1_000_003).wrapping_add(envs as u64),
-            episode_returns: vec![0.0; envs],
-            finished: Vec::new(),
-            clocks: vec![EpisodeClock::default(); envs],
-            rules: hyper.episode_rules(),
-            goals: GoalCurriculum::new(&hyper.coverage_goals, hyper.goal_promotion, 0),
-        };
-        rollout.observe();
-        rollout
-    }
-
-    fn observe(&mut self) {
-        let team = self.team;
-        for role in Role::ALL {
-            let r = role.index();
-            let len = Team::obs_len(role);
-            let count = team.count(role);
-            fit(&mut self.obs[r], self.worlds.len() * count * len);
-        }
-        let [worker_obs, station_obs] = &mut self.obs;
-        let w_len = Team::obs_len(Role::Worker) * team.workers;
-        let s_len = Team::obs_len(Role::Station) * team.stations;
-        let worker_chunks: Vec<&mut [f32]> = if w_len > 0 {
-            worker_obs.chunks_mut(w_len).collect()
-        } else {
-            Vec::new()
-        };
-        let station_chunks: Vec<&mut [f32]> = if s_len > 0 {
-            station_obs.chunks_mut(s_len).collect()
-        } else {
-            Vec::new()
-        };
-        let mut worker_iter = worker_chunks.into_iter();
-        let mut station_iter = station_chunks.into_iter();
-        let jobs: Vec<ObserveJob> = self
-            .worlds
-            .iter()
-            .map(|w| (w, worker_iter.next(), station_iter.next()))
-            .collect();
-        jobs.into_par_iter()
-            .for_each(|(world, wo, so)| observe_team(world, team, wo, so));
-    }
-}
-
-/// One world and where its workers' and stations' observations go.
-type ObserveJob<'a> = (&'a World, Option<&'a mut [f32]>, Option<&'a mut [f32]>);
-
-/// Writes one world's agent observations into per-role rows.
-pub fn observe_team(
-    world: &World,
-    team: Team,
-    workers: Option<&mut [f32]>,
-    stations: Option<&mut [f32]>,
-) {
-    if let Some(out) = workers {
-        let len = Team::obs_len(Role::Worker);
-        for k in 0..team.workers {
-            world.observe(k, &mut out[k * len..(k + 1) * len]);
-        }
-    }
-    if let Some(out) = stations {
-        let len = Team::obs_len(Role::Station);
-        for k in 0..team.stations {
-            world.observe(team.workers + k, &mut out[k * len..(k + 1) * len]);
-        }
-    }
 }
 
 // ---------------------------------------------------------------------------------------------------------
@@ -1425,87 +1115,4 @@ impl Trainer {
             ..Default::default()
         }
     }
-}
-
-/// Critic values `(rows, STREAMS)` and baselines `(rows · slots, STREAMS)` of many team rows, in parallel
-/// batches (bounded memory), with fresh caches.
-pub fn critic_in_batches(
-    critic: &Critic,
-    team: Team,
-    obs: &[Vec<f32>; 2],
-    actions: &[f32],
-    rows: usize,
-) -> (Vec<f32>, Vec<f32>) {
-    let mut caches = vec![CriticCache::default(); rayon::current_num_threads().max(1)];
-    critic_in_batches_with(critic, team, obs, actions, rows, &mut caches)
-}
-
-/// Splits `items` batches over one persistent cache per thread: batch `i` goes to cache `i mod caches`.
-/// Returns the per-batch results in batch order.
-fn over_caches<C: Send, R: Send>(
-    caches: &mut [C],
-    batches: usize,
-    work: impl Fn(usize, &mut C) -> R + Sync,
-) -> Vec<R> {
-    let threads = caches.len().max(1);
-    let mut parts: Vec<(usize, R)> = caches
-        .par_iter_mut()
-        .enumerate()
-        .flat_map_iter(|(p, cache)| {
-            (p..batches)
-                .step_by(threads)
-                .map(|i| (i, work(i, cache)))
-                .collect::<Vec<_>>()
-        })
-        .collect();
-    parts.sort_by_key(|(i, _)| *i);
-    parts.into_iter().map(|(_, r)| r).collect()
-}
-
-/// Team rows per critic batch outside the update.
-const CRITIC_BATCH: usize = 256;
-
-/// [`critic_in_batches`] reusing one cache per thread (no page faults for fresh buffers on every chunk).
-pub fn critic_in_batches_with(
-    critic: &Critic,
-    team: Team,
-    obs: &[Vec<f32>; 2],
-    actions: &[f32],
-    rows: usize,
-    caches: &mut [CriticCache],
-) -> (Vec<f32>, Vec<f32>) {
-    let slots = team.slots();
-    let w = [
-        team.workers * Team::obs_len(Role::Worker),
-        team.stations * Team::obs_len(Role::Station),
-    ];
-    let batches = rows.div_ceil(CRITIC_BATCH);
-    let parts = over_caches(caches, batches, |i, cache| {
-        let start = i * CRITIC_BATCH;
-        let n = CRITIC_BATCH.min(rows - start);
-        let absent = vec![0.0; n * slots];
-        let batch = TeamBatch {
-            team_steps: n,
-            workers: team.workers,
-            stations: team.stations,
-            obs: [
-                &obs[0][start * w[0]..(start + n) * w[0]],
-                &obs[1][start * w[1]..(start + n) * w[1]],
-            ],
-            actions: &actions[start * slots * ACTIONS..(start + n) * slots * ACTIONS],
-            absent: &absent,
-        };
-        critic.forward(&batch, cache);
-        (
-            critic.values(cache).to_vec(),
-            critic.baselines(cache).to_vec(),
-        )
-    });
-    let mut values = Vec::with_capacity(rows * STREAMS);
-    let mut baselines = Vec::with_capacity(rows * slots * STREAMS);
-    for (v, b) in parts {
-        values.extend(v);
-        baselines.extend(b);
-    }
-    (values, baselines)
 }

@@ -1,0 +1,123 @@
+//! The training worlds of a rollout: parallel worlds of one team (soft or hard energy, the episode rules and
+//! the coverage-goal curriculum of `crate::episodes`), their per-role observation rows, and how each training
+//! episode ended. `poca.rs` steps them (`Trainer::collect_chunk`).
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use tender_world::{Role, Scenario, World};
+
+use crate::episodes::{EpisodeClock, EpisodeRules, GoalCurriculum};
+use crate::nn::fit;
+use crate::poca::Hyperparameters;
+use crate::team::Team;
+
+/// Parallel worlds and the observations of their current states.
+pub struct Rollout {
+    pub team: Team,
+    pub worlds: Vec<World>,
+    /// Per role `(envs · count, obs len)`.
+    pub obs: [Vec<f32>; 2],
+    pub rng: ChaCha8Rng,
+    pub next_seed: u64,
+    /// Running episode return and the finished episodes since the last report.
+    pub episode_returns: Vec<f32>,
+    pub finished: Vec<EpisodeEnd>,
+    /// Decision counters of each env's episode (for the decision cap and the no-progress cut).
+    pub clocks: Vec<EpisodeClock>,
+    pub rules: EpisodeRules,
+    pub goals: GoalCurriculum,
+}
+
+/// How one training episode ended.
+#[derive(Clone, Copy, Debug)]
+pub struct EpisodeEnd {
+    pub extrinsic_return: f32,
+    pub coverage: f64,
+    pub t_finish: Option<f32>,
+    pub steps: u32,
+    /// Ended as a success (full coverage or the coverage goal of the time).
+    pub success: bool,
+}
+
+impl Rollout {
+    pub fn new(scenario: &Scenario, hyper: &Hyperparameters, seed: u64) -> Rollout {
+        let envs = hyper.envs;
+        let team = Team::of(scenario);
+        let base = World::new(scenario.clone(), hyper.energy_mode());
+        let mut worlds = vec![base; envs];
+        for (i, w) in worlds.iter_mut().enumerate() {
+            w.reset(seed.wrapping_mul(1_000_003).wrapping_add(i as u64));
+        }
+        let mut rollout = Rollout {
+            team,
+            worlds,
+            obs: [Vec::new(), Vec::new()],
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed),
+            next_seed: seed.wrapping_mul(1_000_003).wrapping_add(envs as u64),
+            episode_returns: vec![0.0; envs],
+            finished: Vec::new(),
+            clocks: vec![EpisodeClock::default(); envs],
+            rules: hyper.episode_rules(),
+            goals: GoalCurriculum::new(&hyper.coverage_goals, hyper.goal_promotion, 0),
+        };
+        rollout.observe();
+        rollout
+    }
+
+    pub(crate) fn observe(&mut self) {
+        let team = self.team;
+        for role in Role::ALL {
+            let r = role.index();
+            let len = Team::obs_len(role);
+            let count = team.count(role);
+            fit(&mut self.obs[r], self.worlds.len() * count * len);
+        }
+        let [worker_obs, station_obs] = &mut self.obs;
+        let w_len = Team::obs_len(Role::Worker) * team.workers;
+        let s_len = Team::obs_len(Role::Station) * team.stations;
+        let worker_chunks: Vec<&mut [f32]> = if w_len > 0 {
+            worker_obs.chunks_mut(w_len).collect()
+        } else {
+            Vec::new()
+        };
+        let station_chunks: Vec<&mut [f32]> = if s_len > 0 {
+            station_obs.chunks_mut(s_len).collect()
+        } else {
+            Vec::new()
+        };
+        let mut worker_iter = worker_chunks.into_iter();
+        let mut station_iter = station_chunks.into_iter();
+        let jobs: Vec<ObserveJob> = self
+            .worlds
+            .iter()
+            .map(|w| (w, worker_iter.next(), station_iter.next()))
+            .collect();
+        jobs.into_par_iter()
+            .for_each(|(world, wo, so)| observe_team(world, team, wo, so));
+    }
+}
+
+/// One world and where its workers' and stations' observations go.
+type ObserveJob<'a> = (&'a World, Option<&'a mut [f32]>, Option<&'a mut [f32]>);
+
+/// Writes one world's agent observations into per-role rows.
+pub fn observe_team(
+    world: &World,
+    team: Team,
+    workers: Option<&mut [f32]>,
+    stations: Option<&mut [f32]>,
+) {
+    if let Some(out) = workers {
+        let len = Team::obs_len(Role::Worker);
+        for k in 0..team.workers {
+            world.observe(k, &mut out[k * len..(k + 1) * len]);
+        }
+    }
+    if let Some(out) = stations {
+        let len = Team::obs_len(Role::Station);
+        for k in 0..team.stations {
+            world.observe(team.workers + k, &mut out[k * len..(k + 1) * len]);
+        }
+    }
+}
