@@ -409,18 +409,36 @@ impl Scenario {
     /// Checks every value; the first problem found is returned with its key and value.
     pub fn validate(&self) -> Result<(), ScenarioError> {
         let c = Checker { file: &self.source };
+        self.check_sim(&c)?;
+        self.check_area(&c)?;
+        self.check_workers(&c)?;
+        self.check_stations(&c)?;
+        self.check_interferers(&c)?;
+        self.check_step_lengths(&c)?;
+        self.check_observation(&c)?;
+        self.check_reward(&c)?;
+        self.check_start_poses(&c)?;
+        Ok(())
+    }
+
+    /// The simulation settings.
+    fn check_sim(&self, c: &Checker) -> Result<(), ScenarioError> {
         let s = &self.sim;
         c.positive("sim.dt", s.dt)?;
         if s.max_steps == 0 {
             return Err(c.fail("sim.max_steps", s.max_steps, "must be at least 1"));
         }
         c.positive("sim.raster_resolution", s.raster_resolution)?;
+        Ok(())
+    }
 
-        // Polygons.
-        check_polygon(&c, "area.outer", &self.area.outer)?;
+    /// The area: its polygons, and a raster of bounded size.
+    fn check_area(&self, c: &Checker) -> Result<(), ScenarioError> {
+        let s = &self.sim;
+        check_polygon(c, "area.outer", &self.area.outer)?;
         for (i, hole) in self.area.obstacles.iter().enumerate() {
             let key = format!("area.obstacles[{i}]");
-            check_polygon(&c, &key, hole)?;
+            check_polygon(c, &key, hole)?;
             if !hole
                 .iter()
                 .all(|p| geometry::point_in_polygon(*p, &self.area.outer))
@@ -457,8 +475,11 @@ impl Scenario {
                 &format!("gives {cells:.0} sample points; at most 50,000,000 are allowed"),
             ));
         }
+        Ok(())
+    }
 
-        // Workers.
+    /// The workers: sizes, speeds, energy, count and starts.
+    fn check_workers(&self, c: &Checker) -> Result<(), ScenarioError> {
         let w = &self.workers;
         c.positive("workers.body_radius", w.body_radius)?;
         c.positive("workers.max_linear_speed", w.max_linear_speed)?;
@@ -494,8 +515,12 @@ impl Scenario {
                 ),
             ));
         }
+        Ok(())
+    }
 
-        // Stations.
+    /// The stations: count and starts, and a rendezvous radius that two bodies can reach.
+    fn check_stations(&self, c: &Checker) -> Result<(), ScenarioError> {
+        let w = &self.workers;
         let st = &self.stations;
         c.positive("stations.body_radius", st.body_radius)?;
         c.positive("stations.max_linear_speed", st.max_linear_speed)?;
@@ -527,8 +552,11 @@ impl Scenario {
                 ),
             ));
         }
+        Ok(())
+    }
 
-        // Interferers.
+    /// The interferers: count and starts.
+    fn check_interferers(&self, c: &Checker) -> Result<(), ScenarioError> {
         let it = &self.interferers;
         c.positive("interferers.body_radius", it.body_radius)?;
         c.non_negative("interferers.speed", it.speed)?;
@@ -550,8 +578,15 @@ impl Scenario {
                 ),
             ));
         }
+        Ok(())
+    }
 
-        // A step must be shorter than every body radius, so that a move can never jump through a wall.
+    /// A step must be shorter than every body radius, so that a move can never jump through a wall.
+    fn check_step_lengths(&self, c: &Checker) -> Result<(), ScenarioError> {
+        let s = &self.sim;
+        let w = &self.workers;
+        let st = &self.stations;
+        let it = &self.interferers;
         for (key, speed, radius) in [
             (
                 "workers.max_linear_speed",
@@ -573,8 +608,11 @@ impl Scenario {
                 ));
             }
         }
+        Ok(())
+    }
 
-        // Observation.
+    /// The observation images.
+    fn check_observation(&self, c: &Checker) -> Result<(), ScenarioError> {
         let o = &self.observation;
         c.positive("observation.perception_resolution", o.perception_resolution)?;
         c.positive(
@@ -582,8 +620,11 @@ impl Scenario {
             o.communication_resolution,
         )?;
         c.non_negative("observation.communication_range", o.communication_range)?;
+        Ok(())
+    }
 
-        // Reward.
+    /// The reward terms.
+    fn check_reward(&self, c: &Checker) -> Result<(), ScenarioError> {
         let r = &self.reward;
         c.finite("reward.cover_per_m2", r.cover_per_m2)?;
         c.finite("reward.finish", r.finish)?;
@@ -597,8 +638,14 @@ impl Scenario {
                 "must be in (0, 1] (a fraction of the coverable area)",
             ));
         }
+        Ok(())
+    }
 
-        // Start poses: finite, inside the area, clear of obstacles and of each other.
+    /// Start poses: finite, inside the area, clear of obstacles and of each other.
+    fn check_start_poses(&self, c: &Checker) -> Result<(), ScenarioError> {
+        let w = &self.workers;
+        let st = &self.stations;
+        let it = &self.interferers;
         let walls = geometry::Walls::new(&self.area.outer, &self.area.obstacles);
         let mut placed: Vec<([f32; 2], f32, String)> = Vec::new();
         let bodies =
