@@ -229,6 +229,18 @@ impl Learner {
 }
 
 pub fn train(args: TrainArgs) -> Result<()> {
+    let overrides = flag_overrides(&args)?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("--out {}: cannot create the folder", args.out.display()))?;
+    match &args.config {
+        None => train_from_flags(&args, &overrides),
+        Some(config) => train_from_config(&args, config, &overrides),
+    }
+}
+
+/// Checks the flags that need no file, and turns the hyperparameter flags, `--no-curiosity` and `--set` into
+/// overrides (applied over a config's values, or over the defaults without one).
+fn flag_overrides(args: &TrainArgs) -> Result<Overrides> {
     if args.centralized && args.from.is_some() {
         bail!("--centralized trains from scratch; --from is for MA-POCA checkpoints");
     }
@@ -270,37 +282,40 @@ pub fn train(args: TrainArgs) -> Result<()> {
     if args.envs == Some(0) {
         bail!("--envs 0: at least one environment is needed");
     }
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("--out {}: cannot create the folder", args.out.display()))?;
+    Ok(overrides)
+}
 
-    let Some(config) = &args.config else {
-        // One stage from flags alone, written straight into --out.
-        let scenario = args.scenario.as_deref().unwrap_or("star");
-        let stage_number = args.stage.unwrap_or(1);
-        if stage_number > 2 {
-            bail!(
-                "--stage {stage_number}: without --config the stages are 1 (one worker and one station) and 2 (the full team)"
-            );
-        }
-        let stage = single_stage(
-            scenario,
-            stage_number,
-            args.steps.unwrap_or(2_000_000),
-            args.centralized,
-            &overrides,
-        )?;
-        let settings = RunSettings {
-            seed: args.seed.unwrap_or(0),
-            eval_every: args.eval_every.unwrap_or(4),
-            eval_seeds: args.eval_seeds.unwrap_or(4),
-            source: "command line".into(),
-        };
-        return run_stage(&stage, &settings, &args.out, args.from.as_deref());
+/// One stage from flags alone, written straight into `--out`.
+fn train_from_flags(args: &TrainArgs, overrides: &Overrides) -> Result<()> {
+    let scenario = args.scenario.as_deref().unwrap_or("star");
+    let stage_number = args.stage.unwrap_or(1);
+    if stage_number > 2 {
+        bail!(
+            "--stage {stage_number}: without --config the stages are 1 (one worker and one station) and 2 (the full team)"
+        );
+    }
+    let stage = single_stage(
+        scenario,
+        stage_number,
+        args.steps.unwrap_or(2_000_000),
+        args.centralized,
+        overrides,
+    )?;
+    let settings = RunSettings {
+        seed: args.seed.unwrap_or(0),
+        eval_every: args.eval_every.unwrap_or(4),
+        eval_seeds: args.eval_seeds.unwrap_or(4),
+        source: "command line".into(),
     };
+    run_stage(&stage, &settings, &args.out, args.from.as_deref())
+}
+
+/// Every stage of a training config (or the one `--stage` names), each into `--out/<stage name>/`.
+fn train_from_config(args: &TrainArgs, config: &Path, overrides: &Overrides) -> Result<()> {
     if args.scenario.is_some() {
         bail!("--scenario and --config: the config names the scenario; drop one of them");
     }
-    let plan = train_config::load(config, &overrides)?;
+    let plan = train_config::load(config, overrides)?;
     let settings = RunSettings {
         seed: args.seed.unwrap_or(plan.seed),
         eval_every: args.eval_every.unwrap_or(plan.eval_every),
@@ -333,27 +348,16 @@ pub fn train(args: TrainArgs) -> Result<()> {
             stage.centralized = true;
         }
         let dir = args.out.join(&stage.name);
+        // A stage folder that already holds a training checkpoint resumes it.
+        let own = dir.join("checkpoint.tck");
         let start = match from.take() {
+            _ if own.exists() => Some(own),
             Some(f) => Some(f),
             None if i > 0 && !stage.centralized => {
-                let folder = args.out.join(&plan.stages[i - 1].name);
-                let previous = folder.join(stage.start_from.file_name());
-                if !previous.exists() {
-                    bail!(
-                        "stage `{}` starts from stage `{}`'s {}, and {} does not exist: run that stage first (or give --from)",
-                        stage.name,
-                        plan.stages[i - 1].name,
-                        stage.start_from.file_name(),
-                        previous.display()
-                    );
-                }
-                Some(previous)
+                Some(previous_stage_file(&args.out, &plan.stages[i - 1], &stage)?)
             }
             None => None,
         };
-        // A stage folder that already holds a training checkpoint resumes it.
-        let own = dir.join("checkpoint.tck");
-        let start = if own.exists() { Some(own) } else { start };
         println!(
             "== stage {} `{}` -> {}",
             stage.index,
@@ -363,6 +367,21 @@ pub fn train(args: TrainArgs) -> Result<()> {
         run_stage(&stage, &settings, &dir, start.as_deref())?;
     }
     Ok(())
+}
+
+/// The file of the previous stage that `stage` starts from (its `start_from`), which must exist.
+fn previous_stage_file(out: &Path, previous: &Stage, stage: &Stage) -> Result<std::path::PathBuf> {
+    let path = out.join(&previous.name).join(stage.start_from.file_name());
+    if !path.exists() {
+        bail!(
+            "stage `{}` starts from stage `{}`'s {}, and {} does not exist: run that stage first (or give --from)",
+            stage.name,
+            previous.name,
+            stage.start_from.file_name(),
+            path.display()
+        );
+    }
+    Ok(path)
 }
 
 /// Settings shared by every stage of a plan.
