@@ -8,9 +8,7 @@ use std::time::{Duration, Instant};
 use tender_agents::Planner;
 use tender_world::{Action, EnergyMode, Role, Scenario, World};
 
-use crate::{
-    ActionHeader, PROTOCOL_VERSION, RuntimeError, StateHeader, create_node, ipc, open_services,
-};
+use crate::{ActionHeader, RuntimeError, StateHeader, create_node, ipc, open_services};
 
 /// How an agent process runs.
 pub struct AgentConfig {
@@ -102,11 +100,9 @@ pub fn run(
         };
         last_state = Instant::now();
         let h: StateHeader = *sample.user_header();
-        if h.protocol_version != PROTOCOL_VERSION
-            || h.header_size as usize != size_of::<StateHeader>()
+        if !h.is_well_formed(sample.payload().len())
             || h.snapshot_len as usize != snapshot_len
             || h.actions_len as usize != agents * 8
-            || sample.payload().len() != h.worlds as usize * (snapshot_len + h.actions_len as usize)
         {
             stats.rejected += 1;
             continue;
@@ -141,15 +137,7 @@ pub fn run(
             publisher.loan_slice(worlds * range.len() * 2),
             "loan actions",
         )?;
-        *out.user_header_mut() = ActionHeader {
-            protocol_version: PROTOCOL_VERSION,
-            header_size: size_of::<ActionHeader>() as u32,
-            role: role as u32,
-            worlds: worlds as u32,
-            agents: range.len() as u32,
-            reserved: 0,
-            server_step: h.server_step,
-        };
+        *out.user_header_mut() = ActionHeader::new(config.role, worlds, range.len(), h.server_step);
         let payload = out.payload_mut();
         for (w, block) in sample
             .payload()

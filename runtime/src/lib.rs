@@ -74,6 +74,85 @@ pub struct ActionHeader {
     pub server_step: u64,
 }
 
+impl StateHeader {
+    /// The header of a state sample of `worlds` worlds (one snapshot of `snapshot_len` bytes and the applied
+    /// actions of `agents` agents each).
+    pub fn new(
+        worlds: usize,
+        snapshot_len: usize,
+        agents: usize,
+        server_step: u64,
+        shutdown: bool,
+        energy: tender_world::EnergyMode,
+    ) -> StateHeader {
+        StateHeader {
+            protocol_version: PROTOCOL_VERSION,
+            header_size: size_of::<StateHeader>() as u32,
+            worlds: worlds as u32,
+            snapshot_len: snapshot_len as u32,
+            server_step,
+            shutdown: shutdown as u32,
+            actions_len: (agents * 8) as u32,
+            energy: match energy {
+                tender_world::EnergyMode::Hard => 0,
+                tender_world::EnergyMode::Soft => 1,
+            },
+            reserved: 0,
+        }
+    }
+
+    /// Whether a sample with this header and a payload of `payload_len` bytes is well formed: this protocol
+    /// version and layout, whole actions, and a payload of exactly `worlds` blocks.
+    pub fn is_well_formed(&self, payload_len: usize) -> bool {
+        self.protocol_version == PROTOCOL_VERSION
+            && self.header_size as usize == size_of::<StateHeader>()
+            && self.actions_len.is_multiple_of(8)
+            && payload_len == self.worlds as usize * self.block_len()
+    }
+
+    /// Bytes of one world's block: its snapshot, then its applied actions.
+    pub fn block_len(&self) -> usize {
+        self.snapshot_len as usize + self.actions_len as usize
+    }
+}
+
+impl ActionHeader {
+    /// The header of `role`'s actions (`agents` per world) for `worlds` worlds, answering `server_step`.
+    pub fn new(
+        role: tender_world::Role,
+        worlds: usize,
+        agents: usize,
+        server_step: u64,
+    ) -> ActionHeader {
+        ActionHeader {
+            protocol_version: PROTOCOL_VERSION,
+            header_size: size_of::<ActionHeader>() as u32,
+            role: role.index() as u32,
+            worlds: worlds as u32,
+            agents: agents as u32,
+            reserved: 0,
+            server_step,
+        }
+    }
+
+    /// Whether a sample with this header and `payload_len` floats is a well-formed answer of `role` for
+    /// `worlds` worlds of `agents` agents of that role (for any step).
+    pub fn accepts(
+        &self,
+        role: tender_world::Role,
+        worlds: usize,
+        agents: usize,
+        payload_len: usize,
+    ) -> bool {
+        self.protocol_version == PROTOCOL_VERSION
+            && self.header_size as usize == size_of::<ActionHeader>()
+            && self.role as usize == role.index()
+            && self.worlds as usize == worlds
+            && self.agents as usize == agents
+            && payload_len == worlds * agents * 2
+    }
+}
+
 /// Why the runtime stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum RuntimeError {

@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 
 use tender_world::{Action, EnergyMode, Scenario};
 
-use crate::{PROTOCOL_VERSION, RuntimeError, StateHeader, create_node, ipc, open_services};
+use crate::{RuntimeError, StateHeader, create_node, ipc, open_services};
 
 /// One world's part of one state sample.
 pub struct Observed {
@@ -83,13 +83,8 @@ impl StateObserver {
         loop {
             while let Some(sample) = ipc(self.subscriber.receive(), "receive state")? {
                 let h: StateHeader = *sample.user_header();
-                let block = h.snapshot_len as usize + h.actions_len as usize;
-                if h.protocol_version != PROTOCOL_VERSION
-                    || h.header_size as usize != size_of::<StateHeader>()
-                    || world >= h.worlds as usize
-                    || !h.actions_len.is_multiple_of(8)
-                    || sample.payload().len() != h.worlds as usize * block
-                {
+                let block = h.block_len();
+                if !h.is_well_formed(sample.payload().len()) || world >= h.worlds as usize {
                     self.rejected += 1;
                     continue;
                 }

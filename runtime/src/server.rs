@@ -9,8 +9,7 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use tender_world::{Action, EnergyMode, Role, Scenario, World};
 
 use crate::{
-    ActionHeader, ObservationHeader, PROTOCOL_VERSION, RuntimeError, StateHeader, create_node, ipc,
-    open_services,
+    ObservationHeader, PROTOCOL_VERSION, RuntimeError, StateHeader, create_node, ipc, open_services,
 };
 
 /// Longest single wait for actions, so that newly attached agents are served their history promptly.
@@ -69,6 +68,36 @@ impl ServerStats {
     }
 }
 
+/// The batch of worlds on one shared map, world `i` starting with seed `config.seed + i`.
+fn start_worlds(config: &ServerConfig) -> Vec<World> {
+    let first = World::new(config.scenario.clone(), config.mode);
+    (0..config.worlds.max(1))
+        .map(|i| {
+            let mut w = World::with_map(
+                first.scenario_arc().clone(),
+                first.map_arc().clone(),
+                config.mode,
+            );
+            w.reset(config.seed + i as u64);
+            w
+        })
+        .collect()
+}
+
+/// Writes one role's answer (`(worlds, role agents, 2)` floats) into the batch's actions.
+fn scatter_actions(
+    payload: &[f32],
+    range: &std::ops::Range<usize>,
+    agents: usize,
+    actions: &mut [Action],
+) {
+    for (w, per_world) in payload.chunks_exact(range.len() * 2).enumerate() {
+        for (agent, action) in range.clone().zip(per_world.chunks_exact(2)) {
+            actions[w * agents + agent] = [action[0], action[1]];
+        }
+    }
+}
+
 /// Runs until `config.episodes` episodes have finished; calls `on_episode` for each.
 pub fn run(
     config: &ServerConfig,
@@ -76,18 +105,8 @@ pub fn run(
 ) -> Result<ServerStats, RuntimeError> {
     let node = create_node(&format!("tender-world-server-{}", config.cluster))?;
     let services = open_services(&node, &config.cluster)?;
-    let worlds_n = config.worlds.max(1);
-    let mut worlds: Vec<World> = Vec::with_capacity(worlds_n);
-    let first = World::new(config.scenario.clone(), config.mode);
-    for i in 0..worlds_n {
-        let mut w = World::with_map(
-            first.scenario_arc().clone(),
-            first.map_arc().clone(),
-            config.mode,
-        );
-        w.reset(config.seed + i as u64);
-        worlds.push(w);
-    }
+    let mut worlds = start_worlds(config);
+    let worlds_n = worlds.len();
     let agents = worlds[0].agent_count();
     let m = worlds[0].worker_count();
     let roles: Vec<(Role, std::ops::Range<usize>)> =
@@ -179,42 +198,24 @@ pub fn run(
         };
         let deadline = Instant::now() + wait;
         let mut answered = [false; 2];
-        let needed: Vec<usize> = roles.iter().map(|(r, _)| r.index()).collect();
         actions.fill([0.0, 0.0]);
         loop {
-            for &role in &needed {
-                while let Some(sample) = ipc(action_subscribers[role].receive(), "receive actions")?
-                {
+            for (role, range) in &roles {
+                let subscriber = &action_subscribers[role.index()];
+                while let Some(sample) = ipc(subscriber.receive(), "receive actions")? {
                     let h = *sample.user_header();
-                    let range = &roles
-                        .iter()
-                        .find(|(r, _)| r.index() == role)
-                        .expect("role")
-                        .1;
-                    let valid = h.protocol_version == PROTOCOL_VERSION
-                        && h.header_size as usize == size_of::<ActionHeader>()
-                        && h.role as usize == role
-                        && h.worlds as usize == worlds_n
-                        && h.agents as usize == range.len()
-                        && sample.payload().len() == worlds_n * range.len() * 2;
-                    if !valid {
+                    if !h.accepts(*role, worlds_n, range.len(), sample.payload().len()) {
                         stats.rejected += 1;
                         continue;
                     }
                     if h.server_step != server_step {
                         continue; // a late answer to an earlier step
                     }
-                    let payload = sample.payload();
-                    for w in 0..worlds_n {
-                        for (k, agent) in range.clone().enumerate() {
-                            let at = (w * range.len() + k) * 2;
-                            actions[w * agents + agent] = [payload[at], payload[at + 1]];
-                        }
-                    }
-                    answered[role] = true;
+                    scatter_actions(sample.payload(), range, agents, &mut actions);
+                    answered[role.index()] = true;
                 }
             }
-            if needed.iter().all(|&r| answered[r]) {
+            if roles.iter().all(|(r, _)| answered[r.index()]) {
                 break;
             }
             let now = Instant::now();
@@ -321,20 +322,14 @@ fn publish(
     let actions_len = agents * 8;
     let block = snapshot_len + actions_len;
     let mut sample = ipc(state.loan_slice(worlds.len() * block), "loan state")?;
-    *sample.user_header_mut() = StateHeader {
-        protocol_version: PROTOCOL_VERSION,
-        header_size: size_of::<StateHeader>() as u32,
-        worlds: worlds.len() as u32,
-        snapshot_len: snapshot_len as u32,
-        server_step: p.server_step,
-        shutdown: p.shutdown as u32,
-        actions_len: actions_len as u32,
-        energy: match worlds[0].energy_mode() {
-            EnergyMode::Hard => 0,
-            EnergyMode::Soft => 1,
-        },
-        reserved: 0,
-    };
+    *sample.user_header_mut() = StateHeader::new(
+        worlds.len(),
+        snapshot_len,
+        agents,
+        p.server_step,
+        p.shutdown,
+        worlds[0].energy_mode(),
+    );
     for (i, (world, chunk)) in worlds
         .iter()
         .zip(sample.payload_mut().chunks_mut(block))
