@@ -192,17 +192,20 @@ fn plan_mstc_star_prints_json_with_consistent_costs() {
 fn eval_prints_a_table_and_writes_the_csv() {
     let dir = temp_dir("eval");
     let csv = dir.join("runs.csv");
-    let (ok, stdout, stderr) = tender(&[
-        "eval",
-        "--scenarios",
-        "star",
-        "--planners",
-        "greedy,static-mstc",
-        "--seeds",
-        "2",
-        "--csv",
-        csv.to_str().unwrap(),
-    ]);
+    let eval = |extra: &[&str]| {
+        let mut args = vec![
+            "eval",
+            "--scenarios",
+            "star",
+            "--planners",
+            "greedy,static-mstc",
+            "--seeds",
+            "2",
+        ];
+        args.extend_from_slice(extra);
+        tender(&args)
+    };
+    let (ok, stdout, stderr) = eval(&["--csv", csv.to_str().unwrap()]);
     assert!(ok, "{stderr}");
     let rows: Vec<&str> = stdout
         .lines()
@@ -227,16 +230,7 @@ fn eval_prints_a_table_and_writes_the_csv() {
         assert!(fields[3].parse::<f64>().unwrap() > 0.0);
     }
     // The same evaluation as JSON: one row per planner, every run, and the same figures as the CSV.
-    let (ok, stdout, stderr) = tender(&[
-        "eval",
-        "--scenarios",
-        "star",
-        "--planners",
-        "greedy,static-mstc",
-        "--seeds",
-        "2",
-        "--json",
-    ]);
+    let (ok, stdout, stderr) = eval(&["--json"]);
     assert!(ok, "{stderr}");
     let value = json(&stdout);
     let rows = value["rows"].as_array().unwrap();
