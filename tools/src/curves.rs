@@ -229,7 +229,8 @@ pub fn learning_curves(runs: &[(String, String)]) -> Result<Vec<u8>> {
 
 #[derive(clap::Args)]
 pub struct CurvesArgs {
-    /// Runs as `label=folder` (each folder holds a metrics.csv), e.g. `poca=runs/a no-icm=runs/b`.
+    /// Runs as `label=folder` (each folder holds a metrics.csv), e.g. `poca=runs/a no-icm=runs/b`. A run of
+    /// several stages is `label=stage1+stage2`: the later stages' agent decisions continue the earlier ones'.
     #[arg(required = true)]
     runs: Vec<String>,
     /// Where to write the PNG.
@@ -241,16 +242,69 @@ pub struct CurvesArgs {
 pub fn command(args: CurvesArgs) -> Result<()> {
     let mut runs = Vec::new();
     for spec in &args.runs {
-        let (label, dir) = spec
-            .split_once('=')
-            .with_context(|| format!("run `{spec}`: give it as label=folder"))?;
-        let csv = Path::new(dir).join("metrics.csv");
-        let text = std::fs::read_to_string(&csv)
-            .with_context(|| format!("run `{label}`: cannot read {}", csv.display()))?;
+        let (label, dirs) = spec.split_once('=').with_context(|| {
+            format!("run `{spec}`: give it as label=folder or label=folder1+folder2")
+        })?;
+        let mut stages = Vec::new();
+        for dir in dirs.split('+') {
+            let csv = Path::new(dir).join("metrics.csv");
+            let text = std::fs::read_to_string(&csv)
+                .with_context(|| format!("run `{label}`: cannot read {}", csv.display()))?;
+            stages.push(text);
+        }
+        let text = chain_stages(&stages)
+            .with_context(|| format!("run `{label}`: the stages' metrics.csv headers differ"))?;
         runs.push((label.to_string(), text));
     }
     let png = learning_curves(&runs)?;
     crate::write_atomically(&args.out, &png)?;
     println!("wrote {}", args.out.display());
     Ok(())
+}
+
+/// The metrics CSVs of consecutive stages as one: the first header, then every stage's rows with
+/// `agent_steps` shifted by the decisions of the stages before it. `None` if the headers differ.
+fn chain_stages(stages: &[String]) -> Option<String> {
+    let header = stages.first()?.lines().next().unwrap_or("");
+    let x = header.split(',').position(|c| c == "agent_steps");
+    let mut out = format!("{header}\n");
+    let mut offset = 0u64;
+    for stage in stages {
+        let mut lines = stage.lines();
+        if lines.next().unwrap_or("") != header {
+            return None;
+        }
+        let mut last = 0u64;
+        for line in lines.filter(|l| !l.trim().is_empty()) {
+            let mut fields: Vec<String> = line.split(',').map(str::to_string).collect();
+            if let Some(x) = x
+                && let Some(steps) = fields.get(x).and_then(|v| v.parse::<u64>().ok())
+            {
+                last = steps;
+                fields[x] = (steps + offset).to_string();
+            }
+            out.push_str(&fields.join(","));
+            out.push('\n');
+        }
+        offset += last;
+    }
+    Some(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::chain_stages;
+
+    #[test]
+    fn later_stages_continue_the_agent_decisions() {
+        let a = "update,agent_steps,mean_return\n1,100,0.5\n2,200,0.6\n".to_string();
+        let b = "update,agent_steps,mean_return\n1,50,0.7\n".to_string();
+        let chained = chain_stages(&[a.clone(), b]).unwrap();
+        assert_eq!(
+            chained,
+            "update,agent_steps,mean_return\n1,100,0.5\n2,200,0.6\n1,250,0.7\n"
+        );
+        assert_eq!(chain_stages(std::slice::from_ref(&a)).unwrap(), a);
+        assert!(chain_stages(&[a, "update,other\n1,2\n".to_string()]).is_none());
+    }
 }
