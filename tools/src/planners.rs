@@ -8,6 +8,42 @@ use tender_agents::{PLANNER_NAMES, Planner, planner_by_name};
 use tender_trainer::LearnedPlanner;
 use tender_world::Scenario;
 
+/// `--planner` and `--checkpoint`, flattened into every subcommand that runs one planner, so that the flags
+/// and their rule are the same everywhere.
+#[derive(clap::Args, Clone, Debug)]
+pub struct PlannerArgs {
+    /// Planner: greedy, mobile-bcd, static-mstc, mobile-mstc, learned.
+    #[arg(long, default_value = "greedy")]
+    pub planner: String,
+    /// Policy file for `--planner learned` (default: the shipped `policies/<scenario>.tck` of the scenario).
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
+}
+
+impl PlannerArgs {
+    /// The planner for `scenario`, or an error naming the flag.
+    pub fn make(&self, scenario: &Scenario) -> Result<Box<dyn Planner>> {
+        make(&self.planner, self.checkpoint.as_deref(), scenario)
+            .map_err(|e| anyhow::anyhow!("--planner: {e:#}"))
+    }
+
+    /// Checks what can be checked before the scenario is known: the name, and `--checkpoint` only with
+    /// `learned`.
+    pub fn check_name(&self) -> Result<()> {
+        if self.planner == "learned" {
+            return Ok(());
+        }
+        if self.checkpoint.is_some() {
+            bail!(
+                "--checkpoint is only for `--planner learned` (got `{}`)",
+                self.planner
+            );
+        }
+        planner_by_name(&self.planner).map_err(|e| anyhow::anyhow!("--planner: {e}, learned"))?;
+        Ok(())
+    }
+}
+
 /// Every planner name `make` accepts.
 pub fn names() -> Vec<&'static str> {
     let mut names = PLANNER_NAMES.to_vec();

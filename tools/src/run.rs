@@ -15,12 +15,8 @@ pub struct RunArgs {
     /// Test-case name (star, corridor, cuhksz-1, cuhksz-2) or path to a scenario TOML file.
     #[arg(long, default_value = "star")]
     scenario: String,
-    /// Planner: greedy, mobile-bcd, static-mstc, mobile-mstc, learned.
-    #[arg(long, default_value = "greedy")]
-    planner: String,
-    /// Policy file for `--planner learned` (default: the shipped `policies/<scenario>.tck`).
-    #[arg(long)]
-    checkpoint: Option<PathBuf>,
+    #[command(flatten)]
+    planner: planners::PlannerArgs,
     /// Episode seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -70,8 +66,7 @@ struct RunResult {
 
 pub fn run(args: RunArgs) -> Result<()> {
     let scenario = checked_scenario(&args)?;
-    let mut planner = planners::make(&args.planner, args.checkpoint.as_deref(), &scenario)
-        .map_err(|e| anyhow::anyhow!("--planner: {e:#}"))?;
+    let mut planner = args.planner.make(&scenario)?;
     let mode = args.energy.mode();
     let mut world = World::new(scenario, mode);
     world.reset(args.seed);

@@ -3,8 +3,7 @@
 
 use std::time::Duration;
 
-use anyhow::{Result, bail};
-use tender_agents::planner_by_name;
+use anyhow::Result;
 use tender_runtime::agent::{self, AgentConfig};
 use tender_world::Role;
 
@@ -19,13 +18,10 @@ pub struct AgentArgs {
     /// Which agents this process drives.
     #[arg(long, value_enum)]
     role: RoleArg,
-    /// Planner: greedy, mobile-bcd, static-mstc, mobile-mstc, learned.
-    #[arg(long, default_value = "greedy")]
-    planner: String,
-    /// Policy file for `--planner learned` (default: the shipped `policies/<scenario>.tck` of the scenario the
-    /// world-server publishes, as in `tender run` and `tender eval`).
-    #[arg(long)]
-    checkpoint: Option<std::path::PathBuf>,
+    /// The planner; `learned` without `--checkpoint` loads the shipped policy of the scenario the
+    /// world-server publishes.
+    #[command(flatten)]
+    planner: crate::planners::PlannerArgs,
     /// Cluster name.
     #[arg(long)]
     cluster: String,
@@ -37,15 +33,7 @@ pub struct AgentArgs {
 pub fn run(args: AgentArgs) -> Result<()> {
     // The same rule as `tender run` and `tender eval`: `learned` takes --checkpoint, or else the shipped
     // policy of the scenario the server publishes (known only once attached, so checked there).
-    if args.planner != "learned" {
-        if args.checkpoint.is_some() {
-            bail!(
-                "--checkpoint is only for `--planner learned` (got `{}`)",
-                args.planner
-            );
-        }
-        planner_by_name(&args.planner).map_err(|e| anyhow::anyhow!("--planner: {e}, learned"))?;
-    }
+    args.planner.check_name()?;
     let config = AgentConfig {
         cluster: args.cluster,
         role: match args.role {
@@ -55,8 +43,7 @@ pub fn run(args: AgentArgs) -> Result<()> {
         idle_exit: args.idle_exit.map(Duration::from_secs_f64),
     };
     let stats = agent::run(&config, |scenario| {
-        crate::planners::make(&args.planner, args.checkpoint.as_deref(), scenario)
-            .map_err(|e| format!("{e:#}"))
+        args.planner.make(scenario).map_err(|e| format!("{e:#}"))
     })?;
     println!(
         "agent: answered {} steps, rejected {} state samples",

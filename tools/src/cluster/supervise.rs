@@ -21,12 +21,9 @@ pub struct UpArgs {
     /// Test-case name or scenario TOML path.
     #[arg(long, default_value = "star")]
     scenario: String,
-    /// Planner of the agent processes (greedy, mobile-bcd, static-mstc, mobile-mstc, learned).
-    #[arg(long, default_value = "greedy")]
-    planner: String,
-    /// Policy file for `--planner learned` (default: the scenario's shipped policy).
-    #[arg(long)]
-    checkpoint: Option<PathBuf>,
+    /// The agent processes' planner.
+    #[command(flatten)]
+    planner: crate::planners::PlannerArgs,
     /// Worlds per batch.
     #[arg(long, default_value_t = 1)]
     worlds: usize,
@@ -100,10 +97,9 @@ fn write_status(name: &str, members: &[Member], state: &str) -> Result<()> {
 pub fn up(args: UpArgs) -> Result<()> {
     tender_runtime::check_cluster_name(&args.name)?;
     let scenario = tender_world::Scenario::load(&args.scenario)?;
-    crate::planners::make(&args.planner, args.checkpoint.as_deref(), &scenario)
-        .map_err(|e| anyhow::anyhow!("--planner: {e:#}"))?;
+    args.planner.make(&scenario)?;
     // Agents resolve `learned` without --checkpoint to the shipped policy themselves (the same rule).
-    let checkpoint = args.checkpoint.clone();
+    let checkpoint = args.planner.checkpoint.clone();
     if let Ok(text) = std::fs::read_to_string(status_path(&args.name))
         && let Ok(value) = serde_json::from_str::<serde_json::Value>(&text)
         && value["state"] == "running"
@@ -164,7 +160,7 @@ pub fn up(args: UpArgs) -> Result<()> {
             s("--role"),
             s(role),
             s("--planner"),
-            args.planner.clone(),
+            args.planner.planner.clone(),
             s("--cluster"),
             args.name.clone(),
             s("--idle-exit"),
