@@ -9,7 +9,8 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use tender_world::{Action, EnergyMode, Role, Scenario, World};
 
 use crate::{
-    ObservationHeader, PROTOCOL_VERSION, RuntimeError, StateHeader, create_node, ipc, open_services,
+    ActionHeader, ObservationHeader, PROTOCOL_VERSION, RuntimeError, Services, StateHeader,
+    create_node, ipc, open_services,
 };
 
 /// Longest single wait for actions, so that newly attached agents are served their history promptly.
@@ -68,6 +69,128 @@ impl ServerStats {
     }
 }
 
+/// The server's ports of a cluster's services: the scenario (sent once, kept as history for late joiners),
+/// state and observation publishers, one action subscriber per role, and the two events.
+struct Ports {
+    scenario_publisher: iceoryx2::port::publisher::Publisher<ipc::Service, [u8], ()>,
+    state_publisher: StatePublisher,
+    obs_publisher: ObservationPublisher,
+    action_subscribers:
+        [iceoryx2::port::subscriber::Subscriber<ipc::Service, [f32], ActionHeader>; 2],
+    notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
+    listener: iceoryx2::port::listener::Listener<ipc::Service>,
+}
+
+impl Ports {
+    /// Opens every port and publishes the scenario; `state_bytes` and `obs_floats` size one batch's samples.
+    fn open(
+        services: &Services,
+        config: &ServerConfig,
+        state_bytes: usize,
+        obs_floats: usize,
+    ) -> Result<Ports, RuntimeError> {
+        let scenario_publisher = ipc(
+            services
+                .scenario
+                .publisher_builder()
+                .initial_max_slice_len(config.scenario.text.len().max(1))
+                .create(),
+            "scenario publisher",
+        )?;
+        let text = config.scenario.text.as_bytes();
+        let sample = ipc(
+            scenario_publisher.loan_slice_uninit(text.len()),
+            "loan scenario",
+        )?;
+        ipc(sample.write_from_slice(text).send(), "send scenario")?;
+        let state_publisher = ipc(
+            services
+                .state
+                .publisher_builder()
+                .initial_max_slice_len(state_bytes)
+                .create(),
+            "state publisher",
+        )?;
+        let obs_publisher = ipc(
+            services
+                .observations
+                .publisher_builder()
+                .initial_max_slice_len(obs_floats)
+                .create(),
+            "observation publisher",
+        )?;
+        let action_subscribers = [
+            ipc(
+                services.actions[0].subscriber_builder().create(),
+                "worker action subscriber",
+            )?,
+            ipc(
+                services.actions[1].subscriber_builder().create(),
+                "station action subscriber",
+            )?,
+        ];
+        let notifier = ipc(services.step.notifier_builder().create(), "step notifier")?;
+        let listener = ipc(services.acted.listener_builder().create(), "acted listener")?;
+        Ok(Ports {
+            scenario_publisher,
+            state_publisher,
+            obs_publisher,
+            action_subscribers,
+            notifier,
+            listener,
+        })
+    }
+}
+
+/// A miss for every agent of each role that did not answer this step, in every world.
+fn count_misses(
+    roles: &[(Role, std::ops::Range<usize>)],
+    answered: [bool; 2],
+    misses: &mut [Vec<u64>],
+) {
+    for (role, range) in roles {
+        if !answered[role.index()] {
+            for per_world in misses.iter_mut() {
+                for agent in range.clone() {
+                    per_world[agent] += 1;
+                }
+            }
+        }
+    }
+}
+
+/// Steps every world with its agents' actions; a finished episode is reported (with its misses) and its
+/// world reset with the next seed. Returns how many episodes finished.
+fn step_worlds(
+    worlds: &mut [World],
+    actions: &[Action],
+    misses: &mut [Vec<u64>],
+    next_seed: &mut u64,
+    stats: &mut ServerStats,
+    on_episode: &mut impl FnMut(&EpisodeReport),
+) -> u64 {
+    let agents = worlds[0].agent_count();
+    let mut finished = 0;
+    for (i, world) in worlds.iter_mut().enumerate() {
+        world.step(&actions[i * agents..(i + 1) * agents]);
+        stats.steps += 1;
+        if world.terminated() || world.truncated() {
+            on_episode(&EpisodeReport {
+                world: i,
+                seed: world.seed(),
+                steps: world.steps(),
+                t_finish: world.t_finish(),
+                coverage: world.coverage(),
+                misses: std::mem::replace(&mut misses[i], vec![0; agents]),
+            });
+            finished += 1;
+            world.reset(*next_seed);
+            *next_seed += 1;
+        }
+    }
+    finished
+}
+
 /// The batch of worlds on one shared map, world `i` starting with seed `config.seed + i`.
 fn start_worlds(config: &ServerConfig) -> Vec<World> {
     let first = World::new(config.scenario.clone(), config.mode);
@@ -117,48 +240,19 @@ pub fn run(
     let snapshot_len = worlds[0].snapshot_len();
     let obs_len = worlds[0].observations_len();
 
-    let scenario_publisher = ipc(
-        services
-            .scenario
-            .publisher_builder()
-            .initial_max_slice_len(config.scenario.text.len().max(1))
-            .create(),
-        "scenario publisher",
+    let Ports {
+        scenario_publisher,
+        state_publisher,
+        obs_publisher,
+        action_subscribers,
+        notifier,
+        listener,
+    } = Ports::open(
+        &services,
+        config,
+        worlds_n * (snapshot_len + agents * 8),
+        worlds_n * obs_len,
     )?;
-    let text = config.scenario.text.as_bytes();
-    let sample = ipc(
-        scenario_publisher.loan_slice_uninit(text.len()),
-        "loan scenario",
-    )?;
-    ipc(sample.write_from_slice(text).send(), "send scenario")?;
-    let state_publisher = ipc(
-        services
-            .state
-            .publisher_builder()
-            .initial_max_slice_len(worlds_n * (snapshot_len + agents * 8))
-            .create(),
-        "state publisher",
-    )?;
-    let obs_publisher = ipc(
-        services
-            .observations
-            .publisher_builder()
-            .initial_max_slice_len(worlds_n * obs_len)
-            .create(),
-        "observation publisher",
-    )?;
-    let action_subscribers = [
-        ipc(
-            services.actions[0].subscriber_builder().create(),
-            "worker action subscriber",
-        )?,
-        ipc(
-            services.actions[1].subscriber_builder().create(),
-            "station action subscriber",
-        )?,
-    ];
-    let notifier = ipc(services.step.notifier_builder().create(), "step notifier")?;
-    let listener = ipc(services.acted.listener_builder().create(), "acted listener")?;
 
     let mut stats = ServerStats::default();
     let mut start = Instant::now();
@@ -245,33 +339,15 @@ pub fn run(
                 .round_trips_us
                 .push(step_start.elapsed().as_secs_f32() * 1e6);
         }
-        for (role, range) in &roles {
-            if !answered[role.index()] {
-                for per_world in misses.iter_mut() {
-                    for agent in range.clone() {
-                        per_world[agent] += 1;
-                    }
-                }
-            }
-        }
-
-        for (i, world) in worlds.iter_mut().enumerate() {
-            world.step(&actions[i * agents..(i + 1) * agents]);
-            stats.steps += 1;
-            if world.terminated() || world.truncated() {
-                on_episode(&EpisodeReport {
-                    world: i,
-                    seed: world.seed(),
-                    steps: world.steps(),
-                    t_finish: world.t_finish(),
-                    coverage: world.coverage(),
-                    misses: std::mem::replace(&mut misses[i], vec![0; agents]),
-                });
-                finished += 1;
-                world.reset(next_seed);
-                next_seed += 1;
-            }
-        }
+        count_misses(&roles, answered, &mut misses);
+        finished += step_worlds(
+            &mut worlds,
+            &actions,
+            &mut misses,
+            &mut next_seed,
+            &mut stats,
+            &mut on_episode,
+        );
         if finished >= config.episodes || config.max_steps.is_some_and(|max| server_step >= max) {
             break;
         }
