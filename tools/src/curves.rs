@@ -80,8 +80,10 @@ fn label(v: f64) -> String {
     let a = v.abs();
     if a >= 1e6 {
         format!("{:.1}M", v / 1e6)
-    } else if a >= 1e3 {
+    } else if a >= 1e4 {
         format!("{:.0}k", v / 1e3)
+    } else if a >= 1e3 {
+        format!("{:.2}k", v / 1e3)
     } else if a >= 10.0 || v == 0.0 {
         format!("{v:.0}")
     } else {
@@ -91,6 +93,11 @@ fn label(v: f64) -> String {
 
 /// Draws the runs' metrics (`(label, metrics.csv text)`) and returns the PNG bytes.
 pub fn learning_curves(runs: &[(String, String)]) -> Result<Vec<u8>> {
+    let x_extent = runs
+        .iter()
+        .flat_map(|(_, csv)| column(csv, "agent_steps"))
+        .map(|p| p.0)
+        .fold(1.0, f64::max);
     let width = (2.0 * PANEL_W) as u32;
     let height = (2.0 * PANEL_H + 30.0) as u32;
     let mut pixmap = Pixmap::new(width, height).context("curve picture")?;
@@ -130,7 +137,8 @@ pub fn learning_curves(runs: &[(String, String)]) -> Result<Vec<u8>> {
             );
             continue;
         }
-        let x_max = all.iter().map(|p| p.0).fold(f64::MIN, f64::max).max(1.0);
+        // One x-axis for every panel: the longest run's decisions.
+        let x_max = x_extent;
         let mut y_min = all.iter().map(|p| p.1).fold(f64::MAX, f64::min);
         let mut y_max = all.iter().map(|p| p.1).fold(f64::MIN, f64::max);
         if (y_max - y_min).abs() < 1e-9 {
