@@ -152,18 +152,41 @@ pub(crate) fn station_actions(
     }
 }
 
-/// Actions of every worker following its route (greedy mop-up once the route is done).
-pub(crate) fn route_workers(
-    world: &World,
-    routes: &mut [WorkerRoute],
-    mover: &mut Mover,
-    greedy: &mut GreedyPlanner,
-    mop_up: &mut Vec<Action>,
-    actions: &mut [Action],
-) {
-    mop_up_actions(world, routes, greedy, mop_up);
-    for (w, route) in routes.iter_mut().enumerate() {
-        actions[w] = worker_action(world, w, route, mover, mop_up);
+/// Workers that follow routes, as static-MSTC* and mobile-BCD run them: their routes, the mover of worker
+/// bodies, and the greedy planner that mops up once a route is done.
+#[derive(Default)]
+pub(crate) struct Followers {
+    pub(crate) routes: Vec<WorkerRoute>,
+    mover: Option<Mover>,
+    greedy: GreedyPlanner,
+    mop_up: Vec<Action>,
+}
+
+impl Followers {
+    /// Starts an episode along `routes`, driving worker bodies with `mover`.
+    pub(crate) fn reset(&mut self, world: &World, routes: Vec<WorkerRoute>, mover: Mover) {
+        self.routes = routes;
+        self.mover = Some(mover);
+        self.greedy.reset(world);
+    }
+
+    /// Every worker's action: ride when docked, return in time, follow the route, then mop up.
+    pub(crate) fn act(&mut self, world: &World, actions: &mut [Action]) {
+        let mover = self.mover.as_mut().expect("reset first");
+        mop_up_actions(world, &self.routes, &mut self.greedy, &mut self.mop_up);
+        for (w, route) in self.routes.iter_mut().enumerate() {
+            actions[w] = worker_action(world, w, route, mover, &self.mop_up);
+        }
+    }
+
+    /// Wait events of the workers so far.
+    pub(crate) fn waits(&self) -> u32 {
+        self.mover.as_ref().map_or(0, |m| m.waits)
+    }
+
+    /// The remaining waypoints of every worker's route.
+    pub(crate) fn remaining(&self) -> Vec<(usize, Vec<Vec2>)> {
+        remaining(&self.routes)
     }
 }
 

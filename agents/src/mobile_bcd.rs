@@ -5,9 +5,9 @@ use glam::Vec2;
 
 use tender_world::{Action, World};
 
-use crate::follow::{WorkerRoute, remaining, route_workers, station_actions};
+use crate::Planner;
+use crate::follow::{Followers, WorkerRoute, station_actions};
 use crate::route::Mover;
-use crate::{GreedyPlanner, Planner};
 
 /// Lanes reach this fraction of the cover radius: a little overlap absorbs path-following wobble.
 const LANE_OVERLAP: f32 = 0.9;
@@ -50,11 +50,8 @@ fn reachable(nav: &crate::nav::NavGrid, start: Vec2) -> Vec<bool> {
 /// to the nearest worker that needs a recharge.
 #[derive(Default)]
 pub struct MobileBcd {
-    routes: Vec<WorkerRoute>,
-    worker_mover: Option<Mover>,
+    workers: Followers,
     station_mover: Option<Mover>,
-    greedy: GreedyPlanner,
-    mop_up: Vec<Action>,
     /// Number of boustrophedon cells, for reports.
     pub cells: usize,
 }
@@ -106,44 +103,34 @@ impl Planner for MobileBcd {
         let lanes = self.lanes(world, &mover.nav);
         let total: f32 = lanes.iter().map(|l| l[0].distance(l[1])).sum();
         let m = world.worker_count();
-        self.routes = vec![WorkerRoute::default(); m];
+        let mut routes = vec![WorkerRoute::default(); m];
         let mut done = 0.0;
         for lane in lanes {
             let length = lane[0].distance(lane[1]);
             // The worker whose share the middle of this lane falls in.
             let w = (((done + 0.5 * length) / total.max(1e-6)) * m as f32).floor() as usize;
-            self.routes[w.min(m - 1)].waypoints.extend(lane);
+            routes[w.min(m - 1)].waypoints.extend(lane);
             done += length;
         }
-        self.worker_mover = Some(mover);
+        self.workers.reset(world, routes, mover);
         self.station_mover = Some(Mover::new(world, s.stations.body_radius));
-        self.greedy.reset(world);
     }
 
     fn act(&mut self, world: &World, actions: &mut [Action]) {
-        let mover = self.worker_mover.as_mut().expect("reset first");
-        route_workers(
-            world,
-            &mut self.routes,
-            mover,
-            &mut self.greedy,
-            &mut self.mop_up,
-            actions,
-        );
+        self.workers.act(world, actions);
         station_actions(
             world,
-            &self.routes,
+            &self.workers.routes,
             self.station_mover.as_mut().expect("reset first"),
             actions,
         );
     }
 
     fn waits(&self) -> u32 {
-        self.worker_mover.as_ref().map_or(0, |m| m.waits)
-            + self.station_mover.as_ref().map_or(0, |m| m.waits)
+        self.workers.waits() + self.station_mover.as_ref().map_or(0, |m| m.waits)
     }
 
     fn planned_paths(&self) -> Vec<(usize, Vec<Vec2>)> {
-        remaining(&self.routes)
+        self.workers.remaining()
     }
 }

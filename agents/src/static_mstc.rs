@@ -5,12 +5,12 @@ use glam::Vec2;
 
 use tender_world::{Action, World};
 
-use crate::follow::{WorkerRoute, remaining, route_workers};
+use crate::Planner;
+use crate::follow::{Followers, WorkerRoute};
 use crate::grid::FineGrid;
 use crate::mstc::{self, Split};
 use crate::route::Mover;
 use crate::world_grid::WorldGrid;
-use crate::{GreedyPlanner, Planner};
 
 /// Balanced-MSTC* pieces for the workers, as routes of cell centres, over the cells in `allowed` (all if
 /// `None`), with each worker's depot the free block nearest to `depot_near[i]`.
@@ -70,15 +70,12 @@ pub(crate) fn mstc_routes(
 /// the whole area and returns to the nearest station to recharge.
 #[derive(Default)]
 pub struct StaticMstc {
-    routes: Vec<WorkerRoute>,
-    worker_mover: Option<Mover>,
-    greedy: GreedyPlanner,
-    mop_up: Vec<Action>,
+    workers: Followers,
 }
 
 impl StaticMstc {
     pub fn waits(&self) -> u32 {
-        self.worker_mover.as_ref().map_or(0, |m| m.waits)
+        self.workers.waits()
     }
 }
 
@@ -92,24 +89,16 @@ impl Planner for StaticMstc {
         let starts: Vec<Vec2> = (0..world.worker_count())
             .map(|w| world.position(w))
             .collect();
-        self.routes = mstc_routes(&grid, None, &starts)
+        let routes = mstc_routes(&grid, None, &starts)
             .into_iter()
             .map(WorkerRoute::along)
             .collect();
-        self.worker_mover = Some(Mover::new(world, world.scenario().workers.body_radius));
-        self.greedy.reset(world);
+        let mover = Mover::new(world, world.scenario().workers.body_radius);
+        self.workers.reset(world, routes, mover);
     }
 
     fn act(&mut self, world: &World, actions: &mut [Action]) {
-        let mover = self.worker_mover.as_mut().expect("reset first");
-        route_workers(
-            world,
-            &mut self.routes,
-            mover,
-            &mut self.greedy,
-            &mut self.mop_up,
-            actions,
-        );
+        self.workers.act(world, actions);
         for a in &mut actions[world.worker_count()..] {
             *a = [0.0, 0.0];
         }
@@ -120,6 +109,6 @@ impl Planner for StaticMstc {
     }
 
     fn planned_paths(&self) -> Vec<(usize, Vec<Vec2>)> {
-        remaining(&self.routes)
+        self.workers.remaining()
     }
 }
