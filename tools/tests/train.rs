@@ -460,10 +460,17 @@ fn every_config_key_is_documented_and_the_shipped_configs_load() {
             "key `{key}` is not documented"
         );
     }
-    let configs = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../configs"));
+    // The shipped configs, and the experiment configs that docs/learning.md's runs used.
+    let root = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
     let dir = temp_dir("shippedconfigs");
-    for entry in std::fs::read_dir(configs).unwrap() {
-        let path = entry.unwrap().path();
+    let files: Vec<std::path::PathBuf> = ["configs", "tools/experiments"]
+        .iter()
+        .flat_map(|folder| std::fs::read_dir(root.join(folder)).unwrap())
+        .map(|entry| entry.unwrap().path())
+        .filter(|path| path.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    assert!(files.len() >= 5, "{files:?}");
+    for path in files {
         // --stage 99 fails after the whole file has been read and checked, before anything trains.
         let (ok, _, stderr) = tender(&[
             "train",
