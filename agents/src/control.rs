@@ -9,6 +9,8 @@ use tender_world::{Action, World};
 const TURN_GAIN: f32 = 2.0;
 /// Heading errors above this turn in place.
 const TURN_IN_PLACE: f32 = 0.6;
+/// How much of a step along a wall also moves away from it (a fraction of the step).
+const WALL_SLIDE_AWAY: f32 = 0.2;
 /// Extra gap (metres) within which other bodies push the robot away.
 const AVOID_GAP: f32 = 0.8;
 
@@ -53,6 +55,19 @@ pub fn steer_to(
             if gap < 0.25 && ahead > 0.5 {
                 blocked_ahead = true;
             }
+        }
+    }
+    // The wanted direction runs into a wall (a corner the path grazes): slide along the wall instead, the
+    // wanted direction without its part into the wall plus a little away from it. Turning to the blocked
+    // direction again would hold the body there for good.
+    let step = (world.max_linear_speed(body) * world.scenario().sim.dt).max(0.05);
+    let here = Vec2::new(p[0], p[1]);
+    let want = Vec2::new(dir[0], dir[1]).normalize_or_zero();
+    if !world.map().disc_is_free(here + want * step, radius + 0.01) {
+        let away = (here - world.map().walls.nearest_point(here)).normalize_or_zero();
+        let slide = want + away * (want.dot(-away).max(0.0) + WALL_SLIDE_AWAY);
+        if slide.length_squared() > 1e-6 {
+            dir = [slide.x, slide.y];
         }
     }
     let wanted = dir[1].atan2(dir[0]);

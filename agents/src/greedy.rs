@@ -10,7 +10,7 @@ use crate::Planner;
 use crate::control::steer_to;
 use crate::nav::NavGrid;
 use crate::route::{
-    NAV_RESOLUTION, SHADOW_DISTANCE, WALL_MARGIN, dock_approach, straight_line_clear,
+    NAV_RESOLUTION, SHADOW_DISTANCE, WALL_MARGIN, dock_approach, make_way, straight_line_clear,
 };
 
 /// Steps between re-plans.
@@ -62,9 +62,15 @@ impl GreedyPlanner {
                 }
             }
         }
-        // Window sums by a 2-D prefix sum.
-        let reach =
-            ((TARGET_REACH * world.scenario().workers.cover_radius / g.resolution) as usize).max(1);
+        // Window sums by a 2-D prefix sum. The window must lie inside the cover disc of a worker standing at
+        // the window's centre cell: a window corner beyond the cover radius made cells whose uncovered points
+        // a worker standing there never covers, and it stood there for good (a generated ring yard with
+        // cover radius 1.45 m, `tender eval --generated`).
+        let radius = world.scenario().workers.cover_radius;
+        let inside_disc = (radius / (g.resolution * std::f32::consts::SQRT_2) - 0.5).floor();
+        let reach = ((TARGET_REACH * radius / g.resolution) as usize)
+            .max(1)
+            .min(inside_disc.max(0.0) as usize);
         let (cols, rows) = (g.cols, g.rows);
         let mut prefix = vec![0u32; (cols + 1) * (rows + 1)];
         for r in 0..rows {
@@ -305,7 +311,9 @@ impl Planner for GreedyPlanner {
                     } else {
                         SHADOW_DISTANCE
                     };
-                    if d2 < stop * stop {
+                    if !serving && let Some(aside) = make_way(world, body, worker) {
+                        steer_to(world, body, aside, 0.0, &[])
+                    } else if d2 < stop * stop {
                         [0.0, 0.0]
                     } else if serving && d2 < SHADOW_DISTANCE * SHADOW_DISTANCE {
                         // Close to the exhausted worker: drive straight at it, not along the grid.

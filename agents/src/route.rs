@@ -27,6 +27,8 @@ pub const REACHED: f32 = 0.4;
 /// A robot shadowing another (a station a released worker, a worker its relocating station) keeps this
 /// distance, metres.
 pub const SHADOW_DISTANCE: f32 = 3.0;
+/// A shadowing robot this close (centre to centre, metres) in front of the robot it shadows makes way.
+pub const YIELD_DISTANCE: f32 = 2.0;
 /// A robot heading for a rendezvous stops at this fraction of the rendezvous radius eps: inside it, with a
 /// margin for the last step's overshoot.
 const DOCK_APPROACH_FRACTION: f32 = 0.8;
@@ -34,6 +36,22 @@ const DOCK_APPROACH_FRACTION: f32 = 0.8;
 /// The distance, metres, at which a station serving a worker (or a worker heading for a station) stops.
 pub fn dock_approach(world: &World) -> f32 {
     world.scenario().workers.rendezvous_radius * DOCK_APPROACH_FRACTION
+}
+
+/// Where a robot shadowing `leader` must step to make way, if it must: when it stands within
+/// [`YIELD_DISTANCE`] in front of the leader (parked there, it would block the leader's way for good, and
+/// a leader steering around bodies cannot pass a body that stays put head-on), a point [`SHADOW_DISTANCE`]
+/// to the side of the leader's heading, on the side the robot already is.
+pub fn make_way(world: &World, body: usize, leader: usize) -> Option<Vec2> {
+    let (p, l) = (world.position(body), world.position(leader));
+    let facing = Vec2::from_angle(world.heading(leader));
+    let offset = p - l;
+    if offset.length() >= YIELD_DISTANCE || offset.dot(facing) <= 0.0 {
+        return None;
+    }
+    let side = facing.perp();
+    let sign = if offset.dot(side) < 0.0 { -1.0 } else { 1.0 };
+    Some(l + facing * 0.5 + side * sign * SHADOW_DISTANCE)
 }
 
 struct CachedPath {

@@ -10,6 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::Serialize;
 
+use tender_world::generate::{Kind, Size, generate};
 use tender_world::lower_bound;
 use tender_world::scenario::builtin_names;
 use tender_world::{Action, EnergyMode, Map, Scenario, World};
@@ -17,8 +18,17 @@ use tender_world::{Action, EnergyMode, Map, Scenario, World};
 #[derive(clap::Args)]
 pub struct EvalArgs {
     /// Test cases (comma separated names or TOML paths), or `all`.
-    #[arg(long, default_value = "all")]
+    #[arg(long, default_value = "all", conflicts_with = "generated")]
     scenarios: String,
+    /// Instead of `--scenarios`: the robustness suite, N generated scenarios (`tender gen`): kinds in turn
+    /// (rooms, lanes, ring, field, random), every third round of them medium-sized, the others small. Runs
+    /// that make no coverage progress for `--stall-seconds` end as stalled (a deadlock), and the table gains
+    /// one summary row per planner.
+    #[arg(long)]
+    generated: Option<u64>,
+    /// With `--generated`: simulated seconds without new coverage after which a run counts as stalled.
+    #[arg(long, default_value_t = 600.0)]
+    stall_seconds: f32,
     /// Planners (comma separated: greedy, mobile-bcd, static-mstc, mobile-mstc, learned), or `all` (every
     /// heuristic and baseline, plus `learned` on scenarios that have a shipped policy).
     #[arg(long, default_value = "all")]
@@ -52,6 +62,11 @@ struct Run {
     collisions: u64,
     waits: u32,
     recharges: u32,
+    /// Ended early: no new coverage for the stall limit (only with `--generated`).
+    stalled: bool,
+    /// T_finish over the scenario's lower bound (with recharge), when finished.
+    #[serde(skip)]
+    over_bound: Option<f64>,
 }
 
 /// One row of the table: a planner on a scenario over every seed.
@@ -82,6 +97,7 @@ fn run_one(
     planner_name: &str,
     checkpoint: Option<&std::path::Path>,
     seed: u64,
+    stall_steps: Option<u32>,
 ) -> Result<Run> {
     let mut world = World::with_map(Arc::clone(scenario), Arc::clone(map), EnergyMode::Hard);
     world.reset(seed);
@@ -89,10 +105,26 @@ fn run_one(
     let mut planner = crate::planners::make(planner_name, checkpoint, scenario)?;
     planner.reset(&world);
     let mut actions: Vec<Action> = vec![[0.0, 0.0]; world.agent_count()];
+    let mut best_coverage = world.coverage();
+    let mut steps_without_progress = 0u32;
+    let mut stalled = false;
     while !world.terminated() && !world.truncated() {
         planner.act(&world, &mut actions);
         world.step(&actions);
+        if let Some(limit) = stall_steps {
+            if world.coverage() > best_coverage {
+                best_coverage = world.coverage();
+                steps_without_progress = 0;
+            } else {
+                steps_without_progress += 1;
+                if steps_without_progress >= limit {
+                    stalled = true;
+                    break;
+                }
+            }
+        }
     }
+    let bound = lower_bound(scenario, map).with_recharge;
     Ok(Run {
         pair,
         scenario: scenario.name.clone(),
@@ -103,6 +135,8 @@ fn run_one(
         collisions: world.total_collisions(),
         waits: planner.waits(),
         recharges: world.total_recharges(),
+        stalled,
+        over_bound: world.t_finish().map(|t| f64::from(t) / bound),
     })
 }
 
@@ -145,10 +179,23 @@ pub fn eval(args: EvalArgs) -> Result<()> {
         bail!("--seeds 0: at least one seed is needed");
     }
     let mut loaded: Vec<Loaded> = Vec::new();
-    for name in &scenario_names {
-        let scenario = Scenario::load(name)?;
-        let map = Arc::new(Map::build(&scenario));
-        loaded.push((Arc::new(scenario), map));
+    match args.generated {
+        Some(0) => bail!("--generated 0: at least one scenario is needed"),
+        Some(count) => {
+            for i in 0..count {
+                let (kind, size, seed) = suite_member(i);
+                let scenario = generate(kind, size, seed)?;
+                let map = Arc::new(Map::build(&scenario));
+                loaded.push((Arc::new(scenario), map));
+            }
+        }
+        None => {
+            for name in &scenario_names {
+                let scenario = Scenario::load(name)?;
+                let map = Arc::new(Map::build(&scenario));
+                loaded.push((Arc::new(scenario), map));
+            }
+        }
     }
     let pairs = planned_pairs(&loaded, &planner_names, all_planners, &args)?;
     let runs = run_all(&loaded, &planner_names, &pairs, &args)?;
@@ -167,6 +214,10 @@ pub fn eval(args: EvalArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&output)?);
     } else {
         print_table(&rows);
+        if args.generated.is_some() {
+            println!();
+            print_suite_summary(&planner_names, &runs);
+        }
     }
     if let Some(path) = &args.csv {
         write_csv(path, &runs)?;
@@ -224,12 +275,17 @@ fn run_all(
     let runs: Vec<Result<Run>> = jobs
         .par_iter()
         .map(|&(s, p, seed)| {
+            let (scenario, _) = &loaded[s];
+            let stall_steps = args
+                .generated
+                .map(|_| (args.stall_seconds / scenario.sim.dt).ceil().max(1.0) as u32);
             let run = run_one(
                 (s, p),
                 &loaded[s],
                 &planner_names[p],
                 args.checkpoint.as_deref(),
                 seed,
+                stall_steps,
             );
             bar.inc(1);
             run
@@ -310,13 +366,57 @@ fn print_table(rows: &[Row]) {
     }
 }
 
+/// Member `i` of the robustness suite: the kinds in turn, every third round medium-sized, the seed the
+/// round number (so `--generated 10` is the first ten of `--generated 50`).
+fn suite_member(i: u64) -> (Kind, Size, u64) {
+    let kinds = Kind::ALL.len() as u64;
+    let round = i / kinds;
+    let size = if round % 3 == 2 {
+        Size::Medium
+    } else {
+        Size::Small
+    };
+    (Kind::ALL[(i % kinds) as usize], size, round)
+}
+
+/// One row per planner over the whole suite: finished, stalled (deadlocks) and out of time.
+fn print_suite_summary(planner_names: &[String], runs: &[Run]) {
+    println!(
+        "| planner | runs | finished | mean T_finish / LB | stalled (no coverage progress) | out of time | mean coverage % | worst coverage % |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
+    for (p, name) in planner_names.iter().enumerate() {
+        let mine: Vec<&Run> = runs.iter().filter(|r| r.pair.1 == p).collect();
+        if mine.is_empty() {
+            continue;
+        }
+        let ratios: Vec<f64> = mine.iter().filter_map(|r| r.over_bound).collect();
+        let stalled = mine.iter().filter(|r| r.stalled).count();
+        let out_of_time = mine.len() - ratios.len() - stalled;
+        let coverages: Vec<f64> = mine.iter().map(|r| r.coverage * 100.0).collect();
+        let mean_ratio = if ratios.is_empty() {
+            "-".to_string()
+        } else {
+            format!("{:.2}", ratios.iter().sum::<f64>() / ratios.len() as f64)
+        };
+        println!(
+            "| {name} | {} | {} | {mean_ratio} | {stalled} | {out_of_time} | {:.2} | {:.2} |",
+            mine.len(),
+            ratios.len(),
+            coverages.iter().sum::<f64>() / coverages.len() as f64,
+            coverages.iter().copied().fold(f64::MAX, f64::min),
+        );
+    }
+}
+
 fn write_csv(path: &std::path::Path, runs: &[Run]) -> Result<()> {
-    let mut text =
-        String::from("scenario,planner,seed,t_finish,coverage,collisions,waits,recharges\n");
+    let mut text = String::from(
+        "scenario,planner,seed,t_finish,coverage,collisions,waits,recharges,stalled\n",
+    );
     for r in runs {
         let _ = writeln!(
             text,
-            "{},{},{},{},{:.6},{},{},{}",
+            "{},{},{},{},{:.6},{},{},{},{}",
             r.scenario,
             r.planner,
             r.seed,
@@ -324,7 +424,8 @@ fn write_csv(path: &std::path::Path, runs: &[Run]) -> Result<()> {
             r.coverage,
             r.collisions,
             r.waits,
-            r.recharges
+            r.recharges,
+            r.stalled
         );
     }
     crate::write_atomically(path, text.as_bytes())

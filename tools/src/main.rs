@@ -4,6 +4,7 @@ mod bench;
 mod cluster;
 mod curves;
 mod eval;
+mod generate;
 mod plan;
 mod planners;
 mod recording;
@@ -40,6 +41,8 @@ enum Command {
     Run(run::RunArgs),
     /// Every planner on every scenario over several seeds: a markdown table (and a CSV).
     Eval(eval::EvalArgs),
+    /// Write a seeded procedural scenario (rooms, lanes, ring, field, random) as a scenario TOML file.
+    Gen(generate::GenArgs),
     /// Step worlds for a cluster of agent processes over iceoryx2 shared memory.
     WorldServer(cluster::world_server::WorldServerArgs),
     /// Drive one role's agents of a cluster with a planner.
@@ -136,6 +139,7 @@ fn main() {
     let result = match command {
         Command::Run(args) => run::run(args),
         Command::Eval(args) => eval::eval(args),
+        Command::Gen(args) => generate::run(args),
         Command::Replay(args) => replay::replay(args),
         Command::WorldServer(args) => cluster::world_server::run(args),
         Command::Agent(args) => cluster::agent::run(args),

@@ -165,6 +165,14 @@ impl Walls {
             .distance_to_local_point(Vector::new(p[0], p[1]), false)
     }
 
+    /// The nearest point on any wall segment to `p`.
+    pub fn nearest_point(&self, p: Vec2) -> Vec2 {
+        let projection = self
+            .polyline
+            .project_local_point(Vector::new(p[0], p[1]), false);
+        Vec2::new(projection.point[0], projection.point[1])
+    }
+
     pub fn outer(&self) -> &[Vec2] {
         &self.outer
     }
@@ -200,5 +208,17 @@ mod tests {
         assert!(!walls.inside(Vec2::new(11.0, 5.0)));
         assert!((walls.distance(Vec2::new(1.0, 5.0)) - 1.0).abs() < 1e-5);
         assert!((walls.distance(Vec2::new(3.0, 5.0)) - 1.0).abs() < 1e-5);
+        assert!(
+            walls
+                .nearest_point(Vec2::new(3.0, 5.0))
+                .distance(Vec2::new(4.0, 5.0))
+                < 1e-5
+        );
+        assert!(
+            walls
+                .nearest_point(Vec2::new(9.5, 9.0))
+                .distance(Vec2::new(10.0, 9.0))
+                < 1e-5
+        );
     }
 }

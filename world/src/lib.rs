@@ -8,6 +8,7 @@
 pub mod batch;
 pub mod bound;
 pub mod files;
+pub mod generate;
 pub mod geometry;
 pub mod map;
 pub mod observe;

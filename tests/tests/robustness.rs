@@ -1,0 +1,86 @@
+//! The robustness suite's fast subset: generated scenarios (`tender_world::generate`) on which a planner
+//! once stood still or wedged itself for good, each now run to the end.
+
+use tender_agents::route::{SHADOW_DISTANCE, YIELD_DISTANCE, make_way};
+use tender_agents::{Planner, planner_by_name};
+use tender_world::generate::{Kind, Size, generate};
+use tender_world::{Action, EnergyMode, World};
+
+/// One hard-energy episode; returns (T_finish, coverage, longest stretch of steps without new coverage).
+fn episode(kind: Kind, seed: u64, planner: &str) -> (Option<f32>, f64, u32) {
+    let scenario = generate(kind, Size::Small, seed).unwrap();
+    let mut world = World::new(scenario, EnergyMode::Hard);
+    world.reset(0);
+    let mut planner: Box<dyn Planner> = planner_by_name(planner).unwrap();
+    planner.reset(&world);
+    let mut actions: Vec<Action> = vec![[0.0, 0.0]; world.agent_count()];
+    let (mut best, mut since, mut longest) = (world.coverage(), 0u32, 0u32);
+    while !world.terminated() && !world.truncated() {
+        planner.act(&world, &mut actions);
+        world.step(&actions);
+        if world.coverage() > best {
+            best = world.coverage();
+            since = 0;
+        } else {
+            since += 1;
+            longest = longest.max(since);
+        }
+    }
+    (world.t_finish(), world.coverage(), longest)
+}
+
+/// A ring yard with cover radius 1.45 m: greedy's target window reached past the cover disc, so its worker
+/// stood on a cell whose uncovered points it could never cover (0.62% covered in 4,289 s).
+#[test]
+fn greedy_finishes_a_ring_yard_with_a_small_cover_tool() {
+    let (t_finish, coverage, longest) = episode(Kind::Ring, 0, "greedy");
+    assert_eq!(coverage, 1.0, "longest stall {longest} steps");
+    assert!(t_finish.is_some());
+}
+
+/// A hall of lanes joined by 2 m gaps: the worker's path grazed a wall end, its body touched the corner and
+/// it held still facing the wall (63.7% covered), and its shadowing station parked in its way.
+#[test]
+fn greedy_finishes_a_hall_of_lanes_through_narrow_gaps() {
+    let (t_finish, coverage, longest) = episode(Kind::Lanes, 1, "greedy");
+    assert_eq!(coverage, 1.0, "longest stall {longest} steps");
+    // No stretch of 600 s without new coverage (the suite's deadlock rule).
+    assert!(longest < 6000, "stalled for {longest} steps");
+    assert!(t_finish.is_some());
+}
+
+fn two_bodies(station_x: f32) -> World {
+    let text = format!(
+        r#"
+name = "make-way"
+[area]
+outer = [[0.0, 0.0], [20.0, 0.0], [20.0, 10.0], [0.0, 10.0]]
+[workers]
+count = 1
+start = [[5.0, 5.0, 0.0]]
+cover_radius = 1.0
+discharge_rate = 0.1
+charge_rate = 25.0
+[stations]
+count = 1
+start = [[{station_x}, 5.0, 0.0]]
+"#
+    );
+    let scenario = tender_world::Scenario::from_toml(&text, "make-way").unwrap();
+    let mut world = World::new(scenario, EnergyMode::Hard);
+    world.reset(0);
+    world
+}
+
+#[test]
+fn a_shadowing_station_in_front_of_its_worker_makes_way_to_the_side() {
+    // The worker at (5, 5) faces +x. A station 1.5 m ahead steps aside; 2.5 m ahead or behind, it stays.
+    let ahead = two_bodies(6.5);
+    let aside = make_way(&ahead, 1, 0).expect("in the way");
+    assert!(
+        (aside.y - 5.0).abs() - SHADOW_DISTANCE < 1e-4 && (aside.y - 5.0).abs() > 1.0,
+        "{aside}"
+    );
+    assert!(make_way(&two_bodies(5.0 + YIELD_DISTANCE + 0.5), 1, 0).is_none());
+    assert!(make_way(&two_bodies(3.5), 1, 0).is_none());
+}
