@@ -26,6 +26,12 @@ pub(crate) struct WorkerRoute {
     pub(crate) returning: bool,
     trip_checked_at: Option<u32>,
     trip: f32,
+    /// The route position when the worker last left a station: a worker that must turn back again without
+    /// having passed a single waypoint since cannot reach the next one on a full charge, and skips it, so
+    /// that every charge makes progress.
+    next_at_departure: Option<usize>,
+    /// Waypoints skipped that way.
+    pub(crate) skipped: u32,
 }
 
 impl WorkerRoute {
@@ -63,6 +69,7 @@ pub(crate) fn worker_action(
 ) -> Action {
     if world.docked_on(w).is_some() {
         route.returning = false;
+        route.next_at_departure = Some(route.next);
         return [0.0, 0.0];
     }
     let p = world.position(w);
@@ -77,6 +84,10 @@ pub(crate) fn worker_action(
         route.trip_checked_at = Some(world.steps());
     }
     if route.returning || must_return(world, w, route.trip) {
+        if !route.returning && !route.done() && route.next_at_departure == Some(route.next) {
+            route.next += 1;
+            route.skipped += 1;
+        }
         route.returning = true;
         let Some(station) = nearest_station(world, w) else {
             return [0.0, 0.0];
@@ -177,6 +188,11 @@ impl Followers {
         for (w, route) in self.routes.iter_mut().enumerate() {
             actions[w] = worker_action(world, w, route, mover, &self.mop_up);
         }
+    }
+
+    /// Mops up only within `allowed` (what the planner can serve; everything for `None`).
+    pub(crate) fn restrict_mop_up(&mut self, allowed: Option<crate::greedy::Allowed>) {
+        self.greedy.restrict_targets(allowed);
     }
 
     /// Wait events of the workers so far.

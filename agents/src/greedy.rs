@@ -4,13 +4,15 @@
 
 use glam::Vec2;
 
+use tender_world::map::RowBits;
 use tender_world::{Action, World};
 
 use crate::Planner;
 use crate::control::steer_to;
 use crate::nav::NavGrid;
 use crate::route::{
-    NAV_RESOLUTION, SHADOW_DISTANCE, WALL_MARGIN, dock_approach, make_way, straight_line_clear,
+    COVER_MARGIN, NAV_RESOLUTION, SHADOW_DISTANCE, WALL_MARGIN, dock_approach, make_way,
+    straight_line_clear,
 };
 
 /// Steps between re-plans.
@@ -36,9 +38,28 @@ pub struct GreedyPlanner {
     /// Per navigation cell: uncovered points within reach (a square window of cells).
     target: Vec<bool>,
     last_plan_step: Option<u32>,
+    /// Per navigation cell: an uncovered point lies within the cover radius (less a margin), for the points
+    /// no window target reaches (beside a wall, covered from its other side); built on demand.
+    near_target: Vec<bool>,
+    near_target_fresh: bool,
+    /// Only these targets (a planner that mops up with greedy within what it can serve).
+    allowed: Option<Allowed>,
+}
+
+/// What a restricted greedy planner may target: raster points to cover, and navigation cells (of the worker
+/// navigation grid) to stand on while covering them.
+#[derive(Clone)]
+pub struct Allowed {
+    pub points: RowBits,
+    pub cells: Vec<bool>,
 }
 
 impl GreedyPlanner {
+    /// Targets only `allowed` (everything for `None`) from now on, across resets.
+    pub fn restrict_targets(&mut self, allowed: Option<Allowed>) {
+        self.allowed = allowed;
+    }
+
     fn refresh_targets(&mut self, world: &World) {
         let nav = self.worker_nav.as_ref().expect("reset first");
         let g = nav.grid;
@@ -53,6 +74,9 @@ impl GreedyPlanner {
             for word in 0..wpr {
                 let mut bits = map.coverable.words[row * wpr + word]
                     & !world.covered().words[row * wpr + word];
+                if let Some(allowed) = &self.allowed {
+                    bits &= allowed.points.words[row * wpr + word];
+                }
                 while bits != 0 {
                     let col = word * 64 + bits.trailing_zeros() as usize;
                     bits &= bits - 1;
@@ -81,11 +105,17 @@ impl GreedyPlanner {
                     - prefix[r * (cols + 1) + c];
             }
         }
+        self.near_target_fresh = false;
         self.target.clear();
         self.target.resize(g.len(), false);
         for r in 0..rows {
             for c in 0..cols {
-                if !nav.free[r * cols + c] {
+                if !nav.free[r * cols + c]
+                    || self
+                        .allowed
+                        .as_ref()
+                        .is_some_and(|a| !a.cells[r * cols + c])
+                {
                     continue;
                 }
                 let (r0, r1) = (r.saturating_sub(reach), (r + reach + 1).min(rows));
@@ -94,6 +124,52 @@ impl GreedyPlanner {
                     - prefix[r0 * (cols + 1) + c1]
                     - prefix[r1 * (cols + 1) + c0];
                 self.target[r * cols + c] = sum > 0;
+            }
+        }
+    }
+
+    /// Marks the navigation cells within the cover radius (less [`COVER_MARGIN`]) of an uncovered point:
+    /// exact discs, one per uncovered point, so only worth it when few points are left.
+    fn mark_near_targets(
+        world: &World,
+        nav: &NavGrid,
+        allowed: Option<&Allowed>,
+        out: &mut Vec<bool>,
+    ) {
+        let g = nav.grid;
+        out.clear();
+        out.resize(g.len(), false);
+        let map = world.map();
+        let raster = &map.raster;
+        let reach = (world.scenario().workers.cover_radius - COVER_MARGIN).max(0.0);
+        let wpr = map.coverable.words_per_row;
+        for row in 0..raster.rows {
+            for word in 0..wpr {
+                let i = row * wpr + word;
+                let mut bits = map.coverable.words[i] & !world.covered().words[i];
+                if let Some(allowed) = allowed {
+                    bits &= allowed.points.words[i];
+                }
+                while bits != 0 {
+                    let col = word * 64 + bits.trailing_zeros() as usize;
+                    bits &= bits - 1;
+                    let p = raster.centre(col, row);
+                    let span = (reach / g.resolution).ceil() as i64 + 1;
+                    let c0 = ((p.x - g.origin[0]) / g.resolution).floor() as i64;
+                    let r0 = ((p.y - g.origin[1]) / g.resolution).floor() as i64;
+                    for r in (r0 - span).max(0)..=(r0 + span).min(g.rows as i64 - 1) {
+                        for c in (c0 - span).max(0)..=(c0 + span).min(g.cols as i64 - 1) {
+                            let cell = r as usize * g.cols + c as usize;
+                            let standable = allowed.is_none_or(|a| a.cells[cell]);
+                            if nav.free[cell]
+                                && standable
+                                && nav.centre_of(cell).distance(p) <= reach
+                            {
+                                out[cell] = true;
+                            }
+                        }
+                    }
+                }
             }
         }
     }
@@ -124,8 +200,27 @@ impl GreedyPlanner {
                     .iter()
                     .all(|o| o.distance_squared(q) > spacing * spacing)
             };
-            nav.search(start, |c| target[c] && unclaimed(c), limit)
-                .or_else(|| nav.search(start, |c| target[c], limit))
+            // When no window target is reachable, a cell near an uncovered point counts: a point beside a
+            // wall may be in no window on this side of it (and the far side out of reach).
+            let mut path = nav
+                .search(start, |c| target[c] && unclaimed(c), limit)
+                .or_else(|| nav.search(start, |c| target[c], limit));
+            if path.is_none() {
+                if !self.near_target_fresh {
+                    Self::mark_near_targets(
+                        world,
+                        nav,
+                        self.allowed.as_ref(),
+                        &mut self.near_target,
+                    );
+                    self.near_target_fresh = true;
+                }
+                let near = &self.near_target;
+                path = nav
+                    .search(start, |c| near[c] && unclaimed(c), limit)
+                    .or_else(|| nav.search(start, |c| near[c], limit));
+            }
+            path
         };
         let goal = path.as_ref().and_then(|p| p.last().copied());
         self.tracks[worker] = Track {

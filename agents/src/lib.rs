@@ -12,6 +12,7 @@ pub mod mobile_bcd;
 pub mod mobile_mstc;
 pub mod mstc;
 pub mod nav;
+pub mod reach;
 pub mod route;
 pub mod static_mstc;
 pub mod stc;
@@ -35,12 +36,20 @@ pub trait Planner: Send {
     fn waits(&self) -> u32 {
         0
     }
+    /// `Some(reason)` once the planner has done all it can and the rest of the area is beyond it (e.g. out of
+    /// reach of a station that never moves): the run ends there, as infeasible for this planner.
+    fn give_up(&self, _world: &World) -> Option<String> {
+        None
+    }
     /// The paths the planner intends each worker to follow from now on, as `(worker, points)`; empty for
     /// planners without explicit paths.
     fn planned_paths(&self) -> Vec<(usize, Vec<Vec2>)> {
         Vec::new()
     }
 }
+
+/// Steps between the runners' questions whether a planner gives up ([`Planner::give_up`]).
+pub const GIVE_UP_CHECK_STEPS: u32 = 10;
 
 /// Planner names accepted by [`planner_by_name`].
 pub const PLANNER_NAMES: [&str; 4] = ["greedy", "mobile-bcd", "static-mstc", "mobile-mstc"];

@@ -78,6 +78,43 @@ pub fn kmeans(points: &[Vec2], k: usize, seed_point: Vec2) -> (Vec<Vec2>, Vec<us
     (centres, assignment)
 }
 
+/// A parked station is this close (metres) to its sub-region's own cells.
+const PARKED_IN_REGION: f32 = 1.0;
+
+/// Where a station parks to serve sub-region `region`: the station-free navigation cell nearest its
+/// centre, when that cell lies in (or against) the sub-region. The centre of a non-convex sub-region can
+/// lie inside an obstacle, or beside one in another sub-region (a ring-shaped yard's centre is inside its
+/// building): then the free cell nearest the sub-region's own point nearest its centre.
+fn parking_spot(
+    station: &Mover,
+    points: &[Vec2],
+    assignment: &[usize],
+    region: usize,
+    centre: Vec2,
+) -> Option<Vec2> {
+    let nav = &station.nav;
+    let own = || {
+        points
+            .iter()
+            .zip(assignment)
+            .filter(move |(_, a)| **a == region)
+            .map(|(p, _)| *p)
+    };
+    let in_region = |q: Vec2| own().any(|p| p.distance(q) < PARKED_IN_REGION);
+    if let Some(cell) = nav.nearest_free(centre) {
+        let q = nav.centre_of(cell);
+        if in_region(q) {
+            return Some(q);
+        }
+    }
+    let mut candidates: Vec<Vec2> = own().collect();
+    candidates.sort_by(|a, b| a.distance(centre).total_cmp(&b.distance(centre)));
+    candidates.into_iter().find_map(|p| {
+        let q = nav.centre_of(nav.nearest_free(p)?);
+        (q.distance(p) < PARKED_IN_REGION).then_some(q)
+    })
+}
+
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Phase {
     /// The station drives to the centre of sub-region `0`-based index into the group's order.
@@ -239,10 +276,9 @@ impl MobileMstc {
                 }
             }
             for region in order {
-                let target = station_mover
-                    .nav
-                    .nearest_free(centres[region])
-                    .map_or(centres[region], |c| station_mover.nav.centre_of(c));
+                let target =
+                    parking_spot(station_mover, &points, &assignment, region, centres[region])
+                        .unwrap_or(centres[region]);
                 let mask: Vec<bool> = label.iter().map(|&l| l == region).collect();
                 let depots = vec![target; group.workers.len()];
                 let routes = mstc_routes(&grid, Some(&mask), &depots);

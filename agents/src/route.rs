@@ -27,6 +27,14 @@ pub const REACHED: f32 = 0.4;
 /// A robot shadowing another (a station a released worker, a worker its relocating station) keeps this
 /// distance, metres.
 pub const SHADOW_DISTANCE: f32 = 3.0;
+/// A worker heads back when its charge above p_e is this many times the energy of the trip to the station
+/// (paths are longer than planned: detours, waits)...
+pub const RETURN_TRIP_FACTOR: f32 = 1.3;
+/// ... plus this fraction of the capacity.
+pub const RETURN_MARGIN: f32 = 0.02;
+/// Planners count on covering a point from this much (metres) inside the cover radius: a worker stops near,
+/// not exactly on, the spot it drove to.
+pub const COVER_MARGIN: f32 = 0.15;
 /// A shadowing robot this close (centre to centre, metres) in front of the robot it shadows makes way.
 pub const YIELD_DISTANCE: f32 = 2.0;
 /// A robot heading for a rendezvous stops at this fraction of the rendezvous radius eps: inside it, with a
@@ -249,8 +257,10 @@ pub fn must_return(world: &World, w: usize, trip: f32) -> bool {
     if world.station_count() == 0 || !trip.is_finite() {
         return false;
     }
-    let trip_energy = trip / s.workers.max_linear_speed * s.workers.discharge_rate * 1.3;
-    world.energy(w) <= s.workers.exhausted_threshold * capacity + trip_energy + 0.02 * capacity
+    let trip_energy =
+        trip / s.workers.max_linear_speed * s.workers.discharge_rate * RETURN_TRIP_FACTOR;
+    world.energy(w)
+        <= s.workers.exhausted_threshold * capacity + trip_energy + RETURN_MARGIN * capacity
 }
 
 /// The station nearest to a worker (body index).

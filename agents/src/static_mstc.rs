@@ -7,8 +7,10 @@ use tender_world::{Action, World};
 
 use crate::Planner;
 use crate::follow::{Followers, WorkerRoute};
+use crate::greedy::Allowed;
 use crate::grid::FineGrid;
 use crate::mstc::{self, Split};
+use crate::reach::StaticReach;
 use crate::route::Mover;
 use crate::world_grid::WorldGrid;
 
@@ -71,6 +73,8 @@ pub(crate) fn mstc_routes(
 #[derive(Default)]
 pub struct StaticMstc {
     workers: Followers,
+    /// What the batteries reach from the stations' starts.
+    reach: Option<StaticReach>,
 }
 
 impl StaticMstc {
@@ -89,12 +93,28 @@ impl Planner for StaticMstc {
         let starts: Vec<Vec2> = (0..world.worker_count())
             .map(|w| world.position(w))
             .collect();
+        let reach = StaticReach::new(world);
+        // Waypoints out of reach are left out: a worker driving towards one would turn back before it got
+        // there, every charge, for good.
         let routes = mstc_routes(&grid, None, &starts)
             .into_iter()
-            .map(WorkerRoute::along)
+            .map(|route| {
+                WorkerRoute::along(
+                    route
+                        .into_iter()
+                        .filter(|&p| reach.out_of_reach == 0.0 || reach.servable_at(p))
+                        .collect(),
+                )
+            })
             .collect();
         let mover = Mover::new(world, world.scenario().workers.body_radius);
         self.workers.reset(world, routes, mover);
+        self.workers
+            .restrict_mop_up((reach.out_of_reach > 0.0).then(|| Allowed {
+                points: reach.servable.clone(),
+                cells: reach.cell_servable.clone(),
+            }));
+        self.reach = Some(reach);
     }
 
     fn act(&mut self, world: &World, actions: &mut [Action]) {
@@ -110,5 +130,11 @@ impl Planner for StaticMstc {
 
     fn planned_paths(&self) -> Vec<(usize, Vec<Vec2>)> {
         self.workers.remaining()
+    }
+
+    fn give_up(&self, world: &World) -> Option<String> {
+        let reach = self.reach.as_ref()?;
+        let reason = reach.reason()?;
+        reach.all_served(world).then_some(reason)
     }
 }

@@ -1,6 +1,7 @@
 //! The robustness suite's fast subset: generated scenarios (`tender_world::generate`) on which a planner
 //! once stood still or wedged itself for good, each now run to the end.
 
+use tender_agents::reach::StaticReach;
 use tender_agents::route::{SHADOW_DISTANCE, YIELD_DISTANCE, make_way};
 use tender_agents::{Planner, planner_by_name};
 use tender_world::generate::{Kind, Size, generate};
@@ -83,4 +84,62 @@ fn a_shadowing_station_in_front_of_its_worker_makes_way_to_the_side() {
     );
     assert!(make_way(&two_bodies(5.0 + YIELD_DISTANCE + 0.5), 1, 0).is_none());
     assert!(make_way(&two_bodies(3.5), 1, 0).is_none());
+}
+
+/// A hall of lanes whose static station sits at the far end of the bottom lane, with a 106 s battery:
+/// most of the hall is beyond a return trip. static-MSTC* used to drive out towards its route and turn back
+/// before getting there, every charge, for the whole episode (21% covered in 3,565 s); it now covers what it
+/// can serve, says what it cannot, and ends.
+#[test]
+fn static_mstc_states_what_a_static_station_cannot_serve_and_ends() {
+    let scenario = generate(Kind::Lanes, Size::Small, 0).unwrap();
+    let mut world = World::new(scenario, EnergyMode::Hard);
+    world.reset(0);
+    let reach = StaticReach::new(&world);
+    assert!(reach.beyond_battery > 0.5, "{}", reach.beyond_battery);
+    let mut planner: Box<dyn Planner> = planner_by_name("static-mstc").unwrap();
+    planner.reset(&world);
+    assert_eq!(
+        planner.give_up(&world),
+        None,
+        "gives up only after covering what it can"
+    );
+    let mut actions: Vec<Action> = vec![[0.0, 0.0]; world.agent_count()];
+    let reason = loop {
+        planner.act(&world, &mut actions);
+        world.step(&actions);
+        if let Some(reason) = planner.give_up(&world) {
+            break reason;
+        }
+        assert!(
+            !world.truncated(),
+            "ran out of time at {:.2}%",
+            world.coverage() * 100.0
+        );
+    };
+    assert!(
+        reason.contains("cannot serve") && reason.contains("battery"),
+        "{reason}"
+    );
+    assert!(reach.all_served(&world));
+    assert!(
+        world.coverage() >= 1.0 - reach.out_of_reach,
+        "{}",
+        world.coverage()
+    );
+    assert!(world.time() < 1500.0, "took {} s", world.time());
+}
+
+#[test]
+fn the_test_cases_are_within_reach_of_their_static_stations() {
+    for name in tender_world::scenario::builtin_names() {
+        let mut world = World::new(
+            tender_world::Scenario::load(name).unwrap(),
+            EnergyMode::Hard,
+        );
+        world.reset(0);
+        let reach = StaticReach::new(&world);
+        assert_eq!(reach.out_of_reach, 0.0, "{name}");
+        assert_eq!(reach.reason(), None, "{name}");
+    }
 }

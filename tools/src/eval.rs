@@ -10,6 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::Serialize;
 
+use tender_agents::GIVE_UP_CHECK_STEPS;
 use tender_world::generate::{Kind, Size, generate};
 use tender_world::lower_bound;
 use tender_world::scenario::builtin_names;
@@ -62,11 +63,38 @@ struct Run {
     collisions: u64,
     waits: u32,
     recharges: u32,
-    /// Ended early: no new coverage for the stall limit (only with `--generated`).
-    stalled: bool,
+    /// How the run ended.
+    outcome: Outcome,
+    /// Why the planner gave up (outcome `infeasible`).
+    reason: Option<String>,
     /// T_finish over the scenario's lower bound (with recharge), when finished.
     #[serde(skip)]
     over_bound: Option<f64>,
+}
+
+/// How a run ended.
+#[derive(Serialize, Clone, Copy, PartialEq, Eq, Debug)]
+#[serde(rename_all = "snake_case")]
+enum Outcome {
+    /// Everything covered.
+    Finished,
+    /// The planner stated that the rest is beyond it, after covering what it could.
+    Infeasible,
+    /// No new coverage for the stall limit (only with `--generated`): a deadlock.
+    Stalled,
+    /// The scenario's `max_steps` ran out.
+    OutOfTime,
+}
+
+impl Outcome {
+    fn name(self) -> &'static str {
+        match self {
+            Outcome::Finished => "finished",
+            Outcome::Infeasible => "infeasible",
+            Outcome::Stalled => "stalled",
+            Outcome::OutOfTime => "out_of_time",
+        }
+    }
 }
 
 /// One row of the table: a planner on a scenario over every seed.
@@ -108,9 +136,16 @@ fn run_one(
     let mut best_coverage = world.coverage();
     let mut steps_without_progress = 0u32;
     let mut stalled = false;
+    let mut reason = None;
     while !world.terminated() && !world.truncated() {
         planner.act(&world, &mut actions);
         world.step(&actions);
+        if world.steps().is_multiple_of(GIVE_UP_CHECK_STEPS)
+            && let Some(why) = planner.give_up(&world)
+        {
+            reason = Some(why);
+            break;
+        }
         if let Some(limit) = stall_steps {
             if world.coverage() > best_coverage {
                 best_coverage = world.coverage();
@@ -135,7 +170,16 @@ fn run_one(
         collisions: world.total_collisions(),
         waits: planner.waits(),
         recharges: world.total_recharges(),
-        stalled,
+        outcome: if world.t_finish().is_some() {
+            Outcome::Finished
+        } else if reason.is_some() {
+            Outcome::Infeasible
+        } else if stalled {
+            Outcome::Stalled
+        } else {
+            Outcome::OutOfTime
+        },
+        reason,
         over_bound: world.t_finish().map(|t| f64::from(t) / bound),
     })
 }
@@ -379,20 +423,21 @@ fn suite_member(i: u64) -> (Kind, Size, u64) {
     (Kind::ALL[(i % kinds) as usize], size, round)
 }
 
-/// One row per planner over the whole suite: finished, stalled (deadlocks) and out of time.
+/// One row per planner over the whole suite: finished, infeasible (with the planner's reasons below the
+/// table), stalled (deadlocks) and out of time.
 fn print_suite_summary(planner_names: &[String], runs: &[Run]) {
     println!(
-        "| planner | runs | finished | mean T_finish / LB | stalled (no coverage progress) | out of time | mean coverage % | worst coverage % |"
+        "| planner | runs | finished | mean T_finish / LB | infeasible (stated) | stalled (no coverage progress) | out of time | mean coverage % | worst coverage % |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|");
+    let mut reasons = Vec::new();
     for (p, name) in planner_names.iter().enumerate() {
         let mine: Vec<&Run> = runs.iter().filter(|r| r.pair.1 == p).collect();
         if mine.is_empty() {
             continue;
         }
         let ratios: Vec<f64> = mine.iter().filter_map(|r| r.over_bound).collect();
-        let stalled = mine.iter().filter(|r| r.stalled).count();
-        let out_of_time = mine.len() - ratios.len() - stalled;
+        let count = |o: Outcome| mine.iter().filter(|r| r.outcome == o).count();
         let coverages: Vec<f64> = mine.iter().map(|r| r.coverage * 100.0).collect();
         let mean_ratio = if ratios.is_empty() {
             "-".to_string()
@@ -400,18 +445,36 @@ fn print_suite_summary(planner_names: &[String], runs: &[Run]) {
             format!("{:.2}", ratios.iter().sum::<f64>() / ratios.len() as f64)
         };
         println!(
-            "| {name} | {} | {} | {mean_ratio} | {stalled} | {out_of_time} | {:.2} | {:.2} |",
+            "| {name} | {} | {} | {mean_ratio} | {} | {} | {} | {:.2} | {:.2} |",
             mine.len(),
-            ratios.len(),
+            count(Outcome::Finished),
+            count(Outcome::Infeasible),
+            count(Outcome::Stalled),
+            count(Outcome::OutOfTime),
             coverages.iter().sum::<f64>() / coverages.len() as f64,
             coverages.iter().copied().fold(f64::MAX, f64::min),
+        );
+        for r in mine.iter().filter(|r| r.outcome == Outcome::Infeasible) {
+            reasons.push(format!(
+                "- {} on {} (covered {:.2}%): {}",
+                name,
+                r.scenario,
+                r.coverage * 100.0,
+                r.reason.as_deref().unwrap_or("")
+            ));
+        }
+    }
+    if !reasons.is_empty() {
+        println!(
+            "\nInfeasible, as the planners stated:\n{}",
+            reasons.join("\n")
         );
     }
 }
 
 fn write_csv(path: &std::path::Path, runs: &[Run]) -> Result<()> {
     let mut text = String::from(
-        "scenario,planner,seed,t_finish,coverage,collisions,waits,recharges,stalled\n",
+        "scenario,planner,seed,t_finish,coverage,collisions,waits,recharges,outcome\n",
     );
     for r in runs {
         let _ = writeln!(
@@ -425,7 +488,7 @@ fn write_csv(path: &std::path::Path, runs: &[Run]) -> Result<()> {
             r.collisions,
             r.waits,
             r.recharges,
-            r.stalled
+            r.outcome.name()
         );
     }
     crate::write_atomically(path, text.as_bytes())

@@ -60,6 +60,8 @@ struct RunResult {
     dropped_points: u64,
     lower_bound_sweep: f64,
     lower_bound_with_recharge: f64,
+    /// Why the planner ended the run early, having covered all it could (the rest is beyond it).
+    gave_up: Option<String>,
     picture: PathBuf,
     recording: Option<PathBuf>,
 }
@@ -96,12 +98,21 @@ pub fn run(args: RunArgs) -> Result<()> {
         None => None,
     };
     let mut actions: Vec<Action> = vec![[0.0, 0.0]; world.agent_count()];
+    let mut gave_up = None;
     while !world.terminated() && !world.truncated() {
         planner.act(&world, &mut actions);
         let result = world.step(&actions);
         trails.record(&world, false);
         if let Some(r) = recorder.as_mut() {
             r.record_step(&world, &actions, result.reward, || planner.planned_paths())?;
+        }
+        if world
+            .steps()
+            .is_multiple_of(tender_agents::GIVE_UP_CHECK_STEPS)
+            && let Some(reason) = planner.give_up(&world)
+        {
+            gave_up = Some(reason);
+            break;
         }
     }
     trails.record(&world, true);
@@ -127,6 +138,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         dropped_points: world.map().dropped_count,
         lower_bound_sweep: bound.sweep,
         lower_bound_with_recharge: bound.with_recharge,
+        gave_up,
         picture: args.out.clone(),
         recording,
     };
@@ -166,9 +178,13 @@ fn checked_scenario(args: &RunArgs) -> Result<Scenario> {
 }
 
 fn print_result(r: &RunResult) {
-    let t_finish = match r.t_finish {
-        Some(t) => format!("{t:.1} s"),
-        None => format!("unfinished (truncated at {:.1} s)", r.time),
+    let t_finish = match (r.t_finish, &r.gave_up) {
+        (Some(t), _) => format!("{t:.1} s"),
+        (None, Some(_)) => format!(
+            "unfinished (infeasible for this planner, ended at {:.1} s)",
+            r.time
+        ),
+        (None, None) => format!("unfinished (truncated at {:.1} s)", r.time),
     };
     println!(
         "planner {} seed {} energy {}: T_finish {t_finish} | coverage {:.2}% | recharges {} | collisions {} | waits {} | steps {} | lower bound {:.1} s (sweep) / {:.1} s (with recharge)",
@@ -183,6 +199,9 @@ fn print_result(r: &RunResult) {
         r.lower_bound_sweep,
         r.lower_bound_with_recharge
     );
+    if let Some(reason) = &r.gave_up {
+        println!("infeasible: {reason}");
+    }
     println!("wrote {}", r.picture.display());
     if let Some(path) = &r.recording {
         println!("recorded {}", path.display());

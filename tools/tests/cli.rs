@@ -221,14 +221,14 @@ fn eval_prints_a_table_and_writes_the_csv() {
     let lines: Vec<&str> = text.lines().collect();
     assert_eq!(
         lines[0],
-        "scenario,planner,seed,t_finish,coverage,collisions,waits,recharges,stalled"
+        "scenario,planner,seed,t_finish,coverage,collisions,waits,recharges,outcome"
     );
     assert_eq!(lines.len(), 5);
     for line in &lines[1..] {
         let fields: Vec<&str> = line.split(',').collect();
         assert_eq!(fields.len(), 9);
         assert!(fields[3].parse::<f64>().unwrap() > 0.0);
-        assert_eq!(fields[8], "false", "no stall cut without --generated");
+        assert_eq!(fields[8], "finished");
     }
     // The same evaluation as JSON: one row per planner, every run, and the same figures as the CSV.
     let (ok, stdout, stderr) = eval(&["--json"]);

@@ -1,0 +1,195 @@
+//! What a battery can reach: the part of the area a worker can cover and still get back to a station, for
+//! stations that stay where they start. A planner that cannot serve the whole area says so, covers what it
+//! can, and ends (`docs/algorithms.md` §5.5).
+
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
+use glam::Vec2;
+use tender_world::World;
+use tender_world::map::{Grid, RowBits, stamp_disc};
+
+use crate::nav::NavGrid;
+use crate::route::{COVER_MARGIN, NAV_RESOLUTION, RETURN_MARGIN, RETURN_TRIP_FACTOR, WALL_MARGIN};
+
+/// Only this fraction of the round trip's energy is planned on: paths bend around bodies and corners, and a
+/// worker at the very edge of its reach would turn back before it got there.
+const REACH_SAFETY: f32 = 0.85;
+
+/// The coverable points a worker can serve from the stations' start positions on one battery.
+pub struct StaticReach {
+    /// Per worker navigation cell: whether a worker can drive there, work, and return in time.
+    pub cell_servable: Vec<bool>,
+    /// Coverable raster points within the cover radius (less [`COVER_MARGIN`]) of a servable cell.
+    pub servable: RowBits,
+    /// Coverable points no worker can serve: a fraction of the coverable area (the two parts below).
+    pub out_of_reach: f64,
+    /// Coverable points a worker could reach but not return from on one battery.
+    pub beyond_battery: f64,
+    /// Coverable points covered from no cell of the navigation grid that connects to a station (behind
+    /// passages the grid's cells do not fit through).
+    pub off_grid: f64,
+    /// The longest one-way path (metres) a worker can drive from a station and still return.
+    pub radius: f32,
+    /// The navigation grid the cells index.
+    grid: Grid,
+}
+
+#[derive(PartialEq)]
+struct Entry(f32, usize);
+impl Eq for Entry {}
+impl Ord for Entry {
+    fn cmp(&self, other: &Self) -> Ordering {
+        other.0.total_cmp(&self.0)
+    }
+}
+impl PartialOrd for Entry {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl StaticReach {
+    /// Path lengths from every station's start over the worker navigation grid (Dijkstra, 8-connected, no
+    /// corner cutting); a cell is servable when the trip out plus the return (weighted by the return rule's
+    /// margin, [`RETURN_TRIP_FACTOR`]) fits in the energy above the exhausted threshold.
+    pub fn new(world: &World) -> StaticReach {
+        let s = world.scenario();
+        let map = world.map();
+        let nav = NavGrid::new(map, NAV_RESOLUTION, s.workers.body_radius, WALL_MARGIN);
+        let w = &s.workers;
+        let usable = (w.energy_capacity * (1.0 - w.exhausted_threshold - RETURN_MARGIN)).max(0.0);
+        let seconds = usable / w.discharge_rate.max(1e-9);
+        let radius = REACH_SAFETY * seconds * w.max_linear_speed / (1.0 + RETURN_TRIP_FACTOR);
+        let g = nav.grid;
+        let mut distance = vec![f32::INFINITY; g.len()];
+        let mut heap = BinaryHeap::new();
+        let m = world.worker_count();
+        for st in m..m + world.station_count() {
+            if let Some(c) = nav.nearest_free(world.position(st)) {
+                distance[c] = 0.0;
+                heap.push(Entry(0.0, c));
+            }
+        }
+        while let Some(Entry(d, cell)) = heap.pop() {
+            if d > distance[cell] {
+                continue;
+            }
+            let (col, row) = ((cell % g.cols) as i64, (cell / g.cols) as i64);
+            for (dc, dr) in [
+                (1, 0),
+                (-1, 0),
+                (0, 1),
+                (0, -1),
+                (1, 1),
+                (1, -1),
+                (-1, 1),
+                (-1, -1),
+            ] {
+                let (nc, nr) = (col + dc, row + dr);
+                if nc < 0 || nr < 0 || nc >= g.cols as i64 || nr >= g.rows as i64 {
+                    continue;
+                }
+                let next = (nr * g.cols as i64 + nc) as usize;
+                if !nav.free[next] {
+                    continue;
+                }
+                if dc != 0 && dr != 0 {
+                    let side_a = (row * g.cols as i64 + nc) as usize;
+                    let side_b = (nr * g.cols as i64 + col) as usize;
+                    if !nav.free[side_a] || !nav.free[side_b] {
+                        continue;
+                    }
+                }
+                let step = if dc != 0 && dr != 0 {
+                    g.resolution * std::f32::consts::SQRT_2
+                } else {
+                    g.resolution
+                };
+                if d + step < distance[next] {
+                    distance[next] = d + step;
+                    heap.push(Entry(d + step, next));
+                }
+            }
+        }
+        let cell_servable: Vec<bool> = distance.iter().map(|&d| d <= radius).collect();
+        let stamp = |within: f32| {
+            let mut bits = RowBits::new(&map.raster);
+            for (cell, _) in distance.iter().enumerate().filter(|(_, d)| **d <= within) {
+                stamp_disc(
+                    &map.raster,
+                    &mut bits,
+                    nav.centre_of(cell),
+                    (w.cover_radius - COVER_MARGIN).max(0.0),
+                );
+            }
+            for (b, coverable) in bits.words.iter_mut().zip(&map.coverable.words) {
+                *b &= *coverable;
+            }
+            bits
+        };
+        let servable = stamp(radius);
+        let fraction = |bits: &RowBits| bits.count() as f64 / map.coverable_count.max(1) as f64;
+        let out_of_reach = 1.0 - fraction(&servable);
+        // Only when something is out of reach: which part is battery and which is the grid.
+        let off_grid = if out_of_reach > 0.0 {
+            1.0 - fraction(&stamp(f32::MAX))
+        } else {
+            0.0
+        };
+        StaticReach {
+            cell_servable,
+            servable,
+            out_of_reach,
+            beyond_battery: out_of_reach - off_grid,
+            off_grid,
+            radius,
+            grid: g,
+        }
+    }
+
+    /// Whether a worker at `p` (or a navigation cell next to it) can still get back to a station.
+    pub fn servable_at(&self, p: Vec2) -> bool {
+        let g = &self.grid;
+        let col = ((p.x - g.origin[0]) / g.resolution).floor() as i64;
+        let row = ((p.y - g.origin[1]) / g.resolution).floor() as i64;
+        (-1..=1).any(|dr| {
+            (-1..=1).any(|dc| {
+                let (c, r) = (col + dc, row + dr);
+                c >= 0
+                    && r >= 0
+                    && (c as usize) < g.cols
+                    && (r as usize) < g.rows
+                    && self.cell_servable[r as usize * g.cols + c as usize]
+            })
+        })
+    }
+
+    /// Whether every servable point is covered (nothing left this planner can do).
+    pub fn all_served(&self, world: &World) -> bool {
+        self.servable
+            .words
+            .iter()
+            .zip(&world.covered().words)
+            .all(|(s, c)| s & !c == 0)
+    }
+
+    /// The reason to state when part of the area is out of reach, else `None`.
+    pub fn reason(&self) -> Option<String> {
+        let mut parts = Vec::new();
+        if self.beyond_battery > 0.0 {
+            parts.push(format!(
+                "stations that stay at their starts cannot serve {:.1}% of the area with this battery (a worker can go {:.0} m from a station and return)",
+                self.beyond_battery * 100.0,
+                self.radius
+            ));
+        }
+        if self.off_grid > 0.0 {
+            parts.push(format!(
+                "{:.2}% of the area is covered only from places the {NAV_RESOLUTION} m navigation grid does not reach (passages too narrow for its cells)",
+                self.off_grid * 100.0
+            ));
+        }
+        (!parts.is_empty()).then(|| parts.join("; "))
+    }
+}
