@@ -9,7 +9,7 @@ use tender_world::{Action, World};
 use crate::follow::{
     WorkerRoute, mop_up_actions, needs_station, remaining, station_actions, worker_action,
 };
-use crate::route::{Mover, SHADOW_DISTANCE, dock_approach};
+use crate::route::{Mover, REACHED, SHADOW_DISTANCE, dock_approach, make_way};
 use crate::static_mstc::mstc_routes;
 use crate::world_grid::WorldGrid;
 use crate::{GreedyPlanner, Planner};
@@ -401,7 +401,19 @@ impl Planner for MobileMstc {
                         None => station_mover.drive(world, body, group.regions[i].target, 0.5, &[]),
                     }
                 }
-                Phase::Covering(_) => [0.0, 0.0],
+                // Parked, but never in a worker's way: in a narrow yard a parked station blocks the route
+                // of its own worker for good.
+                Phase::Covering(_) => group
+                    .workers
+                    .iter()
+                    .find_map(|&w| {
+                        (world.docked_on(w).is_none() && !needs_station(world, w, &self.routes[w]))
+                            .then(|| make_way(world, body, w))
+                            .flatten()
+                    })
+                    .map_or([0.0, 0.0], |aside| {
+                        station_mover.drive(world, body, aside, REACHED, &[])
+                    }),
                 Phase::Done => {
                     free_stations.push(body);
                     [0.0, 0.0]

@@ -46,10 +46,11 @@ pub fn dock_approach(world: &World) -> f32 {
     world.scenario().workers.rendezvous_radius * DOCK_APPROACH_FRACTION
 }
 
-/// Where a robot shadowing `leader` must step to make way, if it must: when it stands within
+/// Where a robot shadowing (or parked for) `leader` must step to make way, if it must: when it stands within
 /// [`YIELD_DISTANCE`] in front of the leader (parked there, it would block the leader's way for good, and
 /// a leader steering around bodies cannot pass a body that stays put head-on), a point [`SHADOW_DISTANCE`]
-/// to the side of the leader's heading, on the side the robot already is.
+/// to the side of the leader's heading, on the side the robot already is; where there is no room beside
+/// the leader, a point that far on ahead.
 pub fn make_way(world: &World, body: usize, leader: usize) -> Option<Vec2> {
     let (p, l) = (world.position(body), world.position(leader));
     let facing = Vec2::from_angle(world.heading(leader));
@@ -59,7 +60,13 @@ pub fn make_way(world: &World, body: usize, leader: usize) -> Option<Vec2> {
     }
     let side = facing.perp();
     let sign = if offset.dot(side) < 0.0 { -1.0 } else { 1.0 };
-    Some(l + facing * 0.5 + side * sign * SHADOW_DISTANCE)
+    let aside = l + facing * 0.5 + side * sign * SHADOW_DISTANCE;
+    let radius = world.body_radius(body) + WALL_MARGIN;
+    if world.map().disc_is_free(aside, radius) && straight_line_clear(world, p, aside, radius) {
+        return Some(aside);
+    }
+    // No room beside the leader (a narrow passage): go on ahead of it instead.
+    Some(p + facing * SHADOW_DISTANCE)
 }
 
 struct CachedPath {
