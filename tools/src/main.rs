@@ -78,6 +78,9 @@ enum BenchWhat {
     World(bench::world::WorldBenchArgs),
     /// Planning time of Naive and Balanced MSTC* on a 128x128 fine grid with 8 robots.
     Plan(bench::plan::PlanBenchArgs),
+    /// How the planners' cost grows with the area: planning time and world steps per second on generated
+    /// fields of growing size.
+    Planners(bench::planners::PlannersBenchArgs),
     /// Step rate in-process versus across processes over iceoryx2, and the round-trip latency.
     Ipc(bench::ipc::IpcBenchArgs),
     /// Forward and train-step times of the actual networks at the batch sizes used in training.
@@ -158,6 +161,9 @@ fn main() {
         Command::Bench {
             what: BenchWhat::Ipc(args),
         } => bench::ipc::run(args),
+        Command::Bench {
+            what: BenchWhat::Planners(args),
+        } => bench::planners::run(args),
         Command::Bench {
             what: BenchWhat::Nn(args),
         } => bench::nn::run(args),

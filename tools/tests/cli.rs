@@ -359,3 +359,34 @@ fn eval_generated_prints_the_suite_summary_and_marks_stalls() {
         "{stderr}"
     );
 }
+
+#[test]
+fn bench_planners_times_each_planner_on_generated_fields() {
+    let (ok, stdout, stderr) = tender(&[
+        "bench",
+        "planners",
+        "--seconds",
+        "2",
+        "--sizes",
+        "small",
+        "--planners",
+        "greedy,static-mstc",
+        "--json",
+    ]);
+    assert!(ok, "{stderr}");
+    let value = json(&stdout);
+    let rows = value["tables"]["planners"].as_array().unwrap();
+    assert_eq!(rows.len(), 2, "{stdout}");
+    for row in rows {
+        assert_eq!(row["field"], "small");
+        assert!(row["steps_per_second"].as_f64().unwrap() > 0.0, "{row}");
+        assert!(row["reset_ms"].as_f64().unwrap() >= 0.0, "{row}");
+        assert!(row["coverage_percent"].as_f64().unwrap() > 0.0, "{row}");
+    }
+    let (ok, _, stderr) = tender(&["bench", "planners", "--sizes", "huge"]);
+    assert!(!ok);
+    assert!(
+        stderr.contains("huge") && stderr.contains("small, medium, large"),
+        "{stderr}"
+    );
+}

@@ -5,6 +5,7 @@
 pub mod ipc;
 pub mod nn;
 pub mod plan;
+pub mod planners;
 pub mod world;
 
 use serde_json::{Map, Value};
