@@ -12,11 +12,41 @@ use glam::Vec2;
 
 use tender_world::{Action, World};
 
-use crate::route::{Mover, REACHED, SHADOW_DISTANCE, dock_approach, must_return, nearest_station};
+use crate::route::{
+    Mover, REACHED, RETURN_MARGIN, RETURN_TRIP_FACTOR, SHADOW_DISTANCE, dock_approach, must_return,
+    nearest_station,
+};
 use crate::{GreedyPlanner, Planner};
 
-/// Steps between refreshes of each worker's trip length to the nearest station.
+/// Steps between refreshes of each worker's trip length to the nearest station, at the least...
 const TRIP_REFRESH_STEPS: u32 = 10;
+/// ... and at the most.
+const TRIP_REFRESH_MAX_STEPS: u32 = 600;
+
+/// How many steps can pass before worker `w` could have to head back, given its trip of `trip` metres now:
+/// each step its charge falls by at most `discharge x dt`, and the trip grows by at most what the worker and
+/// a station drive in a step, so the return rule (`must_return`) cannot fire sooner. A path search over a
+/// large map is the dearest part of a step; far from its return, a worker needs it rarely.
+fn steps_before_return_possible(world: &World, w: usize, trip: f32) -> u32 {
+    let s = world.scenario();
+    let workers = &s.workers;
+    if !trip.is_finite() || world.is_exhausted(w) {
+        return TRIP_REFRESH_STEPS;
+    }
+    let per_metre = workers.discharge_rate / workers.max_linear_speed * RETURN_TRIP_FACTOR;
+    let needed = workers.exhausted_threshold * workers.energy_capacity
+        + trip * per_metre
+        + RETURN_MARGIN * workers.energy_capacity;
+    let slack = world.energy(w) - needed;
+    let growth = (workers.max_linear_speed + s.stations.max_linear_speed) * s.sim.dt * per_metre;
+    let fall = workers.discharge_rate * s.sim.dt;
+    let steps = (slack / (growth + fall)).floor();
+    if steps.is_finite() && steps > 0.0 {
+        (steps as u32).clamp(TRIP_REFRESH_STEPS, TRIP_REFRESH_MAX_STEPS)
+    } else {
+        TRIP_REFRESH_STEPS
+    }
+}
 
 /// One worker's progress along its route, and its energy state.
 #[derive(Default, Clone)]
@@ -26,6 +56,8 @@ pub(crate) struct WorkerRoute {
     pub(crate) returning: bool,
     trip_checked_at: Option<u32>,
     trip: f32,
+    /// Steps until the trip is measured again.
+    trip_wait: u32,
     /// The route position when the worker last left a station: a worker that must turn back again without
     /// having passed a single waypoint since cannot reach the next one on a full charge, and skips it, so
     /// that every charge makes progress.
@@ -75,13 +107,14 @@ pub(crate) fn worker_action(
     let p = world.position(w);
     if route
         .trip_checked_at
-        .is_none_or(|at| world.steps() >= at + TRIP_REFRESH_STEPS)
+        .is_none_or(|at| world.steps() >= at + route.trip_wait)
     {
         let m = world.worker_count();
         route.trip = (m..m + world.station_count())
             .filter_map(|st| mover.path_length(p, world.position(st)))
             .fold(f32::INFINITY, f32::min);
         route.trip_checked_at = Some(world.steps());
+        route.trip_wait = steps_before_return_possible(world, w, route.trip);
     }
     if route.returning || must_return(world, w, route.trip) {
         if !route.returning && !route.done() && route.next_at_departure == Some(route.next) {
