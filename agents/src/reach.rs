@@ -75,6 +75,9 @@ impl StaticReach {
             if d > distance[cell] {
                 continue;
             }
+            // The moves of `NavGrid::search` (8-connected, no corner cutting), written out again: that search
+            // is the planners' inner loop, and a shared helper cost it 10-15% of a step
+            // (`tender bench planners --sizes medium`, two builds alternated in one session).
             let (col, row) = ((cell % g.cols) as i64, (cell / g.cols) as i64);
             for (dc, dr) in [
                 (1, 0),
