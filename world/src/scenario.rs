@@ -226,6 +226,15 @@ pub struct Reward {
     /// falls; `deficit` is `-min(4, (p_e - p) / p_e)`, which grows with the deficit (so that in soft energy a
     /// worker far below p_e pays more for staying away from a station). See `docs/learning.md`.
     pub energy_form: EnergyPenalty,
+    /// r_dock, once per docking (a worker below p_e reaching a station): 0 in the paper. Bounded by the
+    /// batteries: a worker docks only when exhausted and is released only when full.
+    pub dock: f32,
+    /// Rendezvous shaping, per metre: the team is paid `F = Φ(s') - Φ(s)` with
+    /// `Φ(s) = -rendezvous * Σ` (distance of each undocked exhausted worker to its nearest station), a
+    /// potential-based shaping term (Ng, Harada, Russell 1999, "Policy invariance under reward
+    /// transformations"), so it sums over an episode to `Φ(end) - Φ(start)` and cannot be farmed. 0 in the
+    /// paper.
+    pub rendezvous: f32,
 }
 
 /// How the cover reward is spread over the episode.
@@ -290,6 +299,8 @@ impl Default for Reward {
             time: -0.005,
             energy: 0.01,
             energy_form: EnergyPenalty::Paper,
+            dock: 0.0,
+            rendezvous: 0.0,
         }
     }
 }
@@ -631,6 +642,8 @@ impl Scenario {
         c.finite("reward.collision", r.collision)?;
         c.finite("reward.time", r.time)?;
         c.finite("reward.energy", r.energy)?;
+        c.finite("reward.dock", r.dock)?;
+        c.finite("reward.rendezvous", r.rendezvous)?;
         if !(r.cover_floor.is_finite() && r.cover_floor > 0.0 && r.cover_floor <= 1.0) {
             return Err(c.fail(
                 "reward.cover_floor",

@@ -61,11 +61,17 @@ pub struct RewardParts {
     pub energy: f32,
     pub collision: f32,
     pub time: f32,
+    /// `reward.dock` per docking of this step.
+    pub dock: f32,
+    /// The rendezvous shaping term `Φ(s') - Φ(s)` (see `Reward::rendezvous`).
+    pub rendezvous: f32,
 }
 
 impl RewardParts {
     pub fn total(&self) -> f32 {
-        self.cover + self.finish + self.energy + self.collision + self.time
+        // The paper's terms first, in their old order, so that with the new terms at 0 the sum is bit for
+        // bit what it was.
+        self.cover + self.finish + self.energy + self.collision + self.time + self.dock + self.rendezvous
     }
 }
 
@@ -266,6 +272,13 @@ impl World {
         let dt = s.sim.dt;
         let (m, n) = (self.workers, self.stations);
         let mut collisions = 0u32;
+        let shaping = s.reward.rendezvous;
+        let distance_before = if shaping != 0.0 {
+            self.exhausted_distance_sum()
+        } else {
+            0.0
+        };
+        let mut dockings = 0u32;
 
         // 1. Agents move, in index order.
         for (agent, &[a_v, a_w]) in actions.iter().enumerate() {
@@ -353,6 +366,7 @@ impl World {
                     self.docked[i] = (station - m) as u8;
                     self.dock_offset[i] = p - self.pos[station];
                     self.recharges[i] += 1;
+                    dockings += 1;
                     self.linear[i] = 0.0;
                     self.angular[i] = 0.0;
                 }
@@ -380,8 +394,13 @@ impl World {
             cover,
             collision: r.collision * collisions as f32,
             time: r.time,
+            dock: r.dock * dockings as f32,
             ..RewardParts::default()
         };
+        if shaping != 0.0 {
+            // Φ = -shaping * distance sum, so Φ(s') - Φ(s) = shaping * (before - after).
+            parts.rendezvous = shaping * (distance_before - self.exhausted_distance_sum());
+        }
         for i in 0..m {
             let p = self.energy[i] / capacity;
             if p < w.exhausted_threshold {
@@ -404,6 +423,25 @@ impl World {
             newly_covered,
             collisions,
         }
+    }
+
+    /// Σ over undocked exhausted workers (charge fraction below p_e) of the distance to the nearest station:
+    /// the potential of the rendezvous shaping term (`Reward::rendezvous`).
+    fn exhausted_distance_sum(&self) -> f32 {
+        let (m, n) = (self.workers, self.stations);
+        let w = &self.scenario.workers;
+        (0..m)
+            .filter(|&i| {
+                self.docked[i] == NOT_DOCKED
+                    && self.energy[i] / w.energy_capacity < w.exhausted_threshold
+            })
+            .map(|i| {
+                (m..m + n)
+                    .map(|st| self.pos[i].distance(self.pos[st]))
+                    .fold(f32::INFINITY, f32::min)
+            })
+            .filter(|d| d.is_finite())
+            .sum()
     }
 
     fn random_turn(&mut self, heading: f32) -> f32 {

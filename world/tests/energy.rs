@@ -181,3 +181,83 @@ fn energy_penalty_follows_the_truncated_exponential() {
         assert_eq!(r.parts.energy, 0.0);
     }
 }
+
+#[test]
+fn dock_reward_is_paid_once_per_docking() {
+    let text = common::square(
+        "[[20.0, 21.0, 0.0]]",
+        "[[20.0, 20.0, 0.0]]",
+        "",
+        "[reward]\ndock = 3.0\n",
+    );
+    let mut world = World::new(common::load(&text), EnergyMode::Hard);
+    let (mut paid, mut paying_steps) = (0.0, 0);
+    for _ in 0..300 {
+        let r = world.step(&[[0.0, 0.0]; 2]);
+        if r.parts.dock != 0.0 {
+            paid += r.parts.dock;
+            paying_steps += 1;
+        }
+    }
+    let dockings = world.recharges(0);
+    assert!(dockings >= 2, "dockings {dockings}");
+    assert_eq!(paying_steps, dockings);
+    assert!((paid - 3.0 * dockings as f32).abs() < 1e-4, "paid {paid}");
+}
+
+#[test]
+fn rendezvous_shaping_pays_the_approach_and_telescopes_to_zero_from_start_to_docking() {
+    // The worker starts 15 m from the station in x and y, heading straight at it; it becomes exhausted
+    // after 5 s (p_e = 0.5 at 10 per second) and docks when it reaches the station.
+    let shaping = 0.2;
+    let text = common::square(
+        "[[5.0, 5.0, 45.0]]",
+        "[[20.0, 20.0, 0.0]]",
+        "",
+        &format!("[reward]\nrendezvous = {shaping}\n"),
+    );
+    let mut world = World::new(common::load(&text), EnergyMode::Soft);
+    let (mut total, mut exhausted_seen) = (0.0f32, false);
+    for _ in 0..400 {
+        let r = world.step(&[[1.0, 0.0], [0.0, 0.0]]);
+        total += r.parts.rendezvous;
+        if world.charge(0) < 0.5 && world.docked_on(0).is_none() {
+            let distance = (world.position(0) - world.position(1)).length();
+            if !exhausted_seen {
+                // The step it became exhausted: the potential fell from 0 to -shaping * distance (the step's
+                // move of 0.1 m is paid back at once, hence the tolerance).
+                assert!(
+                    (r.parts.rendezvous + shaping * distance).abs() < shaping * 0.11,
+                    "{} at {distance} m",
+                    r.parts.rendezvous
+                );
+                exhausted_seen = true;
+            } else {
+                // Driving at the station at 1 m/s for 0.1 s closes 0.1 m.
+                assert!(
+                    (r.parts.rendezvous - shaping * 0.1).abs() < 1e-3,
+                    "{} at {distance} m",
+                    r.parts.rendezvous
+                );
+            }
+        }
+        if world.docked_on(0).is_some() {
+            break;
+        }
+    }
+    assert!(exhausted_seen);
+    assert!(world.docked_on(0).is_some(), "never docked");
+    // Φ is 0 before exhaustion and after docking: the shaping sums to zero.
+    assert!(total.abs() < 1e-3, "total shaping {total}");
+}
+
+#[test]
+fn without_the_new_terms_no_dock_or_shaping_reward_is_paid() {
+    let text = common::square("[[20.0, 21.0, 0.0]]", "[[20.0, 20.0, 0.0]]", "", "");
+    let mut world = World::new(common::load(&text), EnergyMode::Hard);
+    for _ in 0..300 {
+        let r = world.step(&[[0.0, 0.0]; 2]);
+        assert_eq!((r.parts.dock, r.parts.rendezvous), (0.0, 0.0));
+    }
+    assert!(world.recharges(0) >= 2);
+}
