@@ -199,6 +199,16 @@ impl Default for Observation {
     }
 }
 
+/// Largest `sim.dt`, seconds.
+pub const MAX_DT: f32 = 1.0;
+/// Largest `sim.max_steps` (a billion steps would be days of simulation).
+pub const MAX_STEPS: u32 = 100_000_000;
+/// Most polygon vertices of an area (outer boundary and obstacles together): validation compares every
+/// pair of polygons and the map build tests every sample point against them.
+pub const MAX_AREA_VERTICES: usize = 10_000;
+/// Largest cover radius, in raster cells.
+pub const MAX_COVER_CELLS: f32 = 64.0;
+
 /// Reward constants (paper Eq. 4-6). The paper gives no numbers; these defaults are ours.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -436,8 +446,22 @@ impl Scenario {
     fn check_sim(&self, c: &Checker) -> Result<(), ScenarioError> {
         let s = &self.sim;
         c.positive("sim.dt", s.dt)?;
+        if s.dt > MAX_DT {
+            return Err(c.fail(
+                "sim.dt",
+                s.dt,
+                &format!("must be at most {MAX_DT} s (bodies move in straight steps of dt)"),
+            ));
+        }
         if s.max_steps == 0 {
             return Err(c.fail("sim.max_steps", s.max_steps, "must be at least 1"));
+        }
+        if s.max_steps > MAX_STEPS {
+            return Err(c.fail(
+                "sim.max_steps",
+                s.max_steps,
+                &format!("must be at most {MAX_STEPS}"),
+            ));
         }
         c.positive("sim.raster_resolution", s.raster_resolution)?;
         Ok(())
@@ -446,6 +470,17 @@ impl Scenario {
     /// The area: its polygons, and a raster of bounded size.
     fn check_area(&self, c: &Checker) -> Result<(), ScenarioError> {
         let s = &self.sim;
+        let vertices =
+            self.area.outer.len() + self.area.obstacles.iter().map(Vec::len).sum::<usize>();
+        if vertices > MAX_AREA_VERTICES {
+            return Err(c.fail(
+                "area",
+                format!("{vertices} vertices"),
+                &format!(
+                    "area.outer and area.obstacles may have at most {MAX_AREA_VERTICES} vertices in all"
+                ),
+            ));
+        }
         check_polygon(c, "area.outer", &self.area.outer)?;
         for (i, hole) in self.area.obstacles.iter().enumerate() {
             let key = format!("area.obstacles[{i}]");
@@ -496,6 +531,16 @@ impl Scenario {
         c.positive("workers.max_linear_speed", w.max_linear_speed)?;
         c.positive("workers.max_angular_speed", w.max_angular_speed)?;
         c.positive("workers.cover_radius", w.cover_radius)?;
+        let raster = self.sim.raster_resolution;
+        if w.cover_radius > MAX_COVER_CELLS * raster {
+            return Err(c.fail(
+                "workers.cover_radius",
+                w.cover_radius,
+                &format!(
+                    "must be at most {MAX_COVER_CELLS} x sim.raster_resolution ({raster}): a disc of more sample points makes every step slow"
+                ),
+            ));
+        }
         c.positive("workers.energy_capacity", w.energy_capacity)?;
         c.non_negative("workers.discharge_rate", w.discharge_rate)?;
         c.positive("workers.charge_rate", w.charge_rate)?;
@@ -630,6 +675,16 @@ impl Scenario {
             "observation.communication_resolution",
             o.communication_resolution,
         )?;
+        if o.communication_resolution < self.sim.raster_resolution {
+            return Err(c.fail(
+                "observation.communication_resolution",
+                o.communication_resolution,
+                &format!(
+                    "must be at least sim.raster_resolution ({}): a coarse cell holds sample points",
+                    self.sim.raster_resolution
+                ),
+            ));
+        }
         c.non_negative("observation.communication_range", o.communication_range)?;
         Ok(())
     }

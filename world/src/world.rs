@@ -71,7 +71,13 @@ impl RewardParts {
     pub fn total(&self) -> f32 {
         // The paper's terms first, in their old order, so that with the new terms at 0 the sum is bit for
         // bit what it was.
-        self.cover + self.finish + self.energy + self.collision + self.time + self.dock + self.rendezvous
+        self.cover
+            + self.finish
+            + self.energy
+            + self.collision
+            + self.time
+            + self.dock
+            + self.rendezvous
     }
 }
 

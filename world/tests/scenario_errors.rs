@@ -148,6 +148,60 @@ fn other_bad_values() {
     }
 }
 
+/// Keys whose values are valid numbers but would take the machine's memory or hours per step: each has a
+/// bound, named in the error with the value.
+#[test]
+fn values_that_would_eat_memory_or_time_are_bounded() {
+    for (from, to, key, value) in [
+        // Once a `capacity overflow` panic: a coarse grid of 1e12 cells.
+        (
+            "communication_resolution = 1.0",
+            "communication_resolution = 0.000001",
+            "observation.communication_resolution",
+            "0.000001",
+        ),
+        ("dt = 0.1", "dt = 5.0", "sim.dt", "5"),
+        (
+            "max_steps = 6000",
+            "max_steps = 4000000000",
+            "sim.max_steps",
+            "4000000000",
+        ),
+        (
+            "cover_radius = 4.0",
+            "cover_radius = 400.0",
+            "workers.cover_radius",
+            "400",
+        ),
+    ] {
+        assert!(GOOD.contains(from), "{from}");
+        assert_mentions(
+            &error_of(&GOOD.replace(from, to)),
+            &["bad.toml", key, value, "at "],
+        );
+    }
+    // An outer boundary of 20,000 vertices (a fine circle).
+    let circle: Vec<String> = (0..20_000)
+        .map(|i| {
+            let a = i as f32 / 20_000.0 * std::f32::consts::TAU;
+            format!(
+                "[{:.4}, {:.4}]",
+                15.0 + 14.0 * a.cos(),
+                15.0 + 14.0 * a.sin()
+            )
+        })
+        .collect();
+    let start = GOOD.find("outer = ").expect("an outer line");
+    let end = start + GOOD[start..].find("]]").expect("end of the outer list") + 2;
+    let text = format!(
+        "{}outer = [{}]{}",
+        &GOOD[..start],
+        circle.join(", "),
+        &GOOD[end..]
+    );
+    assert_mentions(&error_of(&text), &["bad.toml", "area", "20", "vertices"]);
+}
+
 #[test]
 fn wrong_types_and_missing_files() {
     let text = GOOD.replace("count = 2", "count = \"two\"");
