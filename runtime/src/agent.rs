@@ -100,10 +100,7 @@ pub fn run(
         };
         last_state = Instant::now();
         let h: StateHeader = *sample.user_header();
-        if !h.is_well_formed(sample.payload().len())
-            || h.snapshot_len as usize != snapshot_len
-            || h.actions_len as usize != agents * 8
-        {
+        if !h.accepts_snapshots(sample.payload().len(), snapshot_len, agents) {
             stats.rejected += 1;
             continue;
         }

@@ -110,6 +110,19 @@ impl StateHeader {
             && payload_len == self.worlds as usize * self.block_len()
     }
 
+    /// Whether a well-formed sample (see [`StateHeader::is_well_formed`]) also fits a mirror whose
+    /// snapshots are `snapshot_len` bytes, for `agents` agents: what an agent checks before restoring.
+    pub fn accepts_snapshots(
+        &self,
+        payload_len: usize,
+        snapshot_len: usize,
+        agents: usize,
+    ) -> bool {
+        self.is_well_formed(payload_len)
+            && self.snapshot_len as usize == snapshot_len
+            && self.actions_len as usize == agents * 8
+    }
+
     /// Bytes of one world's block: its snapshot, then its applied actions.
     pub fn block_len(&self) -> usize {
         self.snapshot_len as usize + self.actions_len as usize

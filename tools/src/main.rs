@@ -1,28 +1,13 @@
 //! `tender`: run, measure and (later) train worker-station coverage planners.
 
-mod bench;
-mod cluster;
-mod curves;
-mod eval;
-mod generate;
-mod plan;
-mod planners;
-mod recording;
-mod render;
-mod replay;
-mod run;
-mod train;
-mod train_config;
+use tender_tools::{bench, cluster, curves, eval, generate, plan, replay, run, train};
 
 /// mimalloc keeps freed blocks for reuse; with glibc's allocator the trainer's large per-minibatch
 /// temporaries went back to the kernel and were page-faulted in again every step.
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
-use anyhow::Result;
-use clap::{Parser, Subcommand, ValueEnum};
-
-use tender_world::EnergyMode;
+use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
 #[command(
@@ -97,21 +82,6 @@ enum ClusterWhat {
     Down(cluster::supervise::NameArgs),
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-pub enum EnergyArg {
-    Hard,
-    Soft,
-}
-
-impl EnergyArg {
-    pub fn mode(self) -> EnergyMode {
-        match self {
-            EnergyArg::Hard => EnergyMode::Hard,
-            EnergyArg::Soft => EnergyMode::Soft,
-        }
-    }
-}
-
 #[derive(Subcommand)]
 enum PlanWhat {
     /// MSTC* on a MovingAI `.map` grid; robot i starts at depot i.
@@ -177,10 +147,4 @@ fn main() {
         eprintln!("error: {err:#}");
         std::process::exit(1);
     }
-}
-
-/// [`tender_world::files::write_atomically`], with the path in the error.
-pub fn write_atomically(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
-    tender_world::files::write_atomically(path, bytes)
-        .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", path.display()))
 }

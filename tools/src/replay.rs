@@ -48,8 +48,15 @@ fn field<'a>(value: &'a Value, key: &str, file: &str) -> Result<&'a Value> {
 pub fn read(path: &Path) -> Result<Recording> {
     let file = path.display().to_string();
     let bytes = std::fs::read(path).with_context(|| format!("{file}: cannot read"))?;
-    let stream = mcap::MessageStream::new(&bytes)
-        .map_err(|e| anyhow::anyhow!("{file}: not an MCAP file: {e}"))?;
+    read_bytes(&bytes, &file)
+}
+
+/// Largest record a recording may hold (a message, once decompressed): the `/episode` message of the
+/// largest scenario the validator allows, with its start snapshot, is a few megabytes.
+pub const MAX_RECORD_BYTES: usize = 64 << 20;
+
+/// [`read`] on the bytes of a recording; `file` names it in errors.
+pub fn read_bytes(bytes: &[u8], file: &str) -> Result<Recording> {
     let mut recording = Recording {
         episode: Value::Null,
         actions: Vec::new(),
@@ -57,25 +64,61 @@ pub fn read(path: &Path) -> Result<Recording> {
         truncated: None,
         messages: 0,
     };
-    for message in stream {
-        let message = match message {
-            Ok(m) => m,
+    // The mcap crate's `MessageStream` sets no record length limit inside chunks and allocates whatever a
+    // record declares (found by fuzzing: a damaged length of 7.7e18 bytes aborted the process), so the
+    // messages are read with its sans-io reader and a limit.
+    let mut reader = mcap::sans_io::LinearReader::new_with_options(
+        mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(MAX_RECORD_BYTES),
+    );
+    let mut topics: std::collections::HashMap<u16, String> = std::collections::HashMap::new();
+    let mut rest = bytes;
+    let mut records = 0usize;
+    while let Some(event) = reader.next_event() {
+        let (opcode, data) = match event {
+            Ok(mcap::sans_io::LinearReadEvent::ReadRequest(need)) => {
+                let n = need.min(rest.len());
+                reader.insert(n).copy_from_slice(&rest[..n]);
+                reader.notify_read(n);
+                rest = &rest[n..];
+                continue;
+            }
+            Ok(mcap::sans_io::LinearReadEvent::Record { opcode, data }) => (opcode, data),
+            Err(e) if records == 0 => bail!("{file}: not an MCAP file: {e}"),
+            Err(e) => {
+                recording.truncated = Some(e.to_string());
+                break;
+            }
+        };
+        records += 1;
+        let (sequence, topic, payload) = match mcap::parse_record(opcode, data) {
+            Ok(mcap::records::Record::Channel(channel)) => {
+                topics.insert(channel.id, channel.topic);
+                continue;
+            }
+            Ok(mcap::records::Record::Message { header, data }) => {
+                match topics.get(&header.channel_id) {
+                    Some(topic) => (header.sequence, topic.as_str(), data),
+                    None => {
+                        recording.truncated = Some(format!(
+                            "message {} on channel {}, which no channel record declares",
+                            header.sequence, header.channel_id
+                        ));
+                        break;
+                    }
+                }
+            }
+            Ok(_) => continue,
             Err(e) => {
                 recording.truncated = Some(e.to_string());
                 break;
             }
         };
         recording.messages += 1;
-        let topic = message.channel.topic.as_str();
         if !matches!(topic, "/episode" | "/actions" | "/final") {
             continue;
         }
-        let value: Value = serde_json::from_slice(&message.data).with_context(|| {
-            format!(
-                "{file}: message {} on {topic} is not JSON",
-                message.sequence
-            )
-        })?;
+        let value: Value = serde_json::from_slice(&payload)
+            .with_context(|| format!("{file}: message {sequence} on {topic} is not JSON"))?;
         match topic {
             "/episode" => recording.episode = value,
             "/final" => recording.final_state = Some(value),
@@ -89,8 +132,7 @@ pub fn read(path: &Path) -> Result<Recording> {
                 let expected = start + recording.actions.len() as u64 + 1;
                 if step != Some(expected) {
                     bail!(
-                        "{file}: /actions message {} has step {step:?}, expected {expected}",
-                        message.sequence
+                        "{file}: /actions message {sequence} has step {step:?}, expected {expected}"
                     );
                 }
                 let actions: Vec<Action> = serde_json::from_value(value["actions"].clone())

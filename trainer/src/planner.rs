@@ -59,7 +59,11 @@ impl LearnedPlanner {
     /// Loads the actors of a policy or training checkpoint, with the decision period and action mapping
     /// its header records (a checkpoint from before they were recorded: a decision every step, `clamp3`).
     pub fn from_checkpoint(path: &Path) -> Result<LearnedPlanner, CheckpointError> {
-        let checkpoint = Checkpoint::read(path)?;
+        Self::from_loaded(&Checkpoint::read(path)?)
+    }
+
+    /// [`LearnedPlanner::from_checkpoint`] on a checkpoint already read.
+    pub fn from_loaded(checkpoint: &Checkpoint) -> Result<LearnedPlanner, CheckpointError> {
         let mut nets = Networks::new(0);
         checkpoint.load_module(&mut nets.actors[0], "actor.worker")?;
         checkpoint.load_module(&mut nets.actors[1], "actor.station")?;

@@ -2,8 +2,9 @@
 //! publishes snapshots and agent processes plan on their restored copies.
 //!
 //! Layout (little endian): magic `TWS1`, body count, worker count, covered words, coarse cells, then every
-//! field in a fixed order. [`World::restore_snapshot`] checks the shape against its own map and rejects
-//! anything else with an error.
+//! field in a fixed order. [`World::restore_snapshot`] checks the shape against its own map and the values
+//! for what a world can hold (finite numbers, a real station to be docked on, coverage counts that agree
+//! with the coverage bits), and rejects anything else with an error, leaving the world unchanged.
 
 use glam::Vec2;
 
@@ -20,6 +21,8 @@ pub enum SnapshotError {
     Magic,
     #[error("snapshot of another scenario shape: {0}")]
     Shape(&'static str),
+    #[error("snapshot holds an impossible state: {0}")]
+    Value(&'static str),
 }
 
 struct Writer<'a> {
@@ -131,7 +134,76 @@ impl World {
         assert_eq!(w.at, w.out.len());
     }
 
-    /// Replaces this world's dynamic state with a snapshot of a world of the same scenario.
+    /// Checks the values of a snapshot of the right length and shape (see [`World::restore_snapshot`]).
+    /// Snapshots come from other processes: one that no world could produce must not reach the step code
+    /// (fuzzing found one whose coarse uncovered counts disagreed with its coverage bits, and a step
+    /// underflowed a counter).
+    fn check_snapshot_values(&self, bytes: &[u8]) -> Result<(), SnapshotError> {
+        let mut r = Reader { bytes, at: 5 * 4 };
+        let finite = |v: f32, what| {
+            if v.is_finite() {
+                Ok(())
+            } else {
+                Err(SnapshotError::Value(what))
+            }
+        };
+        for _ in 0..self.body_count() {
+            for _ in 0..5 {
+                finite(r.f32(), "a body's pose or velocity is not finite")?;
+            }
+        }
+        let stations = self.station_count();
+        for _ in 0..self.worker_count() {
+            finite(r.f32(), "a worker's energy is not finite")?;
+            let docked = r.take::<1>()[0];
+            if docked != u8::MAX && docked as usize >= stations {
+                return Err(SnapshotError::Value(
+                    "a worker is docked on a station that does not exist",
+                ));
+            }
+            finite(r.f32(), "a dock offset is not finite")?;
+            finite(r.f32(), "a dock offset is not finite")?;
+            r.take::<8>();
+        }
+        for _ in 0..self.interferer_count() {
+            finite(r.f32(), "an interferer's turn timer is not finite")?;
+        }
+        let map = self.map();
+        let mut covered = 0u64;
+        for &coverable in &map.coverable.words {
+            let word = r.u64();
+            if word & !coverable != 0 {
+                return Err(SnapshotError::Value(
+                    "a point outside the coverable area is covered",
+                ));
+            }
+            covered += word.count_ones() as u64;
+        }
+        if r.u64() != covered {
+            return Err(SnapshotError::Value(
+                "the covered count disagrees with the coverage bits",
+            ));
+        }
+        let mut uncovered = 0u64;
+        for &coverable in &map.comm_coverable {
+            let c = r.u32();
+            if c > coverable {
+                return Err(SnapshotError::Value(
+                    "a coarse cell has more uncovered points than points",
+                ));
+            }
+            uncovered += c as u64;
+        }
+        if uncovered != map.coverable_count - covered {
+            return Err(SnapshotError::Value(
+                "the coarse uncovered counts disagree with the coverage bits",
+            ));
+        }
+        Ok(())
+    }
+
+    /// Replaces this world's dynamic state with a snapshot of a world of the same scenario. A snapshot of
+    /// another length or shape, or holding a state no world could reach, is an error and changes nothing.
     pub fn restore_snapshot(&mut self, bytes: &[u8]) -> Result<(), SnapshotError> {
         let expected = self.snapshot_len();
         if bytes.len() != expected {
@@ -152,6 +224,7 @@ impl World {
         {
             return Err(SnapshotError::Shape("coverage raster differs"));
         }
+        self.check_snapshot_values(bytes)?;
         for b in 0..self.body_count() {
             self.pos[b] = Vec2::new(r.f32(), r.f32());
             self.heading[b] = r.f32();

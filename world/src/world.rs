@@ -578,7 +578,9 @@ impl World {
                     let bit = fresh.trailing_zeros() as usize;
                     fresh &= fresh - 1;
                     let cell = comm_row + map.comm_col_of[word * 64 + bit] as usize;
-                    self.comm_uncovered[cell] -= 1;
+                    // Saturating: a restored snapshot's per-cell counts are checked only in sum
+                    // (`World::restore_snapshot`); in any world a step produced this never saturates.
+                    self.comm_uncovered[cell] = self.comm_uncovered[cell].saturating_sub(1);
                     self.comm_uncovered_fraction[cell] =
                         self.comm_uncovered[cell] as f32 / map.comm_coverable[cell] as f32;
                 }

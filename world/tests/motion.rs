@@ -170,3 +170,58 @@ fn a_restored_snapshot_continues_bit_for_bit() {
     let mut other = World::new(Scenario::load("star").unwrap(), EnergyMode::Soft);
     assert!(other.restore_snapshot(&bytes).is_err());
 }
+
+/// Snapshots come from other processes: one that no world could be in is refused, naming what is wrong,
+/// and the world is left as it was.
+#[test]
+fn an_impossible_snapshot_is_refused_and_changes_nothing() {
+    let scenario = Scenario::load("star").unwrap();
+    let mut source = World::new(scenario.clone(), EnergyMode::Hard);
+    source.reset(3);
+    for _ in 0..50 {
+        source.step(&vec![[1.0, 0.2]; source.agent_count()]);
+    }
+    let mut good = vec![0u8; source.snapshot_len()];
+    source.write_snapshot(&mut good);
+    let mut mirror = World::new(scenario, EnergyMode::Hard);
+    mirror.reset(9);
+    let mut before = vec![0u8; good.len()];
+    mirror.write_snapshot(&mut before);
+    let header = 5 * 4;
+    let bodies = mirror.body_count();
+    let worker_block = header + bodies * 5 * 4;
+    let cases: [(&str, usize, Vec<u8>); 3] = [
+        ("not finite", header, f32::NAN.to_le_bytes().to_vec()),
+        // The first worker's docked byte: station 200 of one.
+        ("does not exist", worker_block + 4, vec![200]),
+        // The covered count (after the coverage words): one more than the bits say.
+        ("covered count", 0, Vec::new()),
+    ];
+    for (expected, at, patch) in cases {
+        let mut bad = good.clone();
+        if patch.is_empty() {
+            // Find the covered count: it follows the covered words; change it by one.
+            let count = source.covered_count();
+            let needle = count.to_le_bytes();
+            let at = bad
+                .windows(8)
+                .rposition(|w| w == needle)
+                .expect("the covered count in the snapshot");
+            bad[at..at + 8].copy_from_slice(&(count + 1).to_le_bytes());
+        } else {
+            bad[at..at + patch.len()].copy_from_slice(&patch);
+        }
+        let err = mirror
+            .restore_snapshot(&bad)
+            .expect_err(expected)
+            .to_string();
+        assert!(err.contains(expected), "{err}");
+        let mut after = vec![0u8; good.len()];
+        mirror.write_snapshot(&mut after);
+        assert_eq!(
+            after, before,
+            "a refused snapshot changed the world ({expected})"
+        );
+    }
+    mirror.restore_snapshot(&good).unwrap();
+}
