@@ -5,10 +5,14 @@
 
 use std::time::{Duration, Instant};
 
+use iceoryx2::service::port_factory::PortFactory as _;
 use tender_agents::Planner;
 use tender_world::{Action, EnergyMode, Role, Scenario, World};
 
 use crate::{ActionHeader, RuntimeError, StateHeader, create_node, ipc, open_services};
+
+/// How often an agent waiting for state checks that the world-server still exists.
+pub const SERVER_CHECK_PERIOD: Duration = Duration::from_millis(300);
 
 /// How an agent process runs.
 pub struct AgentConfig {
@@ -82,6 +86,7 @@ pub fn run(
     let mut all_actions: Vec<Action> = vec![[0.0, 0.0]; agents];
     let mut stats = AgentStats::default();
     let mut last_answered = 0u64;
+    let mut last_server_check = Instant::now();
     loop {
         // The newest state; older ones are stale.
         let mut newest = None;
@@ -91,6 +96,25 @@ pub fn run(
         let Some(sample) = newest else {
             if idle(last_state) {
                 return Ok(stats);
+            }
+            // A server killed with SIGKILL sends no shutdown: its node is dead, and once iceoryx2's dead-node
+            // cleanup has removed it, the state service has no publisher left. Checked while no state
+            // arrives, a few times a second.
+            if last_state.elapsed() > SERVER_CHECK_PERIOD
+                && last_server_check.elapsed() > SERVER_CHECK_PERIOD
+            {
+                last_server_check = Instant::now();
+                let _ = node.try_cleanup_dead_nodes();
+                if services.state.dynamic_config().number_of_publishers() == 0 {
+                    return Err(RuntimeError::Cluster(
+                        config.cluster.clone(),
+                        format!(
+                            "the world-server is gone (no state for {:.1} s and no process publishes it any more); \
+                             this agent exits: start it again with the next world-server",
+                            last_state.elapsed().as_secs_f64()
+                        ),
+                    ));
+                }
             }
             ipc(
                 listener.timed_wait(|_| {}, Duration::from_millis(50)),

@@ -312,3 +312,39 @@ fn cluster_up_ends_by_itself_after_its_episodes() {
     let (ok, _, stderr) = tender(&["cluster", "up", "--name", "bad name!"]);
     assert!(!ok && stderr.contains("bad name!"), "{stderr}");
 }
+
+/// SIGKILL of the world-server: its agents notice (iceoryx2's dead-node cleanup leaves its state service
+/// without a publisher) and exit with a clear message within about a second, instead of waiting silently.
+#[test]
+fn agents_of_a_killed_world_server_exit_with_a_clear_message() {
+    let name = cluster("server-killed");
+    let mut server = world_server(&name, "cuhksz-1", "5000");
+    let agents: Vec<Child> = ["worker", "station"]
+        .iter()
+        .map(|role| {
+            spawn(&[
+                "agent",
+                "--role",
+                role,
+                "--planner",
+                "greedy",
+                "--cluster",
+                &name,
+            ])
+        })
+        .collect();
+    std::thread::sleep(Duration::from_millis(2500));
+    server.kill().unwrap();
+    server.wait().unwrap();
+    let killed = Instant::now();
+    for agent in agents {
+        let (ok, _, stderr) = finish(agent, Duration::from_secs(10));
+        let took = killed.elapsed();
+        assert!(!ok, "an agent of a dead server must not end as a success");
+        assert!(
+            stderr.contains("world-server is gone"),
+            "unclear message: {stderr}"
+        );
+        assert!(took < Duration::from_secs(3), "noticed only after {took:?}");
+    }
+}
