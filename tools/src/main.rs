@@ -1,6 +1,6 @@
-//! `tender`: run, measure and (later) train worker-station coverage planners.
+//! `tender`: run, measure, train and soak-test worker-station coverage planners.
 
-use tender_tools::{bench, cluster, curves, eval, generate, plan, replay, run, train};
+use tender_tools::{bench, cluster, curves, eval, generate, plan, replay, run, soak, train};
 
 /// mimalloc keeps freed blocks for reuse; with glibc's allocator the trainer's large per-minibatch
 /// temporaries went back to the kernel and were page-faulted in again every step.
@@ -46,6 +46,8 @@ enum Command {
         #[command(subcommand)]
         what: PlanWhat,
     },
+    /// Run a cluster for a while, SIGKILLing and restarting agents at random; check memory and shared memory.
+    Soak(soak::SoakArgs),
     /// Train MA-POCA with curiosity on a scenario (curriculum stage 1 or 2).
     Train(train::TrainArgs),
     /// Draw learning curves of several training runs on the same axes.
@@ -101,7 +103,11 @@ fn main() {
     // the cluster's long-lived processes keep Rust's default (a write error, not a signal).
     if !matches!(
         command,
-        Command::WorldServer(_) | Command::Agent(_) | Command::Record(_) | Command::Cluster { .. }
+        Command::WorldServer(_)
+            | Command::Agent(_)
+            | Command::Record(_)
+            | Command::Cluster { .. }
+            | Command::Soak(_)
     ) {
         // SAFETY: called before any other thread exists; setting SIGPIPE's disposition back to the
         // default touches no memory of ours and has no preconditions.
@@ -138,6 +144,7 @@ fn main() {
             what: BenchWhat::Nn(args),
         } => bench::nn::run(args),
         Command::Train(args) => train::train(args),
+        Command::Soak(args) => soak::run(args),
         Command::Curves(args) => curves::command(args),
         Command::Plan {
             what: PlanWhat::MstcStar(args),

@@ -137,7 +137,8 @@ struct Channels {
 
 /// Writes one episode to an MCAP file.
 pub struct Recorder {
-    writer: mcap::Writer<BufWriter<File>>,
+    /// Open until [`Recorder::finish`].
+    writer: Option<mcap::Writer<BufWriter<File>>>,
     part: PathBuf,
     path: PathBuf,
     channels: Channels,
@@ -162,11 +163,26 @@ impl Recorder {
         let part = PathBuf::from(format!("{}.part", path.display()));
         let file =
             File::create(&part).with_context(|| format!("{}: cannot create", part.display()))?;
+        // Once the recorder exists its `Drop` removes an unfinished file; before that, this does.
+        Self::start(file, &part, path, world, planner, frame_every, start).inspect_err(|_| {
+            let _ = std::fs::remove_file(&part);
+        })
+    }
+
+    fn start(
+        file: File,
+        part: &Path,
+        path: &Path,
+        world: &World,
+        planner: &str,
+        frame_every: u32,
+        start: Option<&[u8]>,
+    ) -> Result<Recorder> {
         let options =
             mcap::WriteOptions::new().library(format!("tender {}", env!("CARGO_PKG_VERSION")));
         let mut writer = options
             .create(BufWriter::new(file))
-            .context("starting the MCAP file")?;
+            .with_context(|| format!("{}: cannot start the MCAP file", path.display()))?;
         let channel = |writer: &mut mcap::Writer<BufWriter<File>>,
                        topic: &str,
                        schema_name: &str|
@@ -208,8 +224,8 @@ impl Recorder {
             metadata,
         })?;
         let mut recorder = Recorder {
-            writer,
-            part,
+            writer: Some(writer),
+            part: part.to_path_buf(),
             path: path.to_path_buf(),
             channels,
             sequence: 0,
@@ -241,15 +257,19 @@ impl Recorder {
     fn write(&mut self, world: &World, channel: u16, message: &Value) -> Result<()> {
         let (nanos, _) = time(world);
         let data = serde_json::to_vec(message)?;
-        self.writer.write_to_known_channel(
-            &mcap::records::MessageHeader {
-                channel_id: channel,
-                sequence: self.sequence,
-                log_time: nanos,
-                publish_time: nanos,
-            },
-            &data,
-        )?;
+        let sequence = self.sequence;
+        let file = self.path.display().to_string();
+        self.writer()
+            .write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id: channel,
+                    sequence,
+                    log_time: nanos,
+                    publish_time: nanos,
+                },
+                &data,
+            )
+            .with_context(|| format!("{file}: cannot write the recording"))?;
         self.sequence += 1;
         Ok(())
     }
@@ -416,7 +436,10 @@ impl Recorder {
             self.frame(world, &paths)?;
         }
         if world.steps().is_multiple_of(FLUSH_STEPS) {
-            self.writer.flush()?;
+            let file = self.path.display().to_string();
+            self.writer()
+                .flush()
+                .with_context(|| format!("{file}: cannot write the recording"))?;
         }
         Ok(())
     }
@@ -427,15 +450,29 @@ impl Recorder {
         self.write(world, self.channels.coverage, &coverage)?;
         let state = final_state(world);
         self.write(world, self.channels.final_state, &state)?;
-        self.writer.finish()?;
-        drop(self.writer);
-        std::fs::rename(&self.part, &self.path).with_context(|| {
-            format!(
-                "{}: cannot move the finished recording into place",
-                self.path.display()
-            )
-        })?;
-        Ok(self.path)
+        let file = self.path.display().to_string();
+        let mut writer = self.writer.take().expect("open until finish");
+        writer
+            .finish()
+            .with_context(|| format!("{file}: cannot write the recording"))?;
+        drop(writer);
+        std::fs::rename(&self.part, &self.path)
+            .with_context(|| format!("{file}: cannot move the finished recording into place"))?;
+        Ok(self.path.clone())
+    }
+
+    fn writer(&mut self) -> &mut mcap::Writer<BufWriter<File>> {
+        self.writer.as_mut().expect("open until finish")
+    }
+}
+
+/// A recording that did not finish (an error on the way, a full disk) leaves no `.part` file behind.
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        if self.writer.is_some() {
+            self.writer = None;
+            let _ = std::fs::remove_file(&self.part);
+        }
     }
 }
 

@@ -20,10 +20,11 @@ pub const FORMAT_VERSION: u32 = 1;
 
 #[derive(Debug, Error)]
 pub enum CheckpointError {
-    #[error("checkpoint {path}: {source}")]
+    /// (The I/O error is part of the message, not a `source`: error reports would print it twice.)
+    #[error("checkpoint {path}: {error}")]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("checkpoint {path}: {reason}")]
     Format { path: PathBuf, reason: String },
@@ -275,17 +276,17 @@ impl Checkpoint {
 
     /// Writes atomically: a temporary file next to `path`, then a rename.
     pub fn write(&self, path: &Path) -> Result<(), CheckpointError> {
-        let io = |source| CheckpointError::Io {
+        let io = |error| CheckpointError::Io {
             path: path.to_path_buf(),
-            source,
+            error,
         };
         tender_world::files::write_atomically(path, &self.to_bytes()).map_err(io)
     }
 
     pub fn read(path: &Path) -> Result<Checkpoint, CheckpointError> {
-        let bytes = std::fs::read(path).map_err(|source| CheckpointError::Io {
+        let bytes = std::fs::read(path).map_err(|error| CheckpointError::Io {
             path: path.to_path_buf(),
-            source,
+            error,
         })?;
         Self::from_bytes(&bytes, path)
     }

@@ -1,0 +1,442 @@
+//! `tender soak`: a local cluster (a world-server with several worlds, one agent process per role and a
+//! recorder) runs for a set time while its agent processes are SIGKILLed and restarted at random. It
+//! samples every process's resident memory and the shared-memory files, and fails when an episode
+//! stalls, memory grows after warm-up, or shared-memory files pile up.
+//!
+//! The shared-memory files are iceoryx2's entries in `/dev/shm` (`iox2_*`); their names hash the service
+//! names, so they are counted for the whole machine: run a soak alone.
+
+use std::io::BufRead;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use rand::{RngExt, SeedableRng};
+use serde_json::json;
+
+#[derive(clap::Args)]
+pub struct SoakArgs {
+    /// How long the cluster runs, in minutes.
+    #[arg(long, default_value_t = 60.0)]
+    minutes: f64,
+    /// Seconds between two SIGKILLs of a randomly chosen agent process (which is then restarted).
+    #[arg(long, default_value_t = 20.0)]
+    kill_every: f64,
+    /// Test-case name or scenario TOML path.
+    #[arg(long, default_value = "star")]
+    scenario: String,
+    /// Worlds of the world-server's batch.
+    #[arg(long, default_value_t = 4)]
+    worlds: usize,
+    /// The agents' planner.
+    #[arg(long, default_value = "greedy")]
+    planner: String,
+    /// Seed of the kills (which process, and when within a period) and of the world-server.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Fail when no episode ends for this many seconds.
+    #[arg(long, default_value_t = 120.0)]
+    stall_seconds: f64,
+    /// Seconds between two samples of memory and shared-memory files.
+    #[arg(long, default_value_t = 5.0)]
+    sample_every: f64,
+    /// The share of the run before memory is compared (warm-up), in (0, 1).
+    #[arg(long, default_value_t = 0.2)]
+    warm_up: f64,
+    /// Folder for the recordings and the samples CSV (default: a new temporary folder).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print the result as one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Largest growth of a process's resident memory after warm-up before the soak fails.
+const MEMORY_GROWTH_LIMIT: f64 = 0.05;
+/// Shared-memory files allowed above the count at warm-up: a killed agent's files live until the next
+/// process's dead-node cleanup removes them.
+const SHM_SLACK: usize = 16;
+
+struct Process {
+    role: &'static str,
+    args: Vec<String>,
+    child: Child,
+    /// Resident memory (KiB) samples of the current process: (seconds since start, KiB).
+    rss: Vec<(f64, u64)>,
+    restarts: u32,
+    /// Exits it made by itself (not killed by the soak).
+    unexpected_exits: u32,
+}
+
+fn spawn(args: &[String], stdout: Stdio) -> Result<Child> {
+    Command::new(std::env::current_exe()?)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(stdout)
+        .stderr(Stdio::null())
+        .spawn()
+        .context("starting a soak process")
+}
+
+/// Resident memory of `pid` in KiB (`VmRSS` of `/proc/<pid>/status`).
+fn rss_kib(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// iceoryx2's shared-memory files on this machine.
+fn shm_files() -> usize {
+    std::fs::read_dir("/dev/shm").map_or(0, |entries| {
+        entries
+            .filter_map(|e| e.ok())
+            .filter(|e| e.file_name().to_string_lossy().starts_with("iox2_"))
+            .count()
+    })
+}
+
+/// Growth of the last sample over the first sample at or after `warm`, if the process lived that long.
+fn growth_after(rss: &[(f64, u64)], warm: f64) -> Option<(u64, u64, f64)> {
+    let first = rss.iter().find(|(t, _)| *t >= warm)?;
+    let last = rss.last()?;
+    if last.0 <= first.0 {
+        return None;
+    }
+    Some((first.1, last.1, last.1 as f64 / first.1.max(1) as f64 - 1.0))
+}
+
+pub fn run(args: SoakArgs) -> Result<()> {
+    if !(args.minutes.is_finite() && args.minutes > 0.0) {
+        bail!("--minutes {}: must be a positive number", args.minutes);
+    }
+    if !(args.kill_every.is_finite() && args.kill_every > 0.0) {
+        bail!(
+            "--kill-every {}: must be a positive number of seconds",
+            args.kill_every
+        );
+    }
+    if !(args.sample_every.is_finite() && args.sample_every > 0.0) {
+        bail!(
+            "--sample-every {}: must be a positive number of seconds",
+            args.sample_every
+        );
+    }
+    if !(args.warm_up > 0.0 && args.warm_up < 1.0) {
+        bail!(
+            "--warm-up {}: must be a fraction between 0 and 1",
+            args.warm_up
+        );
+    }
+    if args.worlds == 0 {
+        bail!("--worlds must be at least 1");
+    }
+    let scenario = tender_world::Scenario::load(&args.scenario)?;
+    crate::planners::make(&args.planner, None, &scenario)
+        .map_err(|e| anyhow::anyhow!("--planner: {e:#}"))?;
+    let out = match &args.out {
+        Some(dir) => dir.clone(),
+        None => std::env::temp_dir().join(format!("tender-soak-{}", std::process::id())),
+    };
+    std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
+    let cluster = format!("soak-{}", std::process::id());
+    let s = |v: &str| v.to_string();
+    let shm_at_start = shm_files();
+    let started = Instant::now();
+    let total = Duration::from_secs_f64(args.minutes * 60.0);
+    let warm = total.as_secs_f64() * args.warm_up;
+
+    // The world-server, whose episode lines arrive through a reader thread.
+    let server_args = vec![
+        s("world-server"),
+        s("--cluster"),
+        cluster.clone(),
+        s("--scenario"),
+        args.scenario.clone(),
+        s("--worlds"),
+        args.worlds.to_string(),
+        s("--episodes"),
+        u32::MAX.to_string(),
+        s("--seed"),
+        args.seed.to_string(),
+        s("--action-timeout"),
+        s("50"),
+    ];
+    let mut server = Process {
+        role: "world-server",
+        child: spawn(&server_args, Stdio::piped())?,
+        args: server_args,
+        rss: Vec::new(),
+        restarts: 0,
+        unexpected_exits: 0,
+    };
+    let (episodes_tx, episodes_rx) = mpsc::channel::<bool>();
+    let stdout = server.child.stdout.take().context("the server's output")?;
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+        {
+            if line.starts_with("episode:") {
+                let finished = !line.contains("T_finish unfinished");
+                if episodes_tx.send(finished).is_err() {
+                    break;
+                }
+            }
+        }
+    });
+    let agent = |role: &str| {
+        vec![
+            s("agent"),
+            s("--role"),
+            s(role),
+            s("--planner"),
+            args.planner.clone(),
+            s("--cluster"),
+            cluster.clone(),
+            s("--idle-exit"),
+            s("30"),
+        ]
+    };
+    let mut agents = Vec::new();
+    for (role, name) in [("worker", "worker-agent"), ("station", "station-agent")] {
+        let a = agent(role);
+        agents.push(Process {
+            role: name,
+            child: spawn(&a, Stdio::null())?,
+            args: a,
+            rss: Vec::new(),
+            restarts: 0,
+            unexpected_exits: 0,
+        });
+    }
+    // The recorder records one episode of world 0 per file; a new one starts when it is done. The last
+    // two files are kept.
+    let mut recordings = 0u32;
+    let record_args = |n: u32| {
+        vec![
+            s("record"),
+            s("--cluster"),
+            cluster.clone(),
+            s("--out"),
+            out.join(format!("soak-{}.mcap", n % 2))
+                .display()
+                .to_string(),
+            s("--idle-exit"),
+            s("30"),
+        ]
+    };
+    let r = record_args(0);
+    let mut recorder = Process {
+        role: "recorder",
+        child: spawn(&r, Stdio::null())?,
+        args: r,
+        rss: Vec::new(),
+        restarts: 0,
+        unexpected_exits: 0,
+    };
+
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
+    let period = Duration::from_secs_f64(args.kill_every);
+    let mut next_kill = started + period.mul_f64(rng.random_range(0.5..1.5));
+    let mut next_sample = started;
+    let mut samples = String::from("seconds,process,pid,rss_kib,shm_files\n");
+    let (mut episodes, mut finished, mut kills) = (0u64, 0u64, 0u32);
+    let mut last_episode = Instant::now();
+    let mut shm_at_warm: Option<usize> = None;
+    let mut shm_peak_after_warm = 0usize;
+    let mut failures: Vec<String> = Vec::new();
+    let progress = indicatif::ProgressBar::new(total.as_secs());
+    progress.set_style(
+        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} s {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    while started.elapsed() < total {
+        while let Ok(done) = episodes_rx.try_recv() {
+            episodes += 1;
+            finished += done as u64;
+            last_episode = Instant::now();
+        }
+        if last_episode.elapsed().as_secs_f64() > args.stall_seconds {
+            failures.push(format!(
+                "no episode ended for {:.0} s (--stall-seconds {})",
+                last_episode.elapsed().as_secs_f64(),
+                args.stall_seconds
+            ));
+            break;
+        }
+        if let Some(status) = server.child.try_wait()? {
+            failures.push(format!("the world-server exited ({status})"));
+            break;
+        }
+        // Agents that exit by themselves are restarted too, and counted.
+        for p in &mut agents {
+            if p.child.try_wait()?.is_some() {
+                p.unexpected_exits += 1;
+                p.child = spawn(&p.args, Stdio::null())?;
+                p.rss.clear();
+                p.restarts += 1;
+            }
+        }
+        if let Some(status) = recorder.child.try_wait()? {
+            if status.success() {
+                recordings += 1;
+            } else {
+                recorder.unexpected_exits += 1;
+            }
+            recorder.args = record_args(recordings);
+            recorder.child = spawn(&recorder.args, Stdio::null())?;
+            recorder.rss.clear();
+            recorder.restarts += 1;
+        }
+        let now = Instant::now();
+        if now >= next_kill {
+            let victim = &mut agents[rng.random_range(0..2)];
+            victim.child.kill()?; // SIGKILL
+            victim.child.wait()?;
+            victim.child = spawn(&victim.args, Stdio::null())?;
+            victim.rss.clear();
+            victim.restarts += 1;
+            kills += 1;
+            next_kill = now + period.mul_f64(rng.random_range(0.5..1.5));
+        }
+        if now >= next_sample {
+            let t = started.elapsed().as_secs_f64();
+            let shm = shm_files();
+            for p in std::iter::once(&mut server)
+                .chain(agents.iter_mut())
+                .chain(std::iter::once(&mut recorder))
+            {
+                let pid = p.child.id();
+                if let Some(kib) = rss_kib(pid) {
+                    p.rss.push((t, kib));
+                    samples.push_str(&format!("{t:.1},{},{pid},{kib},{shm}\n", p.role));
+                }
+            }
+            if t >= warm {
+                let at_warm = *shm_at_warm.get_or_insert(shm);
+                shm_peak_after_warm = shm_peak_after_warm.max(shm);
+                if shm > at_warm + SHM_SLACK {
+                    failures.push(format!(
+                        "shared-memory files pile up: {shm} at {t:.0} s, {at_warm} after warm-up"
+                    ));
+                    break;
+                }
+            }
+            next_sample = now + Duration::from_secs_f64(args.sample_every);
+            progress.set_position(started.elapsed().as_secs());
+            progress.set_message(format!(
+                "{episodes} episodes, {kills} kills, {shm} shm files"
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    progress.finish_and_clear();
+    let seconds = started.elapsed().as_secs_f64();
+
+    // Memory after warm-up: the world-server lives the whole run; an agent or recorder incarnation counts
+    // when it lived past warm-up and was sampled twice since.
+    let mut memory = Vec::new();
+    for p in std::iter::once(&server)
+        .chain(agents.iter())
+        .chain(std::iter::once(&recorder))
+    {
+        let (start_kib, end_kib) = (p.rss.first().map(|s| s.1), p.rss.last().map(|s| s.1));
+        let growth = growth_after(&p.rss, warm);
+        if let Some((_, _, g)) = growth
+            && g > MEMORY_GROWTH_LIMIT
+        {
+            failures.push(format!(
+                "{}: resident memory grew {:.1}% after warm-up",
+                p.role,
+                g * 100.0
+            ));
+        }
+        memory.push(json!({
+            "process": p.role,
+            "rss_kib_first": start_kib,
+            "rss_kib_last": end_kib,
+            "growth_after_warm_up": growth.map(|g| g.2),
+            "restarts": p.restarts,
+            "unexpected_exits": p.unexpected_exits,
+        }));
+    }
+
+    // Stop: SIGKILL the server (its agents notice and exit), then end the rest; a new node's dead-node
+    // cleanup removes what the killed processes left, and the files must be back to the start count.
+    server.child.kill()?;
+    server.child.wait()?;
+    for p in agents.iter_mut().chain(std::iter::once(&mut recorder)) {
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while p.child.try_wait()?.is_none() && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = p.child.kill();
+        let _ = p.child.wait();
+    }
+    drop(tender_runtime::create_node("tender-soak-cleanup")?);
+    let shm_at_end = shm_files();
+    if shm_at_end > shm_at_start {
+        failures.push(format!(
+            "{} shared-memory files left after cleanup (there were {shm_at_start} before the soak)",
+            shm_at_end
+        ));
+    }
+    if episodes == 0 {
+        failures.push("no episode ended".into());
+    }
+    let csv = out.join("soak-samples.csv");
+    crate::write_atomically(&csv, samples.as_bytes())?;
+
+    let summary = json!({
+        "cluster": cluster,
+        "scenario": scenario.name,
+        "worlds": args.worlds,
+        "planner": args.planner,
+        "seconds": seconds,
+        "kills": kills,
+        "episodes": episodes,
+        "episodes_finished": finished,
+        "recordings": recordings,
+        "shm_files": {"start": shm_at_start, "after_warm_up": shm_at_warm, "peak_after_warm_up": shm_peak_after_warm, "end": shm_at_end},
+        "memory": memory,
+        "samples_csv": csv.display().to_string(),
+        "failures": failures,
+    });
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        println!(
+            "soak: {seconds:.0} s on {} ({} worlds, {}) | {kills} agents SIGKILLed and restarted | {episodes} episodes ended ({finished} finished) | {recordings} recordings",
+            scenario.name, args.worlds, args.planner
+        );
+        println!(
+            "shared-memory files: {shm_at_start} before, {} after warm-up, peak {shm_peak_after_warm}, {shm_at_end} after cleanup",
+            shm_at_warm.map_or("-".to_string(), |n| n.to_string())
+        );
+        println!(
+            "| process | RSS first (KiB) | RSS last (KiB) | growth after warm-up | restarts | unexpected exits |"
+        );
+        println!("|---|---|---|---|---|---|");
+        for m in &memory {
+            println!(
+                "| {} | {} | {} | {} | {} | {} |",
+                m["process"].as_str().unwrap_or("?"),
+                m["rss_kib_first"],
+                m["rss_kib_last"],
+                m["growth_after_warm_up"]
+                    .as_f64()
+                    .map_or("-".to_string(), |g| format!("{:+.1}%", g * 100.0)),
+                m["restarts"],
+                m["unexpected_exits"]
+            );
+        }
+        println!("samples: {}", csv.display());
+    }
+    if !failures.is_empty() {
+        bail!("soak failed: {}", failures.join("; "));
+    }
+    Ok(())
+}
