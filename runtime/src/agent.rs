@@ -20,6 +20,9 @@ pub struct AgentConfig {
     pub role: Role,
     /// Exit when no state arrived for this long (`None`: wait forever).
     pub idle_exit: Option<Duration>,
+    /// The protocol version this agent speaks: [`crate::PROTOCOL_VERSION`] (another value only in tests of
+    /// the refusal).
+    pub protocol_version: u32,
 }
 
 /// Totals of an agent run.
@@ -124,6 +127,16 @@ pub fn run(
         };
         last_state = Instant::now();
         let h: StateHeader = *sample.user_header();
+        if h.protocol_version != config.protocol_version {
+            return Err(RuntimeError::Cluster(
+                config.cluster.clone(),
+                format!(
+                    "the world-server speaks protocol version {}, this agent version {}: run the same tender \
+                     build on both sides",
+                    h.protocol_version, config.protocol_version
+                ),
+            ));
+        }
         if !h.accepts_snapshots(sample.payload().len(), snapshot_len, agents) {
             stats.rejected += 1;
             continue;
@@ -158,7 +171,9 @@ pub fn run(
             publisher.loan_slice(worlds * range.len() * 2),
             "loan actions",
         )?;
-        *out.user_header_mut() = ActionHeader::new(config.role, worlds, range.len(), h.server_step);
+        let mut header = ActionHeader::new(config.role, worlds, range.len(), h.server_step);
+        header.protocol_version = config.protocol_version;
+        *out.user_header_mut() = header;
         let payload = out.payload_mut();
         for (w, block) in sample
             .payload()

@@ -255,6 +255,7 @@ pub fn run(
     )?;
 
     let mut stats = ServerStats::default();
+    let mut warned_version = false;
     let mut start = Instant::now();
     let mut misses = vec![vec![0u64; agents]; worlds_n];
     let mut actions: Vec<Action> = vec![[0.0, 0.0]; worlds_n * agents];
@@ -299,6 +300,16 @@ pub fn run(
                 while let Some(sample) = ipc(subscriber.receive(), "receive actions")? {
                     let h = *sample.user_header();
                     if !h.accepts(*role, worlds_n, range.len(), sample.payload().len()) {
+                        if h.protocol_version != crate::PROTOCOL_VERSION && !warned_version {
+                            warned_version = true;
+                            eprintln!(
+                                "world-server {}: refusing actions of protocol version {} (this server speaks {}): \
+                                 an agent of another tender build is attached",
+                                config.cluster,
+                                h.protocol_version,
+                                crate::PROTOCOL_VERSION
+                            );
+                        }
                         stats.rejected += 1;
                         continue;
                     }

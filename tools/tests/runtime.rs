@@ -348,3 +348,31 @@ fn agents_of_a_killed_world_server_exit_with_a_clear_message() {
         assert!(took < Duration::from_secs(3), "noticed only after {took:?}");
     }
 }
+
+/// An agent of another protocol version (another tender build) is refused with a clear error instead of
+/// answering with samples the server would silently drop.
+#[test]
+fn an_agent_of_another_protocol_version_exits_with_a_clear_error() {
+    let name = cluster("version");
+    let server = world_server(&name, "star", "5000");
+    let agent = spawn(&[
+        "agent",
+        "--role",
+        "worker",
+        "--planner",
+        "greedy",
+        "--cluster",
+        &name,
+        "--protocol-version",
+        "999",
+    ]);
+    let (ok, _, stderr) = finish(agent, Duration::from_secs(20));
+    assert!(!ok, "the agent of another version must fail");
+    assert!(
+        stderr.contains("protocol version 1") && stderr.contains("version 999"),
+        "unclear message: {stderr}"
+    );
+    let mut server = server;
+    let _ = server.kill();
+    let _ = server.wait();
+}

@@ -28,6 +28,10 @@ pub struct AgentArgs {
     /// Exit after this many seconds without a state from the world-server (default: wait forever).
     #[arg(long)]
     idle_exit: Option<f64>,
+    /// The protocol version to speak (default: this build's). Only for testing how a world-server and an
+    /// agent of different builds refuse each other.
+    #[arg(long, hide = true)]
+    protocol_version: Option<u32>,
 }
 
 pub fn run(args: AgentArgs) -> Result<()> {
@@ -41,6 +45,9 @@ pub fn run(args: AgentArgs) -> Result<()> {
             RoleArg::Station => Role::Station,
         },
         idle_exit: args.idle_exit.map(Duration::from_secs_f64),
+        protocol_version: args
+            .protocol_version
+            .unwrap_or(tender_runtime::PROTOCOL_VERSION),
     };
     let stats = agent::run(&config, |scenario| {
         args.planner.make(scenario).map_err(|e| format!("{e:#}"))
