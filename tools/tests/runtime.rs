@@ -31,22 +31,25 @@ fn first_episode(summary: &str) -> serde_json::Value {
     json(summary)["episodes"][0].clone()
 }
 
+/// One agent process of `role` with `extra` arguments.
+fn agent(cluster: &str, role: &str, planner: &str, extra: &[&str]) -> Child {
+    let mut args = vec![
+        "agent",
+        "--role",
+        role,
+        "--planner",
+        planner,
+        "--cluster",
+        cluster,
+    ];
+    args.extend_from_slice(extra);
+    spawn(&args)
+}
+
 fn agents(cluster: &str, planner: &str) -> Vec<Child> {
     ["worker", "station"]
         .iter()
-        .map(|role| {
-            spawn(&[
-                "agent",
-                "--role",
-                role,
-                "--planner",
-                planner,
-                "--cluster",
-                cluster,
-                "--idle-exit",
-                "20",
-            ])
-        })
+        .map(|role| agent(cluster, role, planner, &["--idle-exit", "20"]))
         .collect()
 }
 
@@ -321,17 +324,7 @@ fn agents_of_a_killed_world_server_exit_with_a_clear_message() {
     let mut server = world_server(&name, "cuhksz-1", "5000");
     let agents: Vec<Child> = ["worker", "station"]
         .iter()
-        .map(|role| {
-            spawn(&[
-                "agent",
-                "--role",
-                role,
-                "--planner",
-                "greedy",
-                "--cluster",
-                &name,
-            ])
-        })
+        .map(|role| agent(&name, role, "greedy", &[]))
         .collect();
     std::thread::sleep(Duration::from_millis(2500));
     server.kill().unwrap();
@@ -355,18 +348,8 @@ fn agents_of_a_killed_world_server_exit_with_a_clear_message() {
 fn an_agent_of_another_protocol_version_exits_with_a_clear_error() {
     let name = cluster("version");
     let server = world_server(&name, "star", "5000");
-    let agent = spawn(&[
-        "agent",
-        "--role",
-        "worker",
-        "--planner",
-        "greedy",
-        "--cluster",
-        &name,
-        "--protocol-version",
-        "999",
-    ]);
-    let (ok, _, stderr) = finish(agent, Duration::from_secs(20));
+    let refused = agent(&name, "worker", "greedy", &["--protocol-version", "999"]);
+    let (ok, _, stderr) = finish(refused, Duration::from_secs(20));
     assert!(!ok, "the agent of another version must fail");
     assert!(
         stderr.contains("protocol version 1") && stderr.contains("version 999"),
