@@ -45,6 +45,10 @@ struct StageFile {
     hyperparameters: toml::Table,
     #[serde(default)]
     reward: toml::Table,
+    /// Overrides of the scenario's `[workers]` table for this stage (e.g. a shorter battery, so that
+    /// exhaustion and docking come often); not `count` or `start` (the team is `team`).
+    #[serde(default)]
+    workers: toml::Table,
 }
 
 /// Which file of the previous stage a stage starts from.
@@ -102,6 +106,8 @@ pub struct Stage {
     pub hyper: Hyperparameters,
     /// The reward table in force (the scenario's, with the overrides), for the copy in the run folder.
     pub reward: toml::Table,
+    /// The stage's `[workers]` overrides, for the copy in the run folder.
+    pub workers: toml::Table,
 }
 
 /// A whole training plan.
@@ -197,9 +203,23 @@ pub fn load(path: &Path, overrides: &Overrides) -> Result<TrainPlan> {
         let mut reward_table = file.reward.clone();
         overlay(&mut reward_table, &stage.reward);
         overlay(&mut reward_table, &set_reward);
-        let mut resolved = resolve(
+        for key in ["count", "start"] {
+            if stage.workers.contains_key(key) {
+                bail!(
+                    "{source}: `{at}.workers.{key}`: the team of a stage is its `team`, not a workers override"
+                );
+            }
+        }
+        let stage_base = with_section(
             &source,
             &base,
+            "workers",
+            &stage.workers,
+            "workers overrides",
+        )?;
+        let mut resolved = resolve(
+            &source,
+            &stage_base,
             i as u32 + 1,
             &stage.name,
             stage.team,
@@ -209,6 +229,7 @@ pub fn load(path: &Path, overrides: &Overrides) -> Result<TrainPlan> {
             &reward_table,
         )?;
         resolved.start_from = stage.start_from;
+        resolved.workers = stage.workers.clone();
         stages.push(resolved);
     }
     Ok(TrainPlan {
@@ -279,6 +300,7 @@ fn resolve(
         scenario,
         hyper,
         reward,
+        workers: toml::Table::new(),
     })
 }
 
@@ -322,6 +344,33 @@ pub fn merge_hyperparameters(source: &str, overrides: &toml::Table) -> Result<Hy
     Ok(hyper)
 }
 
+/// The scenario with its `section` table overlaid by `overrides`, validated as any scenario file (`what`
+/// names the overrides in errors).
+fn with_section(
+    source: &str,
+    scenario: &Scenario,
+    section: &str,
+    overrides: &toml::Table,
+    what: &str,
+) -> Result<Scenario> {
+    if overrides.is_empty() {
+        return Ok(scenario.clone());
+    }
+    let mut doc: toml::Table = scenario
+        .text
+        .parse()
+        .with_context(|| format!("scenario {}: text does not parse", scenario.name))?;
+    let mut table = match doc.remove(section) {
+        Some(toml::Value::Table(t)) => t,
+        _ => toml::Table::new(),
+    };
+    overlay(&mut table, overrides);
+    doc.insert(section.into(), toml::Value::Table(table));
+    let text = toml::to_string(&doc).expect("a TOML table serializes");
+    let label = format!("{source} ({what} on scenario {})", scenario.name);
+    Scenario::from_toml(&text, &label).map_err(|e| anyhow::anyhow!("{e}"))
+}
+
 /// The scenario with its `[reward]` table overlaid by `overrides` (validated as any scenario file).
 fn with_reward(
     source: &str,
@@ -362,6 +411,8 @@ pub fn resolved_text(plan_source: &str, seed: u64, stage: &Stage) -> String {
         seed: u64,
         hyperparameters: &'a Hyperparameters,
         reward: &'a toml::Table,
+        #[serde(skip_serializing_if = "toml::Table::is_empty")]
+        workers: &'a toml::Table,
     }
     let resolved = Resolved {
         config: plan_source,
@@ -375,6 +426,7 @@ pub fn resolved_text(plan_source: &str, seed: u64, stage: &Stage) -> String {
         seed,
         hyperparameters: &stage.hyper,
         reward: &stage.reward,
+        workers: &stage.workers,
     };
     format!(
         "# The settings this stage ran with (resolved from {plan_source} and the command line).\n{}",

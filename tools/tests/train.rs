@@ -276,6 +276,8 @@ team = "full"
 steps = 500
 [stages.hyperparameters]
 gamma = 0.998
+[stages.workers]
+energy_capacity = 42.0
 "#
     );
     std::fs::write(&path, text).unwrap();
@@ -318,11 +320,13 @@ fn a_config_runs_every_stage_in_turn_records_its_settings_and_resumes() {
         "time = -0.002",
         "seed = 3",
         "team = \"full\"",
+        "energy_capacity = 42.0",
     ] {
         assert!(second.contains(line), "`{line}` missing from:\n{second}");
     }
     let first = std::fs::read_to_string(out.join("first/config.toml")).unwrap();
     assert!(first.contains("gamma = 0.99\n"), "{first}");
+    assert!(!first.contains("energy_capacity"), "{first}");
     // Checkpoints record the decision period, so the learned planner acts with it.
     let header = tender_trainer::Checkpoint::read(&out.join("second/best.tck"))
         .unwrap()
@@ -413,6 +417,29 @@ fn bad_configs_name_the_file_the_key_and_the_value() {
             );
         }
     }
+    // A stage's [workers] overrides: validated as the scenario would be; the team is not one of them.
+    let base = std::fs::read_to_string(tiny_config(&dir, "", "")).unwrap();
+    for (over, expected) in [
+        (
+            "energy_capacity = -1.0",
+            &["workers.energy_capacity", "-1"][..],
+        ),
+        ("count = 3", &["workers.count", "team"][..]),
+        ("battery = 3.0", &["battery"][..]),
+    ] {
+        let text = base.replace("energy_capacity = 42.0", over);
+        let path = dir.join("workers.toml");
+        std::fs::write(&path, text).unwrap();
+        let (ok, _, stderr) = tender(&["train", "--config", path.to_str().unwrap(), "--out", out]);
+        assert!(!ok, "{over} was accepted");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        for needle in expected {
+            assert!(
+                stderr.contains(needle),
+                "`{needle}` missing for {over}: {stderr}"
+            );
+        }
+    }
     let missing = dir.join("nope.toml");
     let (ok, _, stderr) = tender(&["train", "--config", missing.to_str().unwrap(), "--out", out]);
     assert!(!ok && stderr.contains("nope.toml"), "{stderr}");
@@ -454,6 +481,9 @@ fn every_config_key_is_documented_and_the_shipped_configs_load() {
         "time",
         "energy",
         "energy_form",
+        "dock",
+        "rendezvous",
+        "[stages.workers]",
     ] {
         assert!(
             doc.contains(&format!("| `{key}` |")),
