@@ -67,6 +67,11 @@ pub fn read_bytes(bytes: &[u8], file: &str) -> Result<Recording> {
     // The mcap crate's `MessageStream` sets no record length limit inside chunks and allocates whatever a
     // record declares (found by fuzzing: a damaged length of 7.7e18 bytes aborted the process), so the
     // messages are read with its sans-io reader and a limit.
+    // Its reader also subtracts an uncompressed chunk's record lengths from the chunk's size unchecked (an
+    // overflow panic where overflow checks are on, found by fuzzing), so those chunks are checked first.
+    if !uncompressed_chunks_fit(bytes) {
+        bail!("{file}: a chunk's records run past its end: the file is damaged");
+    }
     let mut reader = mcap::sans_io::LinearReader::new_with_options(
         mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(MAX_RECORD_BYTES),
     );
@@ -154,6 +159,71 @@ pub fn read_bytes(bytes: &[u8], file: &str) -> Result<Recording> {
         );
     }
     Ok(recording)
+}
+
+/// Whether every uncompressed chunk's records end within the chunk's declared size. Walks the MCAP
+/// framing (magic, then records of opcode, little-endian u64 length, body); a file cut short passes (the
+/// reader reports the cut itself).
+fn uncompressed_chunks_fit(bytes: &[u8]) -> bool {
+    const CHUNK: u8 = 0x06;
+    let u64_at = |b: &[u8], at: usize| -> Option<u64> {
+        Some(u64::from_le_bytes(
+            b.get(at..at.checked_add(8)?)?.try_into().ok()?,
+        ))
+    };
+    let mut at = 8; // the magic
+    while let (Some(&opcode), Some(len)) = (bytes.get(at), u64_at(bytes, at + 1)) {
+        let body_start = at + 9;
+        let body_end = usize::try_from(len)
+            .ok()
+            .and_then(|l| body_start.checked_add(l));
+        let body =
+            &bytes[body_start.min(bytes.len())..body_end.unwrap_or(usize::MAX).min(bytes.len())];
+        if opcode == CHUNK {
+            // Start and end times, uncompressed size (3 x u64), CRC (u32), compression (u32 length, text),
+            // compressed size (u64), then the records.
+            let Some(name_len) = body.get(28..32) else {
+                return true;
+            };
+            let name_len = u32::from_le_bytes(name_len.try_into().expect("4 bytes")) as usize;
+            let Some(size_at) = 32usize.checked_add(name_len) else {
+                return false;
+            };
+            let Some(declared) = u64_at(body, size_at) else {
+                return true;
+            };
+            if name_len == 0 && !records_fit(declared, &body[size_at + 8..]) {
+                return false;
+            }
+        }
+        match body_end {
+            Some(end) if end < bytes.len() => at = end,
+            _ => return true,
+        }
+    }
+    true
+}
+
+/// Whether records (opcode, u64 length, body) within `declared` bytes, of which `available` are present,
+/// never run past `declared`.
+fn records_fit(declared: u64, available: &[u8]) -> bool {
+    let (mut remaining, mut at) = (declared, 0usize);
+    while remaining > 0 {
+        let Some(len) = available
+            .get(at + 1..at + 9)
+            .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
+        else {
+            return true; // cut short
+        };
+        match len.checked_add(9) {
+            Some(size) if size <= remaining => {
+                remaining -= size;
+                at = at.saturating_add(size as usize);
+            }
+            _ => return false,
+        }
+    }
+    true
 }
 
 /// Builds the recorded world, reset with the recorded seed.

@@ -114,4 +114,12 @@ fn the_crashes_found_are_refused() {
         ),
         Err(e) => assert!(e.to_string().contains("crash.mcap"), "{e}"),
     }
+    // An uncompressed chunk whose record runs past the chunk's declared size: the mcap crate's reader
+    // subtracted past zero (a panic where overflow checks are on). Refused before it is read.
+    let bytes = regression("recording", "chunk-record-overruns-chunk");
+    let err = tender_tools::replay::read_bytes(&bytes, "crash.mcap")
+        .err()
+        .expect("a damaged chunk is an error")
+        .to_string();
+    assert!(err.contains("crash.mcap") && err.contains("chunk"), "{err}");
 }
