@@ -104,6 +104,12 @@ fn the_crashes_found_are_refused() {
         Reached::Accepted,
         "the header is fine, the snapshot must be refused"
     );
+    // A state sample with a body a huge (finite) distance away: covering around it overflowed a row index.
+    assert_eq!(
+        fuzz::state_sample(&regression("state_sample", "body-far-outside")),
+        Reached::Accepted,
+        "the header is fine, the snapshot must be refused"
+    );
     // A recording with a damaged record length of 7.7e18 bytes: the mcap crate's reader aborted the process
     // allocating it. Now it is a damaged tail: what came before it is kept, the rest reported.
     let bytes = regression("recording", "record-length-7.7e18");

@@ -133,7 +133,8 @@ pub fn disc_rows(grid: &Grid, centre: Vec2, radius: f32) -> std::ops::Range<usiz
     if hi < 0.0 {
         return 0..0;
     }
-    lo..((hi as usize) + 1).min(grid.rows)
+    // Saturating: a centre far outside the grid (a damaged snapshot) must give an empty range, not overflow.
+    lo..(hi as usize).saturating_add(1).min(grid.rows)
 }
 
 /// Sets every bit of `bits` whose cell centre is within `radius` of `centre`.

@@ -147,9 +147,23 @@ impl World {
                 Err(SnapshotError::Value(what))
             }
         };
+        let raster = &self.map().raster;
+        let (lo, hi) = (
+            raster.origin,
+            raster.origin + Vec2::new(raster.cols as f32, raster.rows as f32) * raster.resolution,
+        );
         for _ in 0..self.body_count() {
-            for _ in 0..5 {
-                finite(r.f32(), "a body's pose or velocity is not finite")?;
+            let p = Vec2::new(r.f32(), r.f32());
+            for _ in 0..3 {
+                finite(r.f32(), "a body's heading or velocity is not finite")?;
+            }
+            if !p.is_finite() {
+                return Err(SnapshotError::Value("a body's position is not finite"));
+            }
+            if !(p.cmpge(lo).all() && p.cmple(hi).all()) {
+                return Err(SnapshotError::Value(
+                    "a body is outside the area's bounding box",
+                ));
             }
         }
         let stations = self.station_count();

@@ -190,8 +190,10 @@ fn an_impossible_snapshot_is_refused_and_changes_nothing() {
     let header = 5 * 4;
     let bodies = mirror.body_count();
     let worker_block = header + bodies * 5 * 4;
-    let cases: [(&str, usize, Vec<u8>); 3] = [
+    let cases: [(&str, usize, Vec<u8>); 4] = [
         ("not finite", header, f32::NAN.to_le_bytes().to_vec()),
+        // Once an overflow: a body a billion metres away.
+        ("bounding box", header, 1e9f32.to_le_bytes().to_vec()),
         // The first worker's docked byte: station 200 of one.
         ("does not exist", worker_block + 4, vec![200]),
         // The covered count (after the coverage words): one more than the bits say.
