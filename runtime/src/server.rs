@@ -57,15 +57,43 @@ pub struct ServerStats {
     pub rejected: u64,
     /// Wall time from the first step's publication on (the wait for agents to attach excluded).
     pub elapsed: Duration,
-    /// Round trips (state published -> every role's actions in), microseconds, sorted; the first excluded.
+    /// Round trips (state published -> every role's actions in), microseconds, the first excluded: all of
+    /// them up to [`ROUND_TRIP_SAMPLES`], beyond that a uniform sample of that many (sorted at the end).
     pub round_trips_us: Vec<f32>,
+    /// Round trips seen (the sample's denominator).
+    pub round_trips_seen: u64,
+    /// State of the sampling generator (xorshift64*).
+    sample_state: u64,
 }
+
+/// Round trips kept for the quantiles: exact for runs of up to this many steps, a uniform sample beyond,
+/// so that a long-running server's memory stays bounded (a one-hour soak once grew it by 57 MB).
+pub const ROUND_TRIP_SAMPLES: usize = 100_000;
 
 impl ServerStats {
     /// The `q`-quantile (0..1) of the round trips, microseconds.
     pub fn round_trip_quantile(&self, q: f64) -> Option<f32> {
         let n = self.round_trips_us.len();
         (n > 0).then(|| self.round_trips_us[((n - 1) as f64 * q).round() as usize])
+    }
+
+    /// Adds one round trip to the sample (Vitter's reservoir sampling, Algorithm R).
+    fn record_round_trip(&mut self, us: f32) {
+        self.round_trips_seen += 1;
+        if self.round_trips_us.len() < ROUND_TRIP_SAMPLES {
+            self.round_trips_us.push(us);
+            return;
+        }
+        // xorshift64* (Vigna 2016): a fixed seed, so a run's figures do not depend on anything else.
+        let mut x = self.sample_state.max(1);
+        x ^= x >> 12;
+        x ^= x << 25;
+        x ^= x >> 27;
+        self.sample_state = x;
+        let pick = x.wrapping_mul(0x2545_F491_4F6C_DD1D) % self.round_trips_seen;
+        if let Some(slot) = self.round_trips_us.get_mut(pick as usize) {
+            *slot = us;
+        }
     }
 }
 
@@ -346,9 +374,7 @@ pub fn run(
             // Timing starts once the agents are attached.
             start = Instant::now();
         } else {
-            stats
-                .round_trips_us
-                .push(step_start.elapsed().as_secs_f32() * 1e6);
+            stats.record_round_trip(step_start.elapsed().as_secs_f32() * 1e6);
         }
         count_misses(&roles, answered, &mut misses);
         finished += step_worlds(

@@ -68,7 +68,13 @@ struct Process {
     restarts: u32,
     /// Exits it made by itself (not killed by the soak).
     unexpected_exits: u32,
+    /// When the current process started, seconds since the soak's start.
+    born: f64,
 }
+
+/// An agent or recorder process is compared from this long after its own start (it allocates its mirrors and
+/// planner state first), and only if it then lived at least as long again.
+const PROCESS_WARM_UP: f64 = 30.0;
 
 fn spawn(args: &[String], stdout: Stdio) -> Result<Child> {
     Command::new(std::env::current_exe()?)
@@ -97,11 +103,12 @@ fn shm_files() -> usize {
     })
 }
 
-/// Growth of the last sample over the first sample at or after `warm`, if the process lived that long.
-fn growth_after(rss: &[(f64, u64)], warm: f64) -> Option<(u64, u64, f64)> {
+/// Growth of the last sample over the first sample at or after `warm`, if the samples span `min_span`
+/// seconds after it.
+fn growth_after(rss: &[(f64, u64)], warm: f64, min_span: f64) -> Option<(u64, u64, f64)> {
     let first = rss.iter().find(|(t, _)| *t >= warm)?;
     let last = rss.last()?;
-    if last.0 <= first.0 {
+    if last.0 - first.0 < min_span.max(f64::MIN_POSITIVE) {
         return None;
     }
     Some((first.1, last.1, last.1 as f64 / first.1.max(1) as f64 - 1.0))
@@ -170,6 +177,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
         rss: Vec::new(),
         restarts: 0,
         unexpected_exits: 0,
+        born: 0.0,
     };
     let (episodes_tx, episodes_rx) = mpsc::channel::<bool>();
     let stdout = server.child.stdout.take().context("the server's output")?;
@@ -209,6 +217,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
             rss: Vec::new(),
             restarts: 0,
             unexpected_exits: 0,
+            born: 0.0,
         });
     }
     // The recorder records one episode of world 0 per file; a new one starts when it is done. The last
@@ -235,6 +244,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
         rss: Vec::new(),
         restarts: 0,
         unexpected_exits: 0,
+        born: 0.0,
     };
 
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
@@ -277,6 +287,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
                 p.unexpected_exits += 1;
                 p.child = spawn(&p.args, Stdio::null())?;
                 p.rss.clear();
+                p.born = started.elapsed().as_secs_f64();
                 p.restarts += 1;
             }
         }
@@ -289,6 +300,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
             recorder.args = record_args(recordings);
             recorder.child = spawn(&recorder.args, Stdio::null())?;
             recorder.rss.clear();
+            recorder.born = started.elapsed().as_secs_f64();
             recorder.restarts += 1;
         }
         let now = Instant::now();
@@ -298,6 +310,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
             victim.child.wait()?;
             victim.child = spawn(&victim.args, Stdio::null())?;
             victim.rss.clear();
+            victim.born = started.elapsed().as_secs_f64();
             victim.restarts += 1;
             kills += 1;
             next_kill = now + period.mul_f64(rng.random_range(0.5..1.5));
@@ -336,15 +349,20 @@ pub fn run(args: SoakArgs) -> Result<()> {
     progress.finish_and_clear();
     let seconds = started.elapsed().as_secs_f64();
 
-    // Memory after warm-up: the world-server lives the whole run; an agent or recorder incarnation counts
-    // when it lived past warm-up and was sampled twice since.
+    // Memory after warm-up: the world-server lives the whole run and is compared from the end of the soak's
+    // warm-up; an agent or recorder process from PROCESS_WARM_UP after its own start, if it lived long
+    // enough.
     let mut memory = Vec::new();
     for p in std::iter::once(&server)
         .chain(agents.iter())
         .chain(std::iter::once(&recorder))
     {
         let (start_kib, end_kib) = (p.rss.first().map(|s| s.1), p.rss.last().map(|s| s.1));
-        let growth = growth_after(&p.rss, warm);
+        let growth = if p.role == "world-server" {
+            growth_after(&p.rss, warm, 0.0)
+        } else {
+            growth_after(&p.rss, p.born + PROCESS_WARM_UP, PROCESS_WARM_UP)
+        };
         if let Some((_, _, g)) = growth
             && g > MEMORY_GROWTH_LIMIT
         {
