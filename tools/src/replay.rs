@@ -95,6 +95,15 @@ pub fn read_bytes(bytes: &[u8], file: &str) -> Result<Recording> {
             }
         };
         records += 1;
+        // Only channels and messages are parsed: the mcap crate's parsers of other records can panic on
+        // damaged input (fuzzing found an attachment whose lengths slice past its end), and replay needs
+        // none of them.
+        if !matches!(
+            opcode,
+            mcap::records::op::CHANNEL | mcap::records::op::MESSAGE
+        ) {
+            continue;
+        }
         let (sequence, topic, payload) = match mcap::parse_record(opcode, data) {
             Ok(mcap::records::Record::Channel(channel)) => {
                 topics.insert(channel.id, channel.topic);

@@ -128,4 +128,13 @@ fn the_crashes_found_are_refused() {
         .expect("a damaged chunk is an error")
         .to_string();
     assert!(err.contains("crash.mcap") && err.contains("chunk"), "{err}");
+    // An attachment record whose inner lengths slice past its end: the mcap crate's parser panicked (in
+    // release builds too, so `tender replay` did). Replay parses only channels and messages now.
+    let bytes = regression("recording", "attachment-lengths-past-end");
+    assert!(tender_tools::replay::read_bytes(&bytes, "crash.mcap").is_err());
+    // A snapshot whose step and collision counters sit at u32::MAX: the next step overflowed them.
+    assert_eq!(
+        fuzz::state_sample(&regression("state_sample", "counters-at-limit")),
+        Reached::Used
+    );
 }

@@ -316,7 +316,7 @@ impl World {
             self.linear[agent] = v * fraction;
             if blocked.is_some() {
                 collisions += 1;
-                self.collisions[agent] += 1;
+                self.collisions[agent] = self.collisions[agent].saturating_add(1);
             }
         }
 
@@ -340,7 +340,7 @@ impl World {
                     && other < m + n
                 {
                     collisions += 1;
-                    self.collisions[other] += 1;
+                    self.collisions[other] = self.collisions[other].saturating_add(1);
                 }
             }
         }
@@ -371,7 +371,7 @@ impl World {
                 if let Some((station, _)) = nearest {
                     self.docked[i] = (station - m) as u8;
                     self.dock_offset[i] = p - self.pos[station];
-                    self.recharges[i] += 1;
+                    self.recharges[i] = self.recharges[i].saturating_add(1);
                     dockings += 1;
                     self.linear[i] = 0.0;
                     self.angular[i] = 0.0;
@@ -413,8 +413,10 @@ impl World {
                 parts.energy -= r.energy * r.energy_form.magnitude(p, w.exhausted_threshold);
             }
         }
-        self.steps += 1;
-        self.total_collisions += collisions as u64;
+        // Saturating counters: a world restored from a damaged snapshot may start near their limits
+        // (a world that stepped from reset stays far below them: `sim.max_steps` is at most 1e8).
+        self.steps = self.steps.saturating_add(1);
+        self.total_collisions = self.total_collisions.saturating_add(collisions as u64);
         if self.covered_count == self.map.coverable_count {
             self.terminated = true;
             parts.finish = r.finish;
