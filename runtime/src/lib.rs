@@ -107,7 +107,8 @@ impl StateHeader {
         self.protocol_version == PROTOCOL_VERSION
             && self.header_size as usize == size_of::<StateHeader>()
             && self.actions_len.is_multiple_of(8)
-            && payload_len == self.worlds as usize * self.block_len()
+            // Checked: a damaged header's worlds x block length can overflow (found by fuzzing).
+            && (self.worlds as usize).checked_mul(self.block_len()) == Some(payload_len)
     }
 
     /// Whether a well-formed sample (see [`StateHeader::is_well_formed`]) also fits a mirror whose

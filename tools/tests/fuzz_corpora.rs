@@ -132,6 +132,11 @@ fn the_crashes_found_are_refused() {
     // release builds too, so `tender replay` did). Replay parses only channels and messages now.
     let bytes = regression("recording", "attachment-lengths-past-end");
     assert!(tender_tools::replay::read_bytes(&bytes, "crash.mcap").is_err());
+    // A state header whose worlds x block length overflows: the header check multiplied unchecked.
+    assert_eq!(
+        fuzz::state_sample(&regression("state_sample", "header-size-overflow")),
+        Reached::Rejected
+    );
     // A snapshot whose step and collision counters sit at u32::MAX: the next step overflowed them.
     assert_eq!(
         fuzz::state_sample(&regression("state_sample", "counters-at-limit")),
