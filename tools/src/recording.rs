@@ -26,6 +26,7 @@ use anyhow::{Context, Result};
 use base64::Engine as _;
 use serde_json::{Value, json};
 
+use tender_world::files::WriteTarget;
 use tender_world::{Action, BodyKind, EnergyMode, World};
 
 /// Format version of our own channels; replay refuses other versions.
@@ -139,7 +140,9 @@ struct Channels {
 pub struct Recorder {
     /// Open until [`Recorder::finish`].
     writer: Option<mcap::Writer<BufWriter<File>>>,
-    part: PathBuf,
+    /// The `.part` file and the file it is renamed over at the end (`path` with symbolic links resolved);
+    /// `None` when `path` is a device or a pipe, written in place.
+    part: Option<(PathBuf, PathBuf)>,
     path: PathBuf,
     channels: Channels,
     sequence: u32,
@@ -160,18 +163,37 @@ impl Recorder {
         frame_every: u32,
         start: Option<&[u8]>,
     ) -> Result<Recorder> {
-        let part = PathBuf::from(format!("{}.part", path.display()));
+        let target = tender_world::files::write_target(path)
+            .with_context(|| format!("{}: cannot write", path.display()))?;
+        let WriteTarget::Replace(final_path) = target else {
+            // A device or a pipe (`--record /dev/null`) is written in place, never replaced.
+            let file = std::fs::OpenOptions::new()
+                .write(true)
+                .open(path)
+                .with_context(|| format!("{}: cannot open", path.display()))?;
+            return Self::start(file, None, path, world, planner, frame_every, start);
+        };
+        let part = PathBuf::from(format!("{}.part", final_path.display()));
         let file =
             File::create(&part).with_context(|| format!("{}: cannot create", part.display()))?;
         // Once the recorder exists its `Drop` removes an unfinished file; before that, this does.
-        Self::start(file, &part, path, world, planner, frame_every, start).inspect_err(|_| {
+        Self::start(
+            file,
+            Some((&part, &final_path)),
+            path,
+            world,
+            planner,
+            frame_every,
+            start,
+        )
+        .inspect_err(|_| {
             let _ = std::fs::remove_file(&part);
         })
     }
 
     fn start(
         file: File,
-        part: &Path,
+        part: Option<(&Path, &Path)>,
         path: &Path,
         world: &World,
         planner: &str,
@@ -225,7 +247,7 @@ impl Recorder {
         })?;
         let mut recorder = Recorder {
             writer: Some(writer),
-            part: part.to_path_buf(),
+            part: part.map(|(part, to)| (part.to_path_buf(), to.to_path_buf())),
             path: path.to_path_buf(),
             channels,
             sequence: 0,
@@ -456,8 +478,11 @@ impl Recorder {
             .finish()
             .with_context(|| format!("{file}: cannot write the recording"))?;
         drop(writer);
-        std::fs::rename(&self.part, &self.path)
-            .with_context(|| format!("{file}: cannot move the finished recording into place"))?;
+        if let Some((part, to)) = &self.part {
+            std::fs::rename(part, to).with_context(|| {
+                format!("{file}: cannot move the finished recording into place")
+            })?;
+        }
         Ok(self.path.clone())
     }
 
@@ -471,7 +496,9 @@ impl Drop for Recorder {
     fn drop(&mut self) {
         if self.writer.is_some() {
             self.writer = None;
-            let _ = std::fs::remove_file(&self.part);
+            if let Some((part, _)) = &self.part {
+                let _ = std::fs::remove_file(part);
+            }
         }
     }
 }
