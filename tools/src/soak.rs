@@ -93,14 +93,21 @@ fn rss_kib(pid: u32) -> Option<u64> {
     line.split_whitespace().nth(1)?.parse().ok()
 }
 
-/// iceoryx2's shared-memory files on this machine.
+/// iceoryx2's shared-memory files on this machine that belong to services and ports. Its one global
+/// management file (`iox2_<hash>_node.<version>.global_mgmt`, 16 bytes, created by the first node on a machine
+/// and kept for all later ones) is not counted: it is not the cluster's, and a soak on a machine where no
+/// iceoryx2 process ran before would otherwise end with one file "left" (seen in a one-hour soak).
 fn shm_files() -> usize {
     std::fs::read_dir("/dev/shm").map_or(0, |entries| {
         entries
             .filter_map(|e| e.ok())
-            .filter(|e| e.file_name().to_string_lossy().starts_with("iox2_"))
+            .filter(|e| is_service_shm(&e.file_name().to_string_lossy()))
             .count()
     })
+}
+
+fn is_service_shm(name: &str) -> bool {
+    name.starts_with("iox2_") && !name.ends_with(".global_mgmt")
 }
 
 /// Growth of the last sample over the first sample at or after `warm`, if the samples span `min_span`
@@ -457,4 +464,20 @@ pub fn run(args: SoakArgs) -> Result<()> {
         bail!("soak failed: {}", failures.join("; "));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_global_management_file_is_not_a_service_file() {
+        assert!(!is_service_shm(
+            "iox2_9204dd183d1c4d8e1ff592a30766ffa6765aa8b5_node.0_10_0.global_mgmt"
+        ));
+        assert!(is_service_shm(
+            "iox2_0354a209029e7d094a819e2d4030ea331e6caaf0_396141016279732096408920019567.data"
+        ));
+        assert!(!is_service_shm("sem.other"));
+    }
 }
