@@ -191,11 +191,12 @@ pub fn run(
             }
             last_steps[w] = mirror.steps();
             planners[w].act(mirror, &mut all_actions);
-            for (k, agent) in range.clone().enumerate() {
-                let at = (w * range.len() + k) * 2;
-                payload[at] = all_actions[agent][0];
-                payload[at + 1] = all_actions[agent][1];
-            }
+            let per_world = range.len() * 2;
+            crate::write_role_actions(
+                &all_actions,
+                range.clone(),
+                &mut payload[w * per_world..(w + 1) * per_world],
+            );
         }
         drop(sample);
         ipc(out.send(), "send actions")?;

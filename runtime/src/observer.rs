@@ -90,20 +90,12 @@ impl StateObserver {
                 }
                 let bytes = &sample.payload()[world * block..(world + 1) * block];
                 let (snapshot, actions) = bytes.split_at(h.snapshot_len as usize);
-                let f =
-                    |i: usize| f32::from_le_bytes(actions[i..i + 4].try_into().expect("4 bytes"));
                 return Ok(Some(Observed {
                     server_step: h.server_step,
                     shutdown: h.shutdown != 0,
-                    mode: if h.energy == 1 {
-                        EnergyMode::Soft
-                    } else {
-                        EnergyMode::Hard
-                    },
+                    mode: h.energy_mode(),
                     snapshot: snapshot.to_vec(),
-                    applied: (0..actions.len() / 8)
-                        .map(|k| [f(k * 8), f(k * 8 + 4)])
-                        .collect(),
+                    applied: crate::read_applied_actions(actions),
                 }));
             }
             if self.idle_exit.is_some_and(|limit| start.elapsed() > limit) {

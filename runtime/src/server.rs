@@ -235,20 +235,6 @@ fn start_worlds(config: &ServerConfig) -> Vec<World> {
         .collect()
 }
 
-/// Writes one role's answer (`(worlds, role agents, 2)` floats) into the batch's actions.
-fn scatter_actions(
-    payload: &[f32],
-    range: &std::ops::Range<usize>,
-    agents: usize,
-    actions: &mut [Action],
-) {
-    for (w, per_world) in payload.chunks_exact(range.len() * 2).enumerate() {
-        for (agent, action) in range.clone().zip(per_world.chunks_exact(2)) {
-            actions[w * agents + agent] = [action[0], action[1]];
-        }
-    }
-}
-
 /// Runs until `config.episodes` episodes have finished; calls `on_episode` for each.
 pub fn run(
     config: &ServerConfig,
@@ -278,7 +264,7 @@ pub fn run(
     } = Ports::open(
         &services,
         config,
-        worlds_n * (snapshot_len + agents * 8),
+        worlds_n * (snapshot_len + agents * crate::APPLIED_ACTION_BYTES),
         worlds_n * obs_len,
     )?;
 
@@ -344,7 +330,7 @@ pub fn run(
                     if h.server_step != server_step {
                         continue; // a late answer to an earlier step
                     }
-                    scatter_actions(sample.payload(), range, agents, &mut actions);
+                    crate::read_role_actions(sample.payload(), range, agents, &mut actions);
                     answered[role.index()] = true;
                 }
             }
@@ -432,7 +418,7 @@ fn publish(
 ) -> Result<(), RuntimeError> {
     let (worlds, snapshot_len, obs_len) = (p.worlds, p.snapshot_len, p.obs_len);
     let agents = worlds[0].agent_count();
-    let actions_len = agents * 8;
+    let actions_len = agents * crate::APPLIED_ACTION_BYTES;
     let block = snapshot_len + actions_len;
     let mut sample = ipc(state.loan_slice(worlds.len() * block), "loan state")?;
     *sample.user_header_mut() = StateHeader::new(
@@ -450,10 +436,7 @@ fn publish(
     {
         let (snapshot, actions) = chunk.split_at_mut(snapshot_len);
         world.write_snapshot(snapshot);
-        for (k, action) in p.applied[i * agents..(i + 1) * agents].iter().enumerate() {
-            actions[k * 8..k * 8 + 4].copy_from_slice(&action[0].to_le_bytes());
-            actions[k * 8 + 4..k * 8 + 8].copy_from_slice(&action[1].to_le_bytes());
-        }
+        crate::write_applied_actions(&p.applied[i * agents..(i + 1) * agents], actions);
     }
     ipc(sample.send(), "send state")?;
     if !p.with_observations {

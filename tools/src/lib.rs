@@ -5,6 +5,7 @@
 pub mod bench;
 pub mod cluster;
 pub mod curves;
+pub mod distributed;
 pub mod eval;
 pub mod fuzz;
 pub mod generate;

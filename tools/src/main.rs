@@ -1,6 +1,8 @@
 //! `tender`: run, measure, train and soak-test worker-station coverage planners.
 
-use tender_tools::{bench, cluster, curves, eval, generate, plan, replay, run, soak, train};
+use tender_tools::{
+    bench, cluster, curves, distributed, eval, generate, plan, replay, run, soak, train,
+};
 
 /// mimalloc keeps freed blocks for reuse; with glibc's allocator the trainer's large per-minibatch
 /// temporaries went back to the kernel and were page-faulted in again every step.
@@ -50,6 +52,10 @@ enum Command {
     Soak(soak::SoakArgs),
     /// Train MA-POCA with curiosity on a scenario (curriculum stage 1 or 2).
     Train(train::TrainArgs),
+    /// `tender train` learning from the rollout workers of a cluster (`--cluster` required).
+    Learner(train::TrainArgs),
+    /// Collect trajectory chunks for a cluster's learner with its latest weights.
+    Rollout(distributed::rollout::RolloutArgs),
     /// Draw learning curves of several training runs on the same axes.
     Curves(curves::CurvesArgs),
     /// Print throughput figures.
@@ -72,6 +78,9 @@ enum BenchWhat {
     Ipc(bench::ipc::IpcBenchArgs),
     /// Forward and train-step times of the actual networks at the batch sizes used in training.
     Nn(bench::nn::NnBenchArgs),
+    /// Training throughput with rollout worker processes against in-process training, and the cost per
+    /// trajectory chunk.
+    Rollout(bench::rollout::RolloutBenchArgs),
 }
 
 #[derive(Subcommand)]
@@ -108,6 +117,8 @@ fn main() {
             | Command::Record(_)
             | Command::Cluster { .. }
             | Command::Soak(_)
+            | Command::Rollout(_)
+            | Command::Learner(_)
     ) {
         // SAFETY: called before any other thread exists; setting SIGPIPE's disposition back to the
         // default touches no memory of ours and has no preconditions.
@@ -143,7 +154,12 @@ fn main() {
         Command::Bench {
             what: BenchWhat::Nn(args),
         } => bench::nn::run(args),
+        Command::Bench {
+            what: BenchWhat::Rollout(args),
+        } => bench::rollout::run(args),
         Command::Train(args) => train::train(args),
+        Command::Learner(args) => train::learner(args),
+        Command::Rollout(args) => distributed::rollout::run(args),
         Command::Soak(args) => soak::run(args),
         Command::Curves(args) => curves::command(args),
         Command::Plan {

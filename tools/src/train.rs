@@ -2,6 +2,8 @@
 //! periodic deterministic evaluation (hard energy), metrics as CSV and PNG curves, and atomic checkpoints.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
@@ -11,10 +13,13 @@ use tender_trainer::central::CentralTrainer;
 use tender_trainer::checkpoint::{Checkpoint, CheckpointMeta};
 use tender_trainer::episodes::GoalCurriculum;
 use tender_trainer::planner::{Acting, EvalOutcome, evaluate_actors};
-use tender_trainer::poca::{Networks, Trainer};
+use tender_trainer::poca::{Learner, Networks, Trainer};
 use tender_world::Scenario;
 
 use crate::curves;
+use crate::distributed::RunDescription;
+use crate::distributed::fleet::Fleet;
+use crate::distributed::learner::DistributedLearner;
 use crate::train_config::{self, Overrides, Stage, single_stage};
 
 #[derive(clap::Args)]
@@ -86,6 +91,20 @@ pub struct TrainArgs {
     /// World steps per decision (the action is held in between).
     #[arg(long)]
     decision_period: Option<u32>,
+    /// Distributed: collect trajectories in this many `tender rollout` processes (supervised: a worker that
+    /// dies is restarted) and learn from their chunks over iceoryx2, instead of stepping worlds in this
+    /// process. Each worker steps `envs / K` worlds (rounded up).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=16))]
+    rollout_workers: Option<u32>,
+    /// Distributed: the cluster whose rollout workers feed this learner (default with --rollout-workers:
+    /// `train-<pid>`). `tender learner` requires it.
+    #[arg(long)]
+    cluster: Option<String>,
+    /// Distributed: chunks collected with weights more than this many updates old are dropped and counted.
+    /// 0 (the default) trains on-policy, as in one process; chunks one update old slowed learning on the
+    /// tiny square (README, "Distributed training").
+    #[arg(long, default_value_t = 0)]
+    max_policy_lag: u64,
     /// Any hyperparameter or reward override, `key=value` in TOML syntax (repeatable):
     /// `--set gamma=0.995`, `--set action_mapping=clip`, `--set reward.time=-0.001`. Keys:
     /// docs/training-config.md.
@@ -170,58 +189,68 @@ fn eval_score(t: Option<f32>, finished: f32, coverage: f64) -> f64 {
     }
 }
 
-/// The algorithm being trained: MA-POCA (the method) or the centralized-PPO ablation.
-enum Learner {
+/// The algorithm being trained: MA-POCA (the method) in this process or fed by rollout workers, or the
+/// centralized-PPO ablation.
+enum Algorithm {
     Poca(Box<Trainer>),
+    Distributed(Box<DistributedLearner>),
     Central(Box<CentralTrainer>),
 }
 
-impl Learner {
-    fn goal_level(&self) -> usize {
+impl Algorithm {
+    /// The MA-POCA learner, wherever its chunks come from.
+    fn poca(&mut self) -> Option<&mut Learner> {
         match self {
-            Learner::Poca(t) => t.rollout.goals.level(),
-            Learner::Central(_) => 0,
+            Algorithm::Poca(t) => Some(&mut t.learner),
+            Algorithm::Distributed(d) => Some(&mut d.learner),
+            Algorithm::Central(_) => None,
         }
     }
-    fn agent_steps(&self) -> u64 {
+    fn goal_level(&mut self) -> usize {
+        self.poca().map_or(0, |l| l.goals.level())
+    }
+    fn agent_steps(&mut self) -> u64 {
         match self {
-            Learner::Poca(t) => t.agent_steps,
-            Learner::Central(t) => t.agent_steps,
+            Algorithm::Central(t) => t.agent_steps,
+            other => other.poca().expect("MA-POCA").agent_steps,
         }
     }
-    fn step(&mut self) -> tender_trainer::poca::UpdateReport {
-        match self {
-            Learner::Poca(t) => t.step(),
-            Learner::Central(t) => t.step(),
-        }
+    fn step(&mut self) -> Result<tender_trainer::poca::UpdateReport> {
+        Ok(match self {
+            Algorithm::Poca(t) => t.step(),
+            Algorithm::Distributed(d) => d.step()?,
+            Algorithm::Central(t) => t.step(),
+        })
     }
-    fn evaluate(&self, scenario: &Scenario, seeds: &[u64]) -> Vec<EvalOutcome> {
+    fn evaluate(&mut self, scenario: &Scenario, seeds: &[u64]) -> Vec<EvalOutcome> {
         match self {
-            Learner::Poca(t) => {
-                evaluate_actors(&t.nets.actors, Acting::of(&t.hyper), scenario, seeds)
+            Algorithm::Central(t) => t.evaluate(scenario, seeds),
+            other => {
+                let l = other.poca().expect("MA-POCA");
+                evaluate_actors(&l.nets.actors, Acting::of(&l.hyper), scenario, seeds)
             }
-            Learner::Central(t) => t.evaluate(scenario, seeds),
         }
     }
     /// Writes the training checkpoint and the policy file (and `best.tck` if asked).
     fn save(&mut self, out: &Path, meta: CheckpointMeta, best: bool) -> Result<()> {
         match self {
-            Learner::Poca(t) => {
-                let training = Checkpoint::training(&mut t.nets, meta.clone());
-                if best {
-                    Checkpoint::policy(&mut t.nets, meta.clone()).write(&out.join("best.tck"))?;
-                    // The next stage of a config starts from the best policy with its critic.
-                    training.write(&out.join("best-training.tck"))?;
-                }
-                training.write(&out.join("checkpoint.tck"))?;
-                Checkpoint::policy(&mut t.nets, meta).write(&out.join("policy.tck"))?;
-            }
-            Learner::Central(t) => {
+            Algorithm::Central(t) => {
                 let checkpoint = Checkpoint::from_module(&mut t.nets, meta);
                 if best {
                     checkpoint.write(&out.join("best.tck"))?;
                 }
                 checkpoint.write(&out.join("checkpoint.tck"))?;
+            }
+            other => {
+                let nets = &mut other.poca().expect("MA-POCA").nets;
+                let training = Checkpoint::training(nets, meta.clone());
+                if best {
+                    Checkpoint::policy(nets, meta.clone()).write(&out.join("best.tck"))?;
+                    // The next stage of a config starts from the best policy with its critic.
+                    training.write(&out.join("best-training.tck"))?;
+                }
+                training.write(&out.join("checkpoint.tck"))?;
+                Checkpoint::policy(nets, meta).write(&out.join("policy.tck"))?;
             }
         }
         Ok(())
@@ -232,10 +261,64 @@ pub fn train(args: TrainArgs) -> Result<()> {
     let overrides = flag_overrides(&args)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("--out {}: cannot create the folder", args.out.display()))?;
-    match &args.config {
-        None => train_from_flags(&args, &overrides),
-        Some(config) => train_from_config(&args, config, &overrides),
+    let mut distributed = distributed_settings(&args)?;
+    // Started before the learner: they wait for its run description, then start collecting.
+    let fleet = match (args.rollout_workers, &mut distributed) {
+        (Some(k), Some(d)) => {
+            println!(
+                "starting {k} rollout worker(s) on cluster `{}` (logs: {}/rollout-<i>.log)",
+                d.cluster,
+                args.out.display()
+            );
+            let fleet = Fleet::start(&d.cluster, k, &args.out)?;
+            d.restarts = Some(fleet.restart_counters());
+            Some(fleet)
+        }
+        _ => None,
+    };
+    let result = match &args.config {
+        None => train_from_flags(&args, &overrides, distributed),
+        Some(config) => train_from_config(&args, config, &overrides, distributed),
+    };
+    if let Some(fleet) = fleet
+        && fleet.restarts() > 0
+    {
+        println!("rollout workers restarted: {}", fleet.restarts());
     }
+    result
+}
+
+/// `tender learner`: `tender train` fed by the rollout workers of `--cluster` (started separately with
+/// `tender rollout`, or with `--rollout-workers K`).
+pub fn learner(args: TrainArgs) -> Result<()> {
+    if args.cluster.is_none() {
+        bail!(
+            "tender learner: give --cluster NAME, the cluster its rollout workers join (`tender rollout --cluster NAME`)"
+        );
+    }
+    train(args)
+}
+
+/// Where chunks come from: rollout workers on a cluster (with `--cluster` or `--rollout-workers`), or this
+/// process (neither).
+fn distributed_settings(args: &TrainArgs) -> Result<Option<DistributedSettings>> {
+    let cluster = match (&args.cluster, args.rollout_workers) {
+        (Some(c), _) => c.clone(),
+        (None, Some(_)) => format!("train-{}", std::process::id()),
+        (None, None) => return Ok(None),
+    };
+    tender_runtime::check_cluster_name(&cluster)
+        .map_err(|e| anyhow::anyhow!("--cluster {cluster}: {e}"))?;
+    if args.centralized {
+        bail!(
+            "--centralized trains in one process; drop --rollout-workers/--cluster (distributed training is MA-POCA's)"
+        );
+    }
+    Ok(Some(DistributedSettings {
+        cluster,
+        max_lag: args.max_policy_lag,
+        restarts: None,
+    }))
 }
 
 /// Checks the flags that need no file, and turns the hyperparameter flags, `--no-curiosity` and `--set` into
@@ -286,7 +369,11 @@ fn flag_overrides(args: &TrainArgs) -> Result<Overrides> {
 }
 
 /// One stage from flags alone, written straight into `--out`.
-fn train_from_flags(args: &TrainArgs, overrides: &Overrides) -> Result<()> {
+fn train_from_flags(
+    args: &TrainArgs,
+    overrides: &Overrides,
+    distributed: Option<DistributedSettings>,
+) -> Result<()> {
     let scenario = args.scenario.as_deref().unwrap_or("star");
     let stage_number = args.stage.unwrap_or(1);
     if stage_number > 2 {
@@ -306,12 +393,18 @@ fn train_from_flags(args: &TrainArgs, overrides: &Overrides) -> Result<()> {
         eval_every: args.eval_every.unwrap_or(4),
         eval_seeds: args.eval_seeds.unwrap_or(4),
         source: "command line".into(),
+        distributed,
     };
-    run_stage(&stage, &settings, &args.out, args.from.as_deref())
+    run_stage(&stage, &settings, &args.out, args.from.as_deref(), true)
 }
 
 /// Every stage of a training config (or the one `--stage` names), each into `--out/<stage name>/`.
-fn train_from_config(args: &TrainArgs, config: &Path, overrides: &Overrides) -> Result<()> {
+fn train_from_config(
+    args: &TrainArgs,
+    config: &Path,
+    overrides: &Overrides,
+    distributed: Option<DistributedSettings>,
+) -> Result<()> {
     if args.scenario.is_some() {
         bail!("--scenario and --config: the config names the scenario; drop one of them");
     }
@@ -321,6 +414,7 @@ fn train_from_config(args: &TrainArgs, config: &Path, overrides: &Overrides) -> 
         eval_every: args.eval_every.unwrap_or(plan.eval_every),
         eval_seeds: args.eval_seeds.unwrap_or(plan.eval_seeds),
         source: plan.source.clone(),
+        distributed,
     };
     if let Some(n) = args.stage
         && n as usize > plan.stages.len()
@@ -364,7 +458,11 @@ fn train_from_config(args: &TrainArgs, config: &Path, overrides: &Overrides) -> 
             stage.name,
             dir.display()
         );
-        run_stage(&stage, &settings, &dir, start.as_deref())?;
+        let last_stage = match args.stage {
+            Some(_) => true,
+            None => i + 1 == plan.stages.len(),
+        };
+        run_stage(&stage, &settings, &dir, start.as_deref(), last_stage)?;
     }
     Ok(())
 }
@@ -391,10 +489,32 @@ struct RunSettings {
     eval_seeds: u64,
     /// Where the stage came from (config file or command line), for the copy in the run folder.
     source: String,
+    /// Learn from rollout workers on a cluster instead of stepping worlds here.
+    distributed: Option<DistributedSettings>,
+}
+
+struct DistributedSettings {
+    cluster: String,
+    max_lag: u64,
+    /// Restarts per worker id, when this process supervises the workers (`--rollout-workers`).
+    restarts: Option<Arc<Vec<AtomicU64>>>,
+}
+
+impl DistributedSettings {
+    fn restarts_of(&self, id: u32) -> Option<u64> {
+        let counters = self.restarts.as_ref()?;
+        Some(counters.get(id as usize)?.load(Ordering::Relaxed))
+    }
 }
 
 /// Trains one stage into `out`, starting from (or resuming) `from`.
-fn run_stage(stage: &Stage, settings: &RunSettings, out: &Path, from: Option<&Path>) -> Result<()> {
+fn run_stage(
+    stage: &Stage,
+    settings: &RunSettings,
+    out: &Path,
+    from: Option<&Path>,
+    last_stage: bool,
+) -> Result<()> {
     std::fs::create_dir_all(out)
         .with_context(|| format!("{}: cannot create the folder", out.display()))?;
     let scenario = &stage.scenario;
@@ -485,7 +605,38 @@ fn run_stage(stage: &Stage, settings: &RunSettings, out: &Path, from: Option<&Pa
         }
     );
     let mut trainer = if stage.centralized {
-        Learner::Central(Box::new(CentralTrainer::new(scenario, hyper.clone(), seed)))
+        Algorithm::Central(Box::new(CentralTrainer::new(scenario, hyper.clone(), seed)))
+    } else if let Some(distributed) = &settings.distributed {
+        let mut learner = Learner::new(
+            scenario,
+            hyper.clone(),
+            nets,
+            start_steps,
+            seed.wrapping_add(updates),
+        );
+        learner.updates = updates;
+        learner.goals =
+            GoalCurriculum::new(&hyper.coverage_goals, hyper.goal_promotion, goal_level);
+        let description = RunDescription {
+            scenario_text: scenario.text.clone(),
+            scenario_source: scenario.source.clone(),
+            team_stage: match stage.team {
+                train_config::Team::Single => 1,
+                train_config::Team::Full => 2,
+            },
+            seed: seed.wrapping_add(updates),
+            hyperparameters: hyper.clone(),
+        };
+        println!(
+            "learning from rollout workers on cluster `{}` (chunks at most {} update(s) behind)",
+            distributed.cluster, distributed.max_lag
+        );
+        Algorithm::Distributed(Box::new(DistributedLearner::new(
+            &distributed.cluster,
+            learner,
+            &description,
+            distributed.max_lag,
+        )?))
     } else {
         let mut t = Trainer::new(
             scenario,
@@ -494,10 +645,9 @@ fn run_stage(stage: &Stage, settings: &RunSettings, out: &Path, from: Option<&Pa
             start_steps,
             seed.wrapping_add(updates),
         );
-        t.updates = updates;
-        t.rollout.goals =
-            GoalCurriculum::new(&hyper.coverage_goals, hyper.goal_promotion, goal_level);
-        Learner::Poca(Box::new(t))
+        t.learner.updates = updates;
+        t.set_goal_level(goal_level);
+        Algorithm::Poca(Box::new(t))
     };
     let bar = ProgressBar::new(steps);
     bar.set_style(
@@ -516,7 +666,7 @@ fn run_stage(stage: &Stage, settings: &RunSettings, out: &Path, from: Option<&Pa
     while trainer.agent_steps() < steps {
         let before = trainer.agent_steps();
         let update_started = Instant::now();
-        let report = trainer.step();
+        let report = trainer.step()?;
         let rate = (trainer.agent_steps() - before) as f64 / update_started.elapsed().as_secs_f64();
         let mut row = MetricsRow {
             update: report.update,
@@ -541,6 +691,7 @@ fn run_stage(stage: &Stage, settings: &RunSettings, out: &Path, from: Option<&Pa
             coverage_goal: report.coverage_goal,
         };
         let last = trainer.agent_steps() >= steps;
+        let mut checkpoint = None;
         if report.update.is_multiple_of(settings.eval_every) || last {
             let outcomes = trainer.evaluate(scenario, &eval_seeds);
             let (t, finished, coverage) = summarize(&outcomes);
@@ -581,7 +732,7 @@ fn run_stage(stage: &Stage, settings: &RunSettings, out: &Path, from: Option<&Pa
             if improved {
                 best = score;
             }
-            trainer.save(out, meta, improved)?;
+            checkpoint = Some((meta, improved));
         }
         bar.set_position(trainer.agent_steps().min(steps));
         bar.set_message(format!(
@@ -593,9 +744,40 @@ fn run_stage(stage: &Stage, settings: &RunSettings, out: &Path, from: Option<&Pa
                 .map_or("-".into(), |c| format!("{:.1}%", c * 100.0)),
         ));
         rows.push(row);
+        // The metrics first, then the checkpoint: a run killed in between resumes from the previous
+        // checkpoint and drops the newer rows, so every update appears in metrics.csv once.
         write_metrics(out, &previous_rows, &rows)?;
+        if let Some((meta, improved)) = checkpoint {
+            trainer.save(out, meta, improved)?;
+        }
+        if let (Algorithm::Distributed(d), Some(settings)) = (&trainer, &settings.distributed) {
+            crate::write_atomically(
+                &out.join("chunks.json"),
+                &serde_json::to_vec_pretty(&d.counts)?,
+            )?;
+            d.write_status("running", &|id| settings.restarts_of(id))?;
+        }
     }
     bar.finish();
+    if let Algorithm::Distributed(d) = &mut trainer {
+        let c = &d.counts;
+        println!(
+            "chunks: {} accepted ({:.1} MB), {} stale, {} from another learner run, {} rejected{}",
+            c.accepted,
+            c.bytes as f64 / 1e6,
+            c.stale,
+            c.foreign,
+            c.rejected,
+            c.last_rejection
+                .as_ref()
+                .map_or(String::new(), |why| format!(" (last: {why})"))
+        );
+        if last_stage {
+            // The last weights tell the rollout workers to exit.
+            d.publish_weights(true)?;
+            d.write_status("stopped", &|_| None)?;
+        }
+    }
     let total = started.elapsed().as_secs_f64();
     println!(
         "trained {} agent decisions in {:.0} s ({:.0} agent-steps/s end to end); {last_eval}",

@@ -99,7 +99,7 @@ pub fn critic_in_batches(
     rows: usize,
 ) -> (Vec<f32>, Vec<f32>) {
     let mut caches = vec![CriticCache::default(); rayon::current_num_threads().max(1)];
-    critic_in_batches_with(critic, team, obs, actions, rows, &mut caches)
+    critic_in_batches_with(critic, team, [&obs[0], &obs[1]], actions, rows, &mut caches)
 }
 
 /// Splits `items` batches over one persistent cache per thread: batch `i` goes to cache `i mod caches`.
@@ -131,7 +131,7 @@ const CRITIC_BATCH: usize = 256;
 pub fn critic_in_batches_with(
     critic: &Critic,
     team: Team,
-    obs: &[Vec<f32>; 2],
+    obs: [&[f32]; 2],
     actions: &[f32],
     rows: usize,
     caches: &mut [CriticCache],

@@ -11,7 +11,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use tender_world::{Action, EnergyMode, Role, Scenario};
 
-use crate::episodes::{EpisodeRules, step_decision};
+use crate::episodes::{EpisodeRules, GoalCurriculum, step_decision};
 use crate::nets::*;
 use crate::nn::*;
 // The data layout, the training worlds and the two-core plumbing live beside this file; re-exported so
@@ -645,23 +645,324 @@ pub fn sample_action(
     }
 }
 
-/// One processed chunk: `time_horizon` team steps of every env.
-struct Chunk {
-    /// `[t][env]` team rows; row `time_horizon` is the state after the chunk.
-    obs: [Vec<f32>; 2],
-    actions: Vec<f32>,
-    log_probs: Vec<f32>,
-    rewards: Vec<f32>,
-    terminated: Vec<bool>,
-    truncated: Vec<bool>,
-    /// Final observations of episodes that ended inside the chunk, and where they belong.
-    final_obs: [Vec<f32>; 2],
-    final_index: Vec<Option<usize>>,
-    finals: usize,
+/// A trajectory chunk: `horizon` decisions of `envs` worlds, the unit the rollout hands to the learner (in one
+/// process, or as one shared-memory sample from a rollout worker). Every field is `f32`, laid out as the
+/// runtime's trajectory message (`tender_runtime::TrajectoryHeader`): flags are 0 or 1, `final_index` is
+/// -1 or the index of a final observation.
+#[derive(Clone, Debug, Default)]
+pub struct Chunk {
+    pub envs: usize,
+    pub horizon: usize,
+    /// Per role `[t][env]` team rows; row `horizon` is the state after the chunk.
+    pub obs: [Vec<f32>; 2],
+    /// `[t][env][slot][ACTIONS]` raw (unmapped) actions and their per-component log-probs.
+    pub actions: Vec<f32>,
+    pub log_probs: Vec<f32>,
+    /// `[t][env]` team rewards and end flags.
+    pub rewards: Vec<f32>,
+    pub terminated: Vec<f32>,
+    pub truncated: Vec<f32>,
+    /// `[t][env]`: the final observation of the episode that ended at this step, or -1.
+    pub final_index: Vec<f32>,
+    /// Per role the final observations of episodes that ended inside the chunk, in order.
+    pub final_obs: [Vec<f32>; 2],
+    /// How those episodes ended, [`EpisodeEnd::FLOATS`] each, in the same order.
+    pub episodes: Vec<f32>,
+}
+
+/// A chunk borrowed from wherever it lies (a [`Chunk`], or a shared-memory sample read in place).
+#[derive(Clone, Copy, Debug)]
+pub struct ChunkView<'a> {
+    pub envs: usize,
+    pub horizon: usize,
+    pub obs: [&'a [f32]; 2],
+    pub actions: &'a [f32],
+    pub log_probs: &'a [f32],
+    pub rewards: &'a [f32],
+    pub terminated: &'a [f32],
+    pub truncated: &'a [f32],
+    pub final_index: &'a [f32],
+    pub final_obs: [&'a [f32]; 2],
+    pub episodes: &'a [f32],
+}
+
+impl Chunk {
+    pub fn view(&self) -> ChunkView<'_> {
+        ChunkView {
+            envs: self.envs,
+            horizon: self.horizon,
+            obs: [&self.obs[0], &self.obs[1]],
+            actions: &self.actions,
+            log_probs: &self.log_probs,
+            rewards: &self.rewards,
+            terminated: &self.terminated,
+            truncated: &self.truncated,
+            final_index: &self.final_index,
+            final_obs: [&self.final_obs[0], &self.final_obs[1]],
+            episodes: &self.episodes,
+        }
+    }
+
+    /// Empties the chunk for `envs` worlds and `horizon` decisions, keeping its allocations.
+    fn restart(&mut self, envs: usize, horizon: usize, slots: usize) {
+        self.envs = envs;
+        self.horizon = horizon;
+        let [worker_obs, station_obs] = &mut self.obs;
+        let [final_worker_obs, final_station_obs] = &mut self.final_obs;
+        for v in [
+            worker_obs,
+            station_obs,
+            final_worker_obs,
+            final_station_obs,
+            &mut self.episodes,
+        ] {
+            v.clear();
+        }
+        for (v, len) in [
+            (&mut self.actions, horizon * envs * slots * ACTIONS),
+            (&mut self.log_probs, horizon * envs * slots * ACTIONS),
+            (&mut self.rewards, horizon * envs),
+            (&mut self.terminated, horizon * envs),
+            (&mut self.truncated, horizon * envs),
+            (&mut self.final_index, horizon * envs),
+        ] {
+            v.clear();
+            v.resize(len, 0.0);
+        }
+    }
+}
+
+impl ChunkView<'_> {
+    /// Ended episodes in the chunk.
+    pub fn finals(&self) -> usize {
+        self.episodes.len() / EpisodeEnd::FLOATS
+    }
+
+    /// The final observation of the episode that ended at team row `i`, if one did.
+    fn final_of(&self, i: usize) -> Option<usize> {
+        let f = self.final_index[i];
+        (f >= 0.0).then_some(f as usize)
+    }
+
+    /// Whether this chunk fits `team`: every section as long as its shape says, flags 0 or 1, each final
+    /// observation used by exactly one ended row (and every ended row has one), and every number finite.
+    /// A learner checks a chunk from another process with this before training on it; the error says what is
+    /// wrong.
+    pub fn check(&self, team: Team) -> Result<(), String> {
+        let (rows, slots) = (self.horizon * self.envs, team.slots());
+        let finals = self.finals();
+        if self.horizon == 0 || self.envs == 0 {
+            return Err(format!(
+                "empty chunk ({} decisions of {} worlds)",
+                self.horizon, self.envs
+            ));
+        }
+        if !self.episodes.len().is_multiple_of(EpisodeEnd::FLOATS) {
+            return Err(format!(
+                "episodes: {} floats is not a whole number of episodes",
+                self.episodes.len()
+            ));
+        }
+        let width = |role: Role| team.count(role) * Team::obs_len(role);
+        let expected = [
+            (
+                "worker observations",
+                self.obs[0].len(),
+                (rows + self.envs) * width(Role::Worker),
+            ),
+            (
+                "station observations",
+                self.obs[1].len(),
+                (rows + self.envs) * width(Role::Station),
+            ),
+            ("actions", self.actions.len(), rows * slots * ACTIONS),
+            ("log-probs", self.log_probs.len(), rows * slots * ACTIONS),
+            ("rewards", self.rewards.len(), rows),
+            ("terminated", self.terminated.len(), rows),
+            ("truncated", self.truncated.len(), rows),
+            ("final index", self.final_index.len(), rows),
+            (
+                "final worker observations",
+                self.final_obs[0].len(),
+                finals * width(Role::Worker),
+            ),
+            (
+                "final station observations",
+                self.final_obs[1].len(),
+                finals * width(Role::Station),
+            ),
+        ];
+        for (name, len, want) in expected {
+            if len != want {
+                return Err(format!("{name}: {len} floats, the shape says {want}"));
+            }
+        }
+        let sections = [
+            self.obs[0],
+            self.obs[1],
+            self.actions,
+            self.log_probs,
+            self.rewards,
+            self.final_obs[0],
+            self.final_obs[1],
+            self.episodes,
+        ];
+        if let Some(bad) = sections
+            .iter()
+            .flat_map(|s| s.iter())
+            .find(|v| !v.is_finite())
+        {
+            return Err(format!("a non-finite number ({bad})"));
+        }
+        let mut next_final = 0usize;
+        for i in 0..rows {
+            let (t, u) = (self.terminated[i], self.truncated[i]);
+            if !matches!(t, 0.0 | 1.0) || !matches!(u, 0.0 | 1.0) {
+                return Err(format!("row {i}: end flags {t}, {u} (0 or 1 each)"));
+            }
+            let ended = t == 1.0 || u == 1.0;
+            let f = self.final_index[i];
+            match (ended, f) {
+                (false, -1.0) => {}
+                (true, f) if f == next_final as f32 => next_final += 1,
+                _ => {
+                    return Err(format!(
+                        "row {i}: final index {f} (ended {ended}; the next final observation is {next_final})"
+                    ));
+                }
+            }
+        }
+        if next_final != finals {
+            return Err(format!("{finals} episode ends for {next_final} ended rows"));
+        }
+        Ok(())
+    }
+}
+
+/// Steps every env of `rollout` `hyper.time_horizon` decisions with actions sampled from `actors`, into
+/// `chunk` (its allocations reused). Ended episodes keep their final observation and reset, and drive the
+/// rollout's coverage-goal curriculum.
+pub fn collect_chunk(
+    rollout: &mut Rollout,
+    actors: &[Actor; 2],
+    hyper: &Hyperparameters,
+    chunk: &mut Chunk,
+) {
+    let team = rollout.team;
+    let envs = rollout.worlds.len();
+    let slots = team.slots();
+    let horizon = hyper.time_horizon;
+    chunk.restart(envs, horizon, slots);
+    let mut caches = [ActorCache::default(), ActorCache::default()];
+    let mut env_actions: Vec<Action> = vec![[0.0; 2]; envs * slots];
+    let mapping = hyper.action_mapping;
+    for t in 0..horizon {
+        for role in Role::ALL {
+            let r = role.index();
+            chunk.obs[r].extend_from_slice(&rollout.obs[r]);
+        }
+        // Act.
+        for role in Role::ALL {
+            let r = role.index();
+            let count = team.count(role);
+            if count == 0 {
+                continue;
+            }
+            let actor = &actors[r];
+            actor.forward(&rollout.obs[r], envs * count, &mut caches[r]);
+            let log_std = actor.head.log_std.value.clone();
+            for row in 0..envs * count {
+                let (e, k) = (row / count, row % count);
+                let slot = team.slot(role, k);
+                let at = ((t * envs + e) * slots + slot) * ACTIONS;
+                let (raw, lp) = (
+                    &mut chunk.actions[at..at + ACTIONS],
+                    &mut chunk.log_probs[at..at + ACTIONS],
+                );
+                sample_action(
+                    &caches[r].mean.out[row * ACTIONS..(row + 1) * ACTIONS],
+                    &log_std,
+                    &mut rollout.rng,
+                    raw,
+                    lp,
+                );
+                env_actions[e * slots + slot] = [mapping.apply(raw[0]), mapping.apply(raw[1])];
+            }
+        }
+        // One decision of every world in parallel (the action held for `decision_period` steps);
+        // ended episodes keep their final observation and reset.
+        let (rules, goal) = (rollout.rules, rollout.goals.goal());
+        let results: Vec<_> = rollout
+            .worlds
+            .par_iter_mut()
+            .zip(rollout.clocks.par_iter_mut())
+            .enumerate()
+            .map(|(e, (world, clock))| {
+                step_decision(
+                    world,
+                    &env_actions[e * slots..(e + 1) * slots],
+                    rules,
+                    goal,
+                    clock,
+                )
+            })
+            .collect();
+        let mut ended = Vec::new();
+        for (e, result) in results.iter().enumerate() {
+            let i = t * envs + e;
+            chunk.rewards[i] = result.reward;
+            chunk.terminated[i] = result.terminated as u8 as f32;
+            chunk.truncated[i] = result.truncated as u8 as f32;
+            chunk.final_index[i] = -1.0;
+            rollout.episode_returns[e] += result.reward;
+            if result.ended() {
+                ended.push((e, result.terminated));
+            }
+        }
+        rollout.observe();
+        for &(e, success) in &ended {
+            let i = t * envs + e;
+            chunk.final_index[i] = (chunk.episodes.len() / EpisodeEnd::FLOATS) as f32;
+            for role in Role::ALL {
+                let r = role.index();
+                let width = team.count(role) * Team::obs_len(role);
+                chunk.final_obs[r].extend_from_slice(&rollout.obs[r][e * width..(e + 1) * width]);
+            }
+            let world = &mut rollout.worlds[e];
+            let end = EpisodeEnd {
+                extrinsic_return: rollout.episode_returns[e],
+                coverage: world.coverage(),
+                t_finish: world.t_finish(),
+                steps: world.steps(),
+                success,
+            };
+            chunk.episodes.extend_from_slice(&end.to_floats());
+            rollout.goals.record(success);
+            rollout.episode_returns[e] = 0.0;
+            world.reset(rollout.next_seed);
+            rollout.next_seed += 1;
+            // Only the reset world needs new observations.
+            let (w_len, s_len) = (
+                Team::obs_len(Role::Worker) * team.workers,
+                Team::obs_len(Role::Station) * team.stations,
+            );
+            let [worker_obs, station_obs] = &mut rollout.obs;
+            observe_team(
+                &rollout.worlds[e],
+                team,
+                (w_len > 0).then(|| &mut worker_obs[e * w_len..(e + 1) * w_len]),
+                (s_len > 0).then(|| &mut station_obs[e * s_len..(e + 1) * s_len]),
+            );
+        }
+    }
+    for role in Role::ALL {
+        let r = role.index();
+        chunk.obs[r].extend_from_slice(&rollout.obs[r]);
+    }
 }
 
 // ---------------------------------------------------------------------------------------------------------
-// The trainer: rollout → returns and advantages → update
+// The learner: chunks → returns and advantages → update buffer → update
 
 /// What one update reports.
 #[derive(Clone, Debug, Default, Serialize)]
@@ -683,40 +984,53 @@ pub struct UpdateReport {
     pub coverage_goal: f64,
 }
 
-/// A training run in progress: networks, rollout state and counters. Stepping it advances one update.
-pub struct Trainer {
+/// Everything of a training run but its worlds: networks, update buffer, counters and the coverage-goal
+/// curriculum. It takes chunks ([`Learner::accept`]) from wherever they were collected, and updates when its
+/// buffer is full. [`Trainer`] pairs it with a [`Rollout`] in one process; `tender learner` feeds it chunks
+/// from rollout worker processes.
+pub struct Learner {
     pub hyper: Hyperparameters,
     pub nets: Networks,
-    pub rollout: Rollout,
+    pub team: Team,
     pub buffer: UpdateBuffer,
     pub agent_steps: u64,
     pub updates: u64,
+    /// The curriculum as the accepted chunks' episodes drive it (a rollout keeps its own copy, fed by the
+    /// same episodes in the same order in one process, and set from the learner's level across processes).
+    pub goals: GoalCurriculum,
+    /// Episodes that ended in the chunks accepted since the last update.
+    pub finished: Vec<EpisodeEnd>,
     rng: ChaCha8Rng,
     scratch: StepScratch,
     value_caches: Vec<CriticCache>,
     curiosity_caches: Vec<CuriosityCache>,
+    curiosity_sum: f32,
+    curiosity_count: usize,
 }
 
-impl Trainer {
+impl Learner {
     pub fn new(
         scenario: &Scenario,
         hyper: Hyperparameters,
         nets: Networks,
         agent_steps: u64,
         seed: u64,
-    ) -> Trainer {
-        let rollout = Rollout::new(scenario, &hyper, seed);
-        Trainer {
+    ) -> Learner {
+        Learner {
+            team: Team::of(scenario),
+            goals: GoalCurriculum::new(&hyper.coverage_goals, hyper.goal_promotion, 0),
             hyper,
             nets,
-            rollout,
             buffer: UpdateBuffer::default(),
             agent_steps,
             updates: 0,
+            finished: Vec::new(),
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0xba7c4),
             scratch: StepScratch::default(),
             value_caches: vec![CriticCache::default(); rayon::current_num_threads().max(1)],
             curiosity_caches: vec![CuriosityCache::default(); rayon::current_num_threads().max(1)],
+            curiosity_sum: 0.0,
+            curiosity_count: 0,
         }
     }
 
@@ -724,172 +1038,27 @@ impl Trainer {
         if self.hyper.use_curiosity { STREAMS } else { 1 }
     }
 
-    /// Collects chunks until the buffer is full, then runs one update. Returns its report.
-    pub fn step(&mut self) -> UpdateReport {
-        let team = self.rollout.team;
-        let mut curiosity_sum = 0.0;
-        let mut curiosity_count = 0usize;
-        while self.buffer.team_steps * team.slots() <= self.hyper.buffer_size {
-            let chunk = self.collect_chunk();
-            let (sum, count) = self.process_chunk(chunk);
-            curiosity_sum += sum;
-            curiosity_count += count;
-        }
-        let mut report = self.update();
-        report.mean_curiosity_reward = if curiosity_count > 0 {
-            curiosity_sum / curiosity_count as f32
-        } else {
-            0.0
-        };
-        let ended = std::mem::take(&mut self.rollout.finished);
-        report.episodes = ended.len();
-        if !ended.is_empty() {
-            let n = ended.len() as f32;
-            report.mean_return = Some(ended.iter().map(|e| e.extrinsic_return).sum::<f32>() / n);
-            report.mean_coverage = Some(ended.iter().map(|e| e.coverage).sum::<f64>() / n as f64);
-            report.success_rate = Some(ended.iter().filter(|e| e.success).count() as f32 / n);
-        }
-        report.coverage_goal = self.rollout.goals.goal();
-        report
+    /// Whether the buffer holds enough decisions for an update.
+    pub fn buffer_full(&self) -> bool {
+        self.buffer.team_steps * self.team.slots() > self.hyper.buffer_size
     }
 
-    /// Steps every env `time_horizon` times with sampled actions.
-    fn collect_chunk(&mut self) -> Chunk {
-        let team = self.rollout.team;
-        let envs = self.rollout.worlds.len();
+    /// Values, baselines, curiosity rewards, λ-returns and advantages of a chunk, appended to the buffer;
+    /// its episode ends recorded. The chunk must fit the team ([`ChunkView::check`]; chunks from this
+    /// process always do).
+    pub fn accept(&mut self, chunk: &ChunkView<'_>) {
+        let team = self.team;
         let slots = team.slots();
-        let horizon = self.hyper.time_horizon;
-        let mut chunk = Chunk {
-            obs: [Vec::new(), Vec::new()],
-            actions: vec![0.0; horizon * envs * slots * ACTIONS],
-            log_probs: vec![0.0; horizon * envs * slots * ACTIONS],
-            rewards: vec![0.0; horizon * envs],
-            terminated: vec![false; horizon * envs],
-            truncated: vec![false; horizon * envs],
-            final_obs: [Vec::new(), Vec::new()],
-            final_index: vec![None; horizon * envs],
-            finals: 0,
-        };
-        let mut caches = [ActorCache::default(), ActorCache::default()];
-        let mut env_actions: Vec<Action> = vec![[0.0; 2]; envs * slots];
-        let mapping = self.hyper.action_mapping;
-        for t in 0..horizon {
-            for role in Role::ALL {
-                let r = role.index();
-                chunk.obs[r].extend_from_slice(&self.rollout.obs[r]);
-            }
-            // Act.
-            for role in Role::ALL {
-                let r = role.index();
-                let count = team.count(role);
-                if count == 0 {
-                    continue;
-                }
-                let actor = &self.nets.actors[r];
-                actor.forward(&self.rollout.obs[r], envs * count, &mut caches[r]);
-                let log_std = actor.head.log_std.value.clone();
-                for row in 0..envs * count {
-                    let (e, k) = (row / count, row % count);
-                    let slot = team.slot(role, k);
-                    let at = ((t * envs + e) * slots + slot) * ACTIONS;
-                    let (raw, lp) = (
-                        &mut chunk.actions[at..at + ACTIONS],
-                        &mut chunk.log_probs[at..at + ACTIONS],
-                    );
-                    sample_action(
-                        &caches[r].mean.out[row * ACTIONS..(row + 1) * ACTIONS],
-                        &log_std,
-                        &mut self.rollout.rng,
-                        raw,
-                        lp,
-                    );
-                    env_actions[e * slots + slot] = [mapping.apply(raw[0]), mapping.apply(raw[1])];
-                }
-            }
-            // One decision of every world in parallel (the action held for `decision_period` steps);
-            // ended episodes keep their final observation and reset.
-            let (rules, goal) = (self.rollout.rules, self.rollout.goals.goal());
-            let results: Vec<_> = self
-                .rollout
-                .worlds
-                .par_iter_mut()
-                .zip(self.rollout.clocks.par_iter_mut())
-                .enumerate()
-                .map(|(e, (world, clock))| {
-                    step_decision(
-                        world,
-                        &env_actions[e * slots..(e + 1) * slots],
-                        rules,
-                        goal,
-                        clock,
-                    )
-                })
-                .collect();
-            let mut ended = Vec::new();
-            for (e, result) in results.iter().enumerate() {
-                let i = t * envs + e;
-                chunk.rewards[i] = result.reward;
-                chunk.terminated[i] = result.terminated;
-                chunk.truncated[i] = result.truncated;
-                self.rollout.episode_returns[e] += result.reward;
-                if result.ended() {
-                    ended.push((e, result.terminated));
-                }
-            }
-            self.rollout.observe();
-            for &(e, success) in &ended {
-                let i = t * envs + e;
-                chunk.final_index[i] = Some(chunk.finals);
-                chunk.finals += 1;
-                for role in Role::ALL {
-                    let r = role.index();
-                    let width = team.count(role) * Team::obs_len(role);
-                    chunk.final_obs[r]
-                        .extend_from_slice(&self.rollout.obs[r][e * width..(e + 1) * width]);
-                }
-                let world = &mut self.rollout.worlds[e];
-                self.rollout.finished.push(EpisodeEnd {
-                    extrinsic_return: self.rollout.episode_returns[e],
-                    coverage: world.coverage(),
-                    t_finish: world.t_finish(),
-                    steps: world.steps(),
-                    success,
-                });
-                self.rollout.goals.record(success);
-                self.rollout.episode_returns[e] = 0.0;
-                world.reset(self.rollout.next_seed);
-                self.rollout.next_seed += 1;
-                // Only the reset world needs new observations.
-                let (w_len, s_len) = (
-                    Team::obs_len(Role::Worker) * team.workers,
-                    Team::obs_len(Role::Station) * team.stations,
-                );
-                let [worker_obs, station_obs] = &mut self.rollout.obs;
-                observe_team(
-                    &self.rollout.worlds[e],
-                    team,
-                    (w_len > 0).then(|| &mut worker_obs[e * w_len..(e + 1) * w_len]),
-                    (s_len > 0).then(|| &mut station_obs[e * s_len..(e + 1) * s_len]),
-                );
-            }
-        }
-        for role in Role::ALL {
-            let r = role.index();
-            chunk.obs[r].extend_from_slice(&self.rollout.obs[r]);
-        }
-        chunk
-    }
-
-    /// Values, baselines, curiosity rewards, λ-returns and advantages of a chunk, appended to the buffer.
-    /// Returns the sum and count of curiosity rewards.
-    fn process_chunk(&mut self, chunk: Chunk) -> (f32, usize) {
-        let team = self.rollout.team;
-        let slots = team.slots();
-        let envs = self.rollout.worlds.len();
-        let horizon = self.hyper.time_horizon;
+        let envs = chunk.envs;
+        let horizon = chunk.horizon;
         let streams = self.streams();
         let rows = horizon * envs;
-        let finals = chunk.finals;
+        let finals = chunk.finals();
+        for end in chunk.episodes.chunks_exact(EpisodeEnd::FLOATS) {
+            let end = EpisodeEnd::from_floats(end);
+            self.goals.record(end.success);
+            self.finished.push(end);
+        }
         // The saved team size grows before any value is computed (`docs/algorithms.md` §2.3).
         self.nets
             .critic
@@ -899,8 +1068,8 @@ impl Trainer {
         let (values, baselines) = critic_in_batches_with(
             &self.nets.critic,
             team,
-            &chunk.obs,
-            &chunk.actions,
+            chunk.obs,
+            chunk.actions,
             rows,
             &mut self.value_caches,
         );
@@ -910,12 +1079,12 @@ impl Trainer {
             let r = role.index();
             let width = team.count(role) * Team::obs_len(role);
             tail_obs[r].extend_from_slice(&chunk.obs[r][rows * width..]);
-            tail_obs[r].extend_from_slice(&chunk.final_obs[r]);
+            tail_obs[r].extend_from_slice(chunk.final_obs[r]);
         }
         let (tail_values, _) = critic_in_batches_with(
             &self.nets.critic,
             team,
-            &tail_obs,
+            [&tail_obs[0], &tail_obs[1]],
             &zero_actions,
             envs + finals,
             &mut self.value_caches,
@@ -927,7 +1096,7 @@ impl Trainer {
             let width = team.count(role) * Team::obs_len(role);
             next_obs[r].reserve(rows * width);
             for i in 0..rows {
-                let source = match chunk.final_index[i] {
+                let source = match chunk.final_of(i) {
                     Some(f) => &chunk.final_obs[r][f * width..(f + 1) * width],
                     None => &chunk.obs[r][(i + envs) * width..(i + envs + 1) * width],
                 };
@@ -943,12 +1112,12 @@ impl Trainer {
                 if count == 0 {
                     continue;
                 }
-                let actions = role_actions(team, role, rows, &chunk.actions);
+                let actions = role_actions(team, role, rows, chunk.actions);
                 let len = Team::obs_len(role);
                 const CURIOSITY_BATCH: usize = 512;
                 let total = rows * count;
                 let icm = &self.nets.curiosity[r];
-                let (obs, next) = (&chunk.obs[r], &next_obs[r]);
+                let (obs, next) = (chunk.obs[r], &next_obs[r]);
                 let errors: Vec<f32> = over_caches(
                     &mut self.curiosity_caches,
                     total.div_ceil(CURIOSITY_BATCH),
@@ -985,14 +1154,14 @@ impl Trainer {
             let mut start = 0;
             while start < horizon {
                 let mut end = start;
-                while end < horizon - 1 && chunk.final_index[end * envs + e].is_none() {
+                while end < horizon - 1 && chunk.final_of(end * envs + e).is_none() {
                     end += 1;
                 }
                 // Segment start..=end of env e.
                 let last = end * envs + e;
-                let terminated = chunk.terminated[last];
-                let interrupted = chunk.truncated[last];
-                let next_value = |stream: usize| match chunk.final_index[last] {
+                let terminated = chunk.terminated[last] == 1.0;
+                let interrupted = chunk.truncated[last] == 1.0;
+                let next_value = |stream: usize| match chunk.final_of(last) {
                     Some(f) => tail_values[(envs + f) * STREAMS + stream],
                     None => tail_values[e * STREAMS + stream],
                 };
@@ -1045,25 +1214,24 @@ impl Trainer {
             buffer.obs[r].extend_from_slice(&chunk.obs[r][..rows * width]);
             buffer.next_obs[r].extend_from_slice(&next_obs[r]);
         }
-        buffer.actions.extend_from_slice(&chunk.actions);
-        buffer.log_probs.extend_from_slice(&chunk.log_probs);
+        buffer.actions.extend_from_slice(chunk.actions);
+        buffer.log_probs.extend_from_slice(chunk.log_probs);
         buffer.returns.extend_from_slice(&returns);
         buffer.old_values.extend_from_slice(&values);
         buffer.old_baselines.extend_from_slice(&baselines);
         buffer.advantages.extend_from_slice(&advantages);
         buffer.team_steps += rows;
         self.agent_steps += (rows * slots) as u64;
-        let count = if self.hyper.use_curiosity && self.nets.curiosity_updates > 0 {
-            curiosity.len()
-        } else {
-            0
-        };
-        (curiosity.iter().sum(), count)
+        if self.hyper.use_curiosity && self.nets.curiosity_updates > 0 {
+            self.curiosity_sum += curiosity.iter().sum::<f32>();
+            self.curiosity_count += curiosity.len();
+        }
     }
 
     /// `num_epoch` passes of shuffled minibatches over the buffer, then clears it (`docs/algorithms.md` §2.7).
-    fn update(&mut self) -> UpdateReport {
-        let team = self.rollout.team;
+    /// The report covers the chunks accepted since the previous update.
+    pub fn update(&mut self) -> UpdateReport {
+        let team = self.team;
         let slots = team.slots();
         let h = &self.hyper;
         let (learning_rate, epsilon, beta) = scheduled(h, self.agent_steps);
@@ -1105,14 +1273,77 @@ impl Trainer {
         }
         self.buffer.clear();
         self.updates += 1;
-        UpdateReport {
+        let mut report = UpdateReport {
             update: self.updates,
             agent_steps: self.agent_steps,
             losses,
             learning_rate,
             epsilon,
             beta,
+            mean_curiosity_reward: if self.curiosity_count > 0 {
+                self.curiosity_sum / self.curiosity_count as f32
+            } else {
+                0.0
+            },
             ..Default::default()
+        };
+        (self.curiosity_sum, self.curiosity_count) = (0.0, 0);
+        let ended = std::mem::take(&mut self.finished);
+        report.episodes = ended.len();
+        if !ended.is_empty() {
+            let n = ended.len() as f32;
+            report.mean_return = Some(ended.iter().map(|e| e.extrinsic_return).sum::<f32>() / n);
+            report.mean_coverage = Some(ended.iter().map(|e| e.coverage).sum::<f64>() / n as f64);
+            report.success_rate = Some(ended.iter().filter(|e| e.success).count() as f32 / n);
         }
+        report.coverage_goal = self.goals.goal();
+        report
+    }
+}
+
+// ---------------------------------------------------------------------------------------------------------
+// The trainer in one process: rollout and learner side by side
+
+/// A training run in one process: the learner and its rollout worlds. Stepping it advances one update.
+pub struct Trainer {
+    pub learner: Learner,
+    pub rollout: Rollout,
+    chunk: Chunk,
+}
+
+impl Trainer {
+    pub fn new(
+        scenario: &Scenario,
+        hyper: Hyperparameters,
+        nets: Networks,
+        agent_steps: u64,
+        seed: u64,
+    ) -> Trainer {
+        Trainer {
+            rollout: Rollout::new(scenario, &hyper, seed),
+            learner: Learner::new(scenario, hyper, nets, agent_steps, seed),
+            chunk: Chunk::default(),
+        }
+    }
+
+    /// Resumes the coverage-goal curriculum at `level` (rollout and learner alike).
+    pub fn set_goal_level(&mut self, level: usize) {
+        let h = &self.learner.hyper;
+        self.learner.goals = GoalCurriculum::new(&h.coverage_goals, h.goal_promotion, level);
+        self.rollout.goals = self.learner.goals.clone();
+    }
+
+    /// Collects chunks until the buffer is full, then runs one update. Returns its report.
+    pub fn step(&mut self) -> UpdateReport {
+        while !self.learner.buffer_full() {
+            collect_chunk(
+                &mut self.rollout,
+                &self.learner.nets.actors,
+                &self.learner.hyper,
+                &mut self.chunk,
+            );
+            self.learner.accept(&self.chunk.view());
+        }
+        self.learner.update()
     }
 }

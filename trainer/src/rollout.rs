@@ -1,6 +1,6 @@
 //! The training worlds of a rollout: parallel worlds of one team (soft or hard energy, the episode rules and
 //! the coverage-goal curriculum of `crate::episodes`), their per-role observation rows, and how each training
-//! episode ended. `poca.rs` steps them (`Trainer::collect_chunk`).
+//! episode ended. `poca.rs` steps them (`poca::collect_chunk`).
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -20,9 +20,8 @@ pub struct Rollout {
     pub obs: [Vec<f32>; 2],
     pub rng: ChaCha8Rng,
     pub next_seed: u64,
-    /// Running episode return and the finished episodes since the last report.
+    /// Running episode return of each env.
     pub episode_returns: Vec<f32>,
-    pub finished: Vec<EpisodeEnd>,
     /// Decision counters of each env's episode (for the decision cap and the no-progress cut).
     pub clocks: Vec<EpisodeClock>,
     pub rules: EpisodeRules,
@@ -38,6 +37,34 @@ pub struct EpisodeEnd {
     pub steps: u32,
     /// Ended as a success (full coverage or the coverage goal of the time).
     pub success: bool,
+}
+
+impl EpisodeEnd {
+    /// Floats of one episode end in a chunk ([`EpisodeEnd::to_floats`]).
+    pub const FLOATS: usize = 5;
+
+    /// Return, coverage, T_finish (-1: not finished), world steps, success (0 or 1). Steps are exact in an
+    /// `f32` up to 2^24, far beyond any episode's step cap.
+    pub fn to_floats(&self) -> [f32; Self::FLOATS] {
+        [
+            self.extrinsic_return,
+            self.coverage as f32,
+            self.t_finish.unwrap_or(-1.0),
+            self.steps as f32,
+            self.success as u8 as f32,
+        ]
+    }
+
+    /// Reads what [`EpisodeEnd::to_floats`] wrote (coverage comes back at `f32` precision).
+    pub fn from_floats(f: &[f32]) -> EpisodeEnd {
+        EpisodeEnd {
+            extrinsic_return: f[0],
+            coverage: f[1] as f64,
+            t_finish: (f[2] >= 0.0).then_some(f[2]),
+            steps: f[3].clamp(0.0, u32::MAX as f32) as u32,
+            success: f[4] == 1.0,
+        }
+    }
 }
 
 impl Rollout {
@@ -56,7 +83,6 @@ impl Rollout {
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed),
             next_seed: seed.wrapping_mul(1_000_003).wrapping_add(envs as u64),
             episode_returns: vec![0.0; envs],
-            finished: Vec::new(),
             clocks: vec![EpisodeClock::default(); envs],
             rules: hyper.episode_rules(),
             goals: GoalCurriculum::new(&hyper.coverage_goals, hyper.goal_promotion, 0),

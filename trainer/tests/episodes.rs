@@ -208,7 +208,7 @@ fn the_trainer_counts_decisions_and_steps_the_world_k_times_per_decision() {
     let mut trainer = Trainer::new(&scenario, hyper, Networks::new(1), 0, 2);
     trainer.step();
     // Chunks of 8 decisions x 2 envs x 2 agents = 32 agent decisions; the update runs after 64 > 40.
-    assert_eq!(trainer.agent_steps, 64);
+    assert_eq!(trainer.learner.agent_steps, 64);
     for world in &trainer.rollout.worlds {
         assert_eq!(world.steps(), 16 * 4, "16 decisions of 4 world steps");
     }

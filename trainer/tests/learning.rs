@@ -29,13 +29,13 @@ fn poca_learns_to_cover_a_tiny_square() {
     let nets = Networks::new(3);
     let before = mean_coverage(&nets, &hyper, &scenario);
     let mut trainer = Trainer::new(&scenario, hyper.clone(), nets, 0, 5);
-    while trainer.agent_steps < hyper.max_steps {
+    while trainer.learner.agent_steps < hyper.max_steps {
         trainer.step();
     }
-    let after = mean_coverage(&trainer.nets, &hyper, &scenario);
+    let after = mean_coverage(&trainer.learner.nets, &hyper, &scenario);
     println!(
         "coverage before {before:.3}, after {after:.3} ({} agent steps)",
-        trainer.agent_steps
+        trainer.learner.agent_steps
     );
     assert!(
         after > before + 0.05 && after > 1.3 * before,

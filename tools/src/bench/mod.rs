@@ -6,6 +6,7 @@ pub mod ipc;
 pub mod nn;
 pub mod plan;
 pub mod planners;
+pub mod rollout;
 pub mod world;
 
 use serde_json::{Map, Value};

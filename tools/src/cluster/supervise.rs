@@ -56,7 +56,7 @@ pub struct StatusArgs {
 }
 
 /// Where a cluster's status file lives.
-fn status_path(name: &str) -> PathBuf {
+pub(crate) fn status_path(name: &str) -> PathBuf {
     std::env::temp_dir()
         .join("tender-clusters")
         .join(format!("{name}.json"))
@@ -272,12 +272,19 @@ pub fn status(args: StatusArgs) -> Result<()> {
         .flatten()
         .map(|p| {
             let pid = p["pid"].as_u64().unwrap_or(0) as u32;
-            json!({
+            let mut row = json!({
                 "role": p["role"].as_str().unwrap_or("?"),
                 "pid": pid,
                 "alive": alive(pid),
                 "restarts": p["restarts"],
-            })
+            });
+            // A training cluster's learner also reports chunks, weights versions and lag.
+            for key in ["chunks", "weights_version", "lag"] {
+                if !p[key].is_null() {
+                    row[key] = p[key].clone();
+                }
+            }
+            row
         })
         .collect();
     if args.json {
@@ -294,16 +301,38 @@ pub fn status(args: StatusArgs) -> Result<()> {
         "cluster {}: {state} (supervisor pid {supervisor})",
         args.name
     );
-    println!("| process | pid | alive | restarts |");
-    println!("|---|---|---|---|");
+    let training = processes.iter().any(|p| !p["chunks"].is_null());
+    if training {
+        println!("| process | pid | alive | restarts | chunks | weights version | lag |");
+        println!("|---|---|---|---|---|---|---|");
+    } else {
+        println!("| process | pid | alive | restarts |");
+        println!("|---|---|---|---|");
+    }
+    let cell = |v: &serde_json::Value| {
+        if v.is_null() {
+            "-".to_string()
+        } else {
+            v.to_string()
+        }
+    };
     for p in &processes {
-        println!(
+        let mut line = format!(
             "| {} | {} | {} | {} |",
             p["role"].as_str().unwrap_or("?"),
             p["pid"],
             if p["alive"] == true { "yes" } else { "no" },
-            p["restarts"]
+            cell(&p["restarts"])
         );
+        if training {
+            line += &format!(
+                " {} | {} | {} |",
+                cell(&p["chunks"]),
+                cell(&p["weights_version"]),
+                cell(&p["lag"])
+            );
+        }
+        println!("{line}");
     }
     Ok(())
 }
