@@ -13,7 +13,7 @@ use std::sync::OnceLock;
 use tender_agents::grid::FineGrid;
 use tender_agents::mstc::{self, Split};
 use tender_agents::{GreedyPlanner, Planner};
-use tender_runtime::{ActionHeader, StateHeader};
+use tender_runtime::{ActionHeader, StateHeader, TrajectoryHeader, WeightsHeader};
 use tender_trainer::checkpoint::Checkpoint;
 use tender_trainer::planner::LearnedPlanner;
 use tender_world::{Action, EnergyMode, Role, Scenario, World};
@@ -218,6 +218,228 @@ pub fn action_sample(data: &[u8]) -> Reached {
     reached
 }
 
+/// The learner that fuzzed trajectory chunks are fed to (its buffer emptied after each input).
+fn fuzz_learner() -> &'static std::sync::Mutex<tender_trainer::poca::Learner> {
+    static LEARNER: OnceLock<std::sync::Mutex<tender_trainer::poca::Learner>> = OnceLock::new();
+    LEARNER.get_or_init(|| {
+        let hyper = tender_trainer::Hyperparameters {
+            use_curiosity: true,
+            ..Default::default()
+        };
+        let mut learner = tender_trainer::poca::Learner::new(
+            mirror().scenario(),
+            hyper,
+            tender_trainer::Networks::new(0),
+            0,
+            0,
+        );
+        // Curiosity rewards are computed only after the ICM's first update: reach that code too.
+        learner.nets.curiosity_updates = 1;
+        std::sync::Mutex::new(learner)
+    })
+}
+
+/// The header of a trajectory sample from its first 72 bytes.
+fn trajectory_header(w: &[u32; 18]) -> TrajectoryHeader {
+    let long = |i: usize| w[i] as u64 | ((w[i + 1] as u64) << 32);
+    TrajectoryHeader {
+        protocol_version: w[0],
+        header_size: w[1],
+        learner_run: long(2),
+        weights_version: long(4),
+        sequence: long(6),
+        rollout_id: w[8],
+        horizon: w[9],
+        worlds: w[10],
+        workers: w[11],
+        stations: w[12],
+        worker_obs_len: w[13],
+        station_obs_len: w[14],
+        finals: w[15],
+        pid: w[16],
+        reserved: w[17],
+    }
+}
+
+/// A valid trajectory chunk of the mirror's team and its header (two worlds, a short horizon, episodes
+/// that end inside it): what the structured trajectory target damages.
+fn base_chunk() -> &'static (TrajectoryHeader, Vec<f32>) {
+    static BASE: OnceLock<(TrajectoryHeader, Vec<f32>)> = OnceLock::new();
+    BASE.get_or_init(|| {
+        let hyper = tender_trainer::Hyperparameters {
+            envs: 2,
+            time_horizon: 6,
+            episode_decisions: 4,
+            ..Default::default()
+        };
+        let scenario = mirror().scenario().clone();
+        let team = tender_trainer::poca::Team::of(&scenario);
+        let mut rollout = tender_trainer::poca::Rollout::new(&scenario, &hyper, 3);
+        let mut chunk = tender_trainer::poca::Chunk::default();
+        tender_trainer::poca::collect_chunk(&mut rollout, fuzz_actors(), &hyper, &mut chunk);
+        let header = crate::distributed::chunk_header(&chunk, team, 1, 0, 0, 0);
+        let mut payload = vec![0.0; header.payload_len().expect("a valid shape")];
+        crate::distributed::write_chunk(&chunk, header.split_mut(&mut payload).expect("sized"));
+        (header, payload)
+    })
+}
+
+/// Largest payload (floats) a damaged sample is built with.
+const DAMAGED_PAYLOAD_BUDGET: usize = 1 << 21;
+
+/// The payload of a damaged sample: `base` cycled to the header's `len` (off by `delta` in -1..=2, so that
+/// lengths that disagree with the header occur too), then `edits` applied: 8 bytes each, a little-endian
+/// index (modulo the length) and the `f32` written there (any bit pattern, NaN and infinities included).
+fn damaged_payload(base: &[f32], len: usize, delta: u32, edits: &[u8]) -> Vec<f32> {
+    let len = match delta & 3 {
+        3 => len.saturating_sub(1),
+        d => len + d as usize,
+    };
+    let mut payload: Vec<f32> = (0..len).map(|i| base[i % base.len()]).collect();
+    for edit in edits.chunks_exact(8) {
+        if payload.is_empty() {
+            break;
+        }
+        let at =
+            u32::from_le_bytes(edit[..4].try_into().expect("4 bytes")) as usize % payload.len();
+        payload[at] = f32::from_le_bytes(edit[4..].try_into().expect("4 bytes"));
+    }
+    payload
+}
+
+/// A `training/trajectories/<id>` sample as the learner receives it, fuzzed with structure (raw bytes would
+/// never make a valid chunk of several hundred kilobytes): the first 72 bytes are XORed into the header of
+/// a valid chunk of the mirror's team (all zeros: that chunk), the word at bytes 68..72 also shifts the
+/// payload length, and the rest are edits of the payload ([`damaged_payload`]). The learner's checks run
+/// in its order (the runtime's header and length check, the team's shape, `ChunkView::check`); a chunk
+/// that passes them all is accepted into a learner (critic values, curiosity rewards, λ-returns, the
+/// update buffer).
+pub fn trajectory_sample(data: &[u8]) -> Reached {
+    let Some(w) = words::<18>(data) else {
+        return Reached::Rejected;
+    };
+    let (base_header, base_payload) = base_chunk();
+    let b = trajectory_words(base_header);
+    let mixed: [u32; 18] = std::array::from_fn(|i| b[i] ^ w[i]);
+    let header = trajectory_header(&mixed);
+    let Ok(len) = header.payload_len() else {
+        return Reached::Rejected;
+    };
+    if len > DAMAGED_PAYLOAD_BUDGET {
+        return Reached::Rejected;
+    }
+    let payload = damaged_payload(base_payload, len, w[17], &data[72..]);
+    let Ok(sections) = header.split(&payload) else {
+        return Reached::Rejected;
+    };
+    let mut learner = fuzz_learner().lock().unwrap_or_else(|e| e.into_inner());
+    let Ok(view) = crate::distributed::chunk_view(&header, sections, learner.team) else {
+        return Reached::Accepted;
+    };
+    learner.accept(&view);
+    learner.buffer.clear();
+    learner.finished.clear();
+    Reached::Used
+}
+
+/// A header's 18 words in field order (the inverse of [`trajectory_header`]).
+fn trajectory_words(h: &TrajectoryHeader) -> [u32; 18] {
+    let long = |v: u64| [v as u32, (v >> 32) as u32];
+    let mut w = [0u32; 18];
+    w[..2].copy_from_slice(&[h.protocol_version, h.header_size]);
+    w[2..4].copy_from_slice(&long(h.learner_run));
+    w[4..6].copy_from_slice(&long(h.weights_version));
+    w[6..8].copy_from_slice(&long(h.sequence));
+    w[8..].copy_from_slice(&[
+        h.rollout_id,
+        h.horizon,
+        h.worlds,
+        h.workers,
+        h.stations,
+        h.worker_obs_len,
+        h.station_obs_len,
+        h.finals,
+        h.pid,
+        h.reserved,
+    ]);
+    w
+}
+
+/// A `training/weights` sample as a rollout worker receives it, fuzzed like [`trajectory_sample`]: the
+/// first 56 bytes are XORed into the header of the weights of fresh actors, the word at bytes 52..56 also
+/// shifts the payload length, the rest edit the payload. Accepted weights are loaded into actors, which
+/// then act on the mirror.
+pub fn weights_sample(data: &[u8]) -> Reached {
+    let Some(w) = words::<14>(data) else {
+        return Reached::Rejected;
+    };
+    let base = base_weights();
+    let mut actors = fuzz_actors().clone();
+    let n = base.len() as u64;
+    let b: [u32; 14] = [
+        tender_runtime::PROTOCOL_VERSION,
+        size_of::<WeightsHeader>() as u32,
+        1,
+        0,
+        3,
+        0,
+        1000,
+        0,
+        n as u32,
+        (n >> 32) as u32,
+        0,
+        0,
+        512,
+        0,
+    ];
+    let m: [u32; 14] = std::array::from_fn(|i| b[i] ^ w[i]);
+    let long = |i: usize| m[i] as u64 | ((m[i + 1] as u64) << 32);
+    let header = WeightsHeader {
+        protocol_version: m[0],
+        header_size: m[1],
+        learner_run: long(2),
+        version: long(4),
+        agent_steps: long(6),
+        floats: long(8),
+        goal_level: m[10],
+        shutdown: m[11],
+        chunk_quota: m[12],
+        reserved: m[13],
+    };
+    if header.floats > DAMAGED_PAYLOAD_BUDGET as u64 {
+        return Reached::Rejected;
+    }
+    let payload = damaged_payload(base, header.floats as usize, w[13], &data[56..]);
+    if header.check(payload.len()).is_err() {
+        return Reached::Rejected;
+    }
+    if crate::distributed::read_actor_weights(&mut actors, &payload).is_err() {
+        return Reached::Accepted;
+    }
+    let mut obs = vec![0.0; tender_trainer::poca::Team::obs_len(Role::Worker)];
+    mirror().observe(0, &mut obs);
+    let mut cache = tender_trainer::nets::ActorCache::default();
+    actors[0].forward(&obs, 1, &mut cache);
+    Reached::Used
+}
+
+/// The weights of [`fuzz_actors`], as a weights payload.
+fn base_weights() -> &'static [f32] {
+    static WEIGHTS: OnceLock<Vec<f32>> = OnceLock::new();
+    WEIGHTS.get_or_init(|| {
+        let mut actors = fuzz_actors().clone();
+        let mut weights = vec![0.0; crate::distributed::actor_floats(&mut actors)];
+        crate::distributed::write_actor_weights(&mut actors, &mut weights);
+        weights
+    })
+}
+
+/// Fresh actors, the shape weights samples are loaded into.
+fn fuzz_actors() -> &'static [tender_trainer::nets::Actor; 2] {
+    static ACTORS: OnceLock<[tender_trainer::nets::Actor; 2]> = OnceLock::new();
+    ACTORS.get_or_init(|| tender_trainer::Networks::new(1).actors)
+}
+
 /// A checkpoint file. Its trailing CRC-32 is computed here (the fuzzer could never guess it), so the
 /// bytes reach the header and tensor parsers; an accepted checkpoint is loaded as a learned planner and
 /// acts once on the mirror.
@@ -412,6 +634,24 @@ pub fn seeds() -> Vec<Seed> {
             Reached::Used,
         );
     }
+
+    // The structured training targets: all zeros is the valid chunk / weights; a second seed damages
+    // one number of each (a NaN in the chunk, an infinity in the weights).
+    add(
+        "trajectory_sample",
+        "valid".into(),
+        vec![0; 72],
+        Reached::Used,
+    );
+    let mut nan = vec![0u8; 72];
+    nan.extend_from_slice(&5u32.to_le_bytes());
+    nan.extend_from_slice(&f32::NAN.to_le_bytes());
+    add("trajectory_sample", "nan".into(), nan, Reached::Accepted);
+    add("weights_sample", "valid".into(), vec![0; 56], Reached::Used);
+    let mut inf = vec![0u8; 56];
+    inf.extend_from_slice(&9u32.to_le_bytes());
+    inf.extend_from_slice(&f32::INFINITY.to_le_bytes());
+    add("weights_sample", "infinite".into(), inf, Reached::Accepted);
 
     // Checkpoints (without their CRC, which the target appends): a small one of one dense layer, which
     // parses but is no policy, and a whole policy of fresh actors (large: not written to the corpus).

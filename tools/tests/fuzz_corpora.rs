@@ -9,13 +9,15 @@ use tender_tools::fuzz::{self, Reached};
 
 type Target = fn(&[u8]) -> Reached;
 
-const TARGETS: [(&str, Target); 6] = [
+const TARGETS: [(&str, Target); 8] = [
     ("scenario_toml", fuzz::scenario_toml),
     ("state_sample", fuzz::state_sample),
     ("action_sample", fuzz::action_sample),
     ("checkpoint", fuzz::checkpoint),
     ("moving_ai", fuzz::moving_ai),
     ("recording", fuzz::recording),
+    ("trajectory_sample", fuzz::trajectory_sample),
+    ("weights_sample", fuzz::weights_sample),
 ];
 
 fn target(name: &str) -> Target {
