@@ -81,6 +81,9 @@ enum BenchWhat {
     /// Training throughput with rollout worker processes against in-process training, and the cost per
     /// trajectory chunk.
     Rollout(bench::rollout::RolloutBenchArgs),
+    /// The echo side of `tender bench ipc`'s transport floor (started by it).
+    #[command(hide = true)]
+    FloorEcho(bench::ipc::FloorEchoArgs),
 }
 
 #[derive(Subcommand)]
@@ -157,6 +160,9 @@ fn main() {
         Command::Bench {
             what: BenchWhat::Rollout(args),
         } => bench::rollout::run(args),
+        Command::Bench {
+            what: BenchWhat::FloorEcho(args),
+        } => bench::ipc::floor_echo(args),
         Command::Train(args) => train::train(args),
         Command::Learner(args) => train::learner(args),
         Command::Rollout(args) => distributed::rollout::run(args),
@@ -167,6 +173,10 @@ fn main() {
         } => plan::mstc_star(args),
     };
     if let Err(err) = result {
+        if let Some(stopped) = err.downcast_ref::<train::Interrupted>() {
+            eprintln!("{stopped}");
+            std::process::exit(130);
+        }
         eprintln!("error: {err:#}");
         std::process::exit(1);
     }

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
@@ -189,6 +189,55 @@ fn eval_score(t: Option<f32>, finished: f32, coverage: f64) -> f64 {
     }
 }
 
+/// The best evaluation score among metrics rows kept from before a resume (infinite if none), so that a
+/// resumed stage replaces `best.tck` only with a better policy.
+fn best_score_of(rows: &[String]) -> f64 {
+    rows.iter()
+        .filter_map(|row| {
+            let cells: Vec<&str> = row.split(',').collect();
+            let t = cells.get(7)?.parse::<f32>().ok();
+            let finished = cells.get(8)?.parse::<f32>().ok()?;
+            let coverage = cells.get(9)?.parse::<f64>().ok()?;
+            Some(eval_score(t, finished, coverage))
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// The error of a training run stopped by SIGINT or SIGTERM after writing a checkpoint; `tender` exits
+/// with 130 for it.
+#[derive(Debug)]
+pub struct Interrupted {
+    pub out: PathBuf,
+    pub agent_steps: u64,
+}
+
+impl std::fmt::Display for Interrupted {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "stopped by a signal at {} agent decisions: wrote {} (the same command resumes it, with `--from` that \
+             file for a run without --config)",
+            self.agent_steps,
+            self.out.join("checkpoint.tck").display()
+        )
+    }
+}
+
+impl std::error::Error for Interrupted {}
+
+/// Sets the returned flag on SIGINT or SIGTERM, so that training stops after the current update with a
+/// checkpoint; a second signal ends the process at once (exit 130).
+fn stop_on_signals() -> Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register_conditional_shutdown(signal, 130, Arc::clone(&stop))
+            .context("installing the signal handler")?;
+        signal_hook::flag::register(signal, Arc::clone(&stop))
+            .context("installing the signal handler")?;
+    }
+    Ok(stop)
+}
+
 /// The algorithm being trained: MA-POCA (the method) in this process or fed by rollout workers, or the
 /// centralized-PPO ablation.
 enum Algorithm {
@@ -215,12 +264,20 @@ impl Algorithm {
             other => other.poca().expect("MA-POCA").agent_steps,
         }
     }
-    fn step(&mut self) -> Result<tender_trainer::poca::UpdateReport> {
+    /// One round of collection and update; `None` if `stop` was set before the update could run (only a
+    /// learner waiting for rollout workers' chunks notices it before the update).
+    fn step(&mut self, stop: &AtomicBool) -> Result<Option<tender_trainer::poca::UpdateReport>> {
         Ok(match self {
-            Algorithm::Poca(t) => t.step(),
-            Algorithm::Distributed(d) => d.step()?,
-            Algorithm::Central(t) => t.step(),
+            Algorithm::Poca(t) => Some(t.step()),
+            Algorithm::Distributed(d) => d.step(stop)?,
+            Algorithm::Central(t) => Some(t.step()),
         })
+    }
+    fn updates(&mut self) -> u64 {
+        match self {
+            Algorithm::Central(t) => t.updates,
+            other => other.poca().expect("MA-POCA").updates,
+        }
     }
     fn evaluate(&mut self, scenario: &Scenario, seeds: &[u64]) -> Vec<EvalOutcome> {
         match self {
@@ -259,6 +316,7 @@ impl Algorithm {
 
 pub fn train(args: TrainArgs) -> Result<()> {
     let overrides = flag_overrides(&args)?;
+    let stop = stop_on_signals()?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("--out {}: cannot create the folder", args.out.display()))?;
     let mut distributed = distributed_settings(&args)?;
@@ -277,8 +335,8 @@ pub fn train(args: TrainArgs) -> Result<()> {
         _ => None,
     };
     let result = match &args.config {
-        None => train_from_flags(&args, &overrides, distributed),
-        Some(config) => train_from_config(&args, config, &overrides, distributed),
+        None => train_from_flags(&args, &overrides, distributed, stop),
+        Some(config) => train_from_config(&args, config, &overrides, distributed, stop),
     };
     if let Some(fleet) = fleet
         && fleet.restarts() > 0
@@ -373,6 +431,7 @@ fn train_from_flags(
     args: &TrainArgs,
     overrides: &Overrides,
     distributed: Option<DistributedSettings>,
+    stop: Arc<AtomicBool>,
 ) -> Result<()> {
     let scenario = args.scenario.as_deref().unwrap_or("star");
     let stage_number = args.stage.unwrap_or(1);
@@ -394,6 +453,7 @@ fn train_from_flags(
         eval_seeds: args.eval_seeds.unwrap_or(4),
         source: "command line".into(),
         distributed,
+        stop,
     };
     run_stage(&stage, &settings, &args.out, args.from.as_deref(), true)
 }
@@ -404,6 +464,7 @@ fn train_from_config(
     config: &Path,
     overrides: &Overrides,
     distributed: Option<DistributedSettings>,
+    stop: Arc<AtomicBool>,
 ) -> Result<()> {
     if args.scenario.is_some() {
         bail!("--scenario and --config: the config names the scenario; drop one of them");
@@ -415,6 +476,7 @@ fn train_from_config(
         eval_seeds: args.eval_seeds.unwrap_or(plan.eval_seeds),
         source: plan.source.clone(),
         distributed,
+        stop,
     };
     if let Some(n) = args.stage
         && n as usize > plan.stages.len()
@@ -491,6 +553,8 @@ struct RunSettings {
     source: String,
     /// Learn from rollout workers on a cluster instead of stepping worlds here.
     distributed: Option<DistributedSettings>,
+    /// Set by SIGINT/SIGTERM: stop after the current update with a checkpoint.
+    stop: Arc<AtomicBool>,
 }
 
 struct DistributedSettings {
@@ -660,13 +724,25 @@ fn run_stage(
     bar.set_position(start_steps);
     let started = Instant::now();
     let mut rows: Vec<MetricsRow> = Vec::new();
-    let mut best = f64::INFINITY;
+    let mut best = best_score_of(&previous_rows);
     let mut last_eval = String::from("eval pending");
     let eval_seeds: Vec<u64> = (1000..1000 + settings.eval_seeds).collect();
     while trainer.agent_steps() < steps {
+        if settings.stop.load(Ordering::Relaxed) {
+            return Err(stop_with_checkpoint(
+                &mut trainer,
+                out,
+                scenario,
+                stage,
+                seed,
+                &hyper,
+            ));
+        }
         let before = trainer.agent_steps();
         let update_started = Instant::now();
-        let report = trainer.step()?;
+        let Some(report) = trainer.step(&settings.stop)? else {
+            continue; // stopped while waiting for chunks: the check above writes the checkpoint
+        };
         let rate = (trainer.agent_steps() - before) as f64 / update_started.elapsed().as_secs_f64();
         let mut row = MetricsRow {
             update: report.update,
@@ -789,6 +865,42 @@ fn run_stage(
     Ok(())
 }
 
+/// Writes the training checkpoint of a run stopped by a signal (the metrics rows are already written up to
+/// its last update) and the error that says so. `best.tck` is left alone: this state has not been evaluated.
+/// Chunks a learner had accepted into a partly filled buffer are not kept (they were never trained on).
+fn stop_with_checkpoint(
+    trainer: &mut Algorithm,
+    out: &Path,
+    scenario: &Scenario,
+    stage: &Stage,
+    seed: u64,
+    hyper: &tender_trainer::poca::Hyperparameters,
+) -> anyhow::Error {
+    let meta = CheckpointMeta {
+        scenario: scenario.name.clone(),
+        stage: stage.index,
+        agent_steps: trainer.agent_steps(),
+        updates: trainer.updates(),
+        seed,
+        hyperparameters: Some(hyper.clone()),
+        coverage_goal_level: trainer.goal_level(),
+    };
+    let agent_steps = meta.agent_steps;
+    if let Err(e) = trainer.save(out, meta, false) {
+        return e.context("stopped by a signal, but the checkpoint could not be written");
+    }
+    if let Algorithm::Distributed(d) = trainer
+        && let Err(e) = d.write_status("stopped", &|_| None)
+    {
+        return e;
+    }
+    Interrupted {
+        out: out.to_path_buf(),
+        agent_steps,
+    }
+    .into()
+}
+
 fn write_metrics(out: &Path, previous: &[String], rows: &[MetricsRow]) -> Result<()> {
     let mut text = String::from(CSV_HEADER);
     text.push('\n');
@@ -803,4 +915,31 @@ fn write_metrics(out: &Path, previous: &[String], rows: &[MetricsRow]) -> Result
     crate::write_atomically(&out.join("metrics.csv"), text.as_bytes())?;
     let png = curves::learning_curves(&[("this run".to_string(), text)])?;
     crate::write_atomically(&out.join("curves.png"), &png)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_resumed_stage_keeps_the_best_evaluation_of_its_earlier_rows() {
+        let row = |eval: &str| {
+            format!("1,448,1.0,400.0,2,0.5,0.4,{eval},0.1,0.2,0.3,1.4,0.01,0.5,0.001,0.0003,,1")
+        };
+        assert_eq!(best_score_of(&[row(",,")]), f64::INFINITY, "no evaluation");
+        let half = row(",0,0.5");
+        let finished = row("100.5,1,1");
+        let most = row("90,0.5,0.99");
+        assert_eq!(
+            best_score_of(std::slice::from_ref(&half)),
+            eval_score(None, 0.0, 0.5)
+        );
+        assert_eq!(
+            best_score_of(&[half, finished.clone(), most.clone()]),
+            100.5
+        );
+        // Half the episodes finished is scored by coverage, below any all-finished evaluation.
+        assert_eq!(best_score_of(&[most]), eval_score(Some(90.0), 0.5, 0.99));
+        assert!(best_score_of(&[finished]) < eval_score(Some(90.0), 0.5, 0.99));
+    }
 }

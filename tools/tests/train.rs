@@ -125,6 +125,87 @@ fn train_writes_metrics_curves_and_checkpoints_and_resumes() {
 }
 
 #[test]
+fn sigterm_stops_training_with_a_checkpoint_that_resumes() {
+    let dir = temp_dir("train-sigterm");
+    let out = dir.join("run");
+    let out_s = out.to_str().unwrap();
+    // A run far longer than the test, evaluated only at update 1000: any checkpoint comes from the stop.
+    let mut args = vec![
+        "train",
+        "--scenario",
+        TINY,
+        "--stage",
+        "1",
+        "--steps",
+        "10000000",
+        "--envs",
+        "2",
+        "--time-horizon",
+        "16",
+        "--buffer-size",
+        "400",
+        "--batch-size",
+        "128",
+        "--eval-every",
+        "1000",
+        "--eval-seeds",
+        "1",
+        "--out",
+        out_s,
+    ];
+    let log = std::fs::File::create(dir.join("train.log")).unwrap();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_tender"))
+        .args(&args)
+        .stdout(log.try_clone().unwrap())
+        .stderr(log)
+        .spawn()
+        .unwrap();
+    let csv = out.join("metrics.csv");
+    let start = std::time::Instant::now();
+    while std::fs::read_to_string(&csv).map_or(0, |t| t.lines().count()) < 3 {
+        assert!(start.elapsed().as_secs() < 120, "no two updates in 120 s");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    assert!(
+        !out.join("checkpoint.tck").exists(),
+        "no checkpoint before the stop"
+    );
+    let status = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let code = child.wait().unwrap().code();
+    let log = std::fs::read_to_string(dir.join("train.log")).unwrap();
+    assert_eq!(code, Some(130), "{log}");
+    assert!(log.contains("stopped by a signal at"), "{log}");
+    let saved = tender_trainer::Checkpoint::read(&out.join("checkpoint.tck")).unwrap();
+    assert!(
+        !out.join("best.tck").exists(),
+        "an unevaluated state is not the best"
+    );
+    // The checkpoint is the state after the last update in metrics.csv.
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let last = text.lines().last().unwrap().to_string();
+    let cells: Vec<&str> = last.split(',').collect();
+    assert_eq!(cells[0], saved.header.updates.to_string(), "{text}");
+    assert_eq!(cells[1], saved.header.agent_steps.to_string(), "{text}");
+    // The same command (with a budget two updates further) resumes there.
+    let further = (saved.header.agent_steps + 2 * 448).to_string();
+    args[6] = &further;
+    let checkpoint = out.join("checkpoint.tck");
+    args.extend(["--from", checkpoint.to_str().unwrap()]);
+    let (ok, stdout, stderr) = tender(&args);
+    assert!(ok, "{stdout}\n{stderr}");
+    assert!(
+        stdout.contains(&format!("at {} agent decisions", saved.header.agent_steps)),
+        "{stdout}"
+    );
+    let rows = std::fs::read_to_string(&csv).unwrap().lines().count() - 1;
+    assert_eq!(rows as u64, saved.header.updates + 2, "every update once");
+}
+
+#[test]
 fn bad_checkpoints_fail_with_the_file_named() {
     let dir = temp_dir("badckpt");
     let bad = dir.join("bad.tck");

@@ -8,6 +8,7 @@
 //! dropped and counted by reason.
 
 use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::Result;
@@ -137,11 +138,14 @@ impl DistributedLearner {
     }
 
     /// Takes chunks until the buffer is full, runs one update, publishes the new weights.
-    pub fn step(&mut self) -> Result<UpdateReport> {
+    pub fn step(&mut self, stop: &AtomicBool) -> Result<Option<UpdateReport>> {
         let mut quiet_since = Instant::now();
         let mut told = false;
         let mut raises = 1u32;
         while !self.learner.buffer_full() {
+            if stop.load(Ordering::Relaxed) {
+                return Ok(None);
+            }
             let (learner, run, max_lag) = (&mut self.learner, self.learner_run, self.max_lag);
             let verdict = self.ports.receive_chunk(|header, sections, bytes| {
                 if header.learner_run != run {
@@ -228,7 +232,7 @@ impl DistributedLearner {
         let report = self.learner.update();
         self.quota = self.fair_quota();
         self.publish_weights(false)?;
-        Ok(report)
+        Ok(Some(report))
     }
 }
 
