@@ -32,6 +32,10 @@ pub struct RolloutBenchArgs {
     /// In-process / distributed pairs.
     #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=20))]
     repeats: u32,
+    /// SIGKILLs of rollout worker 0 in a separate distributed run, each timed until the restarted worker
+    /// holds the learner's newest weights (0: skip).
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(0..=20))]
+    kills: u32,
     /// Print one JSON object (the tables as arrays of rows) instead of markdown.
     #[arg(long)]
     json: bool,
@@ -55,6 +59,14 @@ const CHUNKS: &[Column] = &[
     column("send_p99_us", "send p99 us", 0),
     column("stale", "stale", 0),
     column("rejected", "rejected", 0),
+];
+
+const REJOINS: &[Column] = &[
+    column("kill", "kill", 0),
+    column("rejoin_ms", "SIGKILL to ready, ms", 0),
+    column("ready_ms", "of which the new process, ms", 0),
+    column("version", "its weights version", 0),
+    column("updates", "learner's updates then", 0),
 ];
 
 /// One `tender train` run: (agent decisions, decisions per second of update time, wall seconds).
@@ -137,6 +149,114 @@ fn send_quantiles(out: &Path, workers: u32) -> (f64, f64) {
     (p50 / n.max(1.0), p99 / n.max(1.0))
 }
 
+/// The `ready with weights` lines of a rollout worker's log (the worker prints one per learner run it
+/// joins): (pid, weights version, ms from its start).
+fn ready_lines(log: &Path) -> Vec<(u32, u64, u64)> {
+    let text = std::fs::read_to_string(log).unwrap_or_default();
+    text.lines()
+        .filter(|l| l.contains("): ready with weights version "))
+        .filter_map(|line| {
+            let after = |key: &str| -> Option<u64> {
+                line.split(key)
+                    .nth(1)?
+                    .split([' ', ')', ','])
+                    .next()?
+                    .parse()
+                    .ok()
+            };
+            Some((
+                after("(pid ")? as u32,
+                after("weights version ")?,
+                after(", ")?,
+            ))
+        })
+        .collect()
+}
+
+/// Waits up to `limit` for `done`, polling every 2 ms; the time it took.
+fn wait_for(limit: std::time::Duration, what: &str, mut done: impl FnMut() -> bool) -> Result<f64> {
+    let start = Instant::now();
+    while !done() {
+        if start.elapsed() > limit {
+            bail!("{what}: not within {} s", limit.as_secs());
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    Ok(start.elapsed().as_secs_f64())
+}
+
+/// A distributed run in which rollout worker 0 is SIGKILLed `args.kills` times: per kill, the time until
+/// its replacement (started by the fleet) holds the learner's newest weights, and that version.
+fn rejoins(out: &Path, args: &RolloutBenchArgs) -> Result<Vec<Vec<serde_json::Value>>> {
+    let exe = std::env::current_exe().context("finding the tender binary")?;
+    std::fs::create_dir_all(out)?;
+    let log = std::fs::File::create(out.join("train.log"))?;
+    let mut child = Command::new(exe)
+        .args([
+            "train",
+            "--scenario",
+            &args.scenario,
+            "--stage",
+            &args.stage.to_string(),
+            "--steps",
+            "1000000000",
+            "--eval-every",
+            "1000000",
+            "--eval-seeds",
+            "1",
+            "--rollout-workers",
+            &args.workers.to_string(),
+            "--out",
+            &out.display().to_string(),
+        ])
+        .stdout(log.try_clone()?)
+        .stderr(log)
+        .spawn()
+        .context("running tender train")?;
+    let worker_log = out.join("rollout-0.log");
+    let result = (|| {
+        let limit = std::time::Duration::from_secs(120);
+        wait_for(limit, "rollout worker 0 ready", || {
+            !ready_lines(&worker_log).is_empty()
+        })?;
+        let mut rows = Vec::new();
+        for kill in 0..args.kills {
+            // Let the worker deliver a chunk or two between kills.
+            std::thread::sleep(std::time::Duration::from_secs(2));
+            let before = ready_lines(&worker_log);
+            let (pid, _, _) = *before.last().expect("waited for it");
+            let killed = Command::new("kill")
+                .args(["-KILL", &pid.to_string()])
+                .status()
+                .context("running kill")?;
+            if !killed.success() {
+                bail!("kill -KILL {pid} failed");
+            }
+            let seconds = wait_for(limit, "the restarted rollout worker ready", || {
+                ready_lines(&worker_log).len() > before.len()
+            })?;
+            let (_, version, ready_ms) = *ready_lines(&worker_log).last().expect("waited for it");
+            // The learner's metrics have one row per finished update (its weights version after it).
+            let updates = std::fs::read_to_string(out.join("metrics.csv"))
+                .map_or(0, |t| t.lines().count().saturating_sub(1));
+            rows.push(vec![
+                serde_json::json!(kill + 1),
+                serde_json::json!(seconds * 1e3),
+                serde_json::json!(ready_ms),
+                serde_json::json!(version),
+                serde_json::json!(updates),
+            ]);
+        }
+        Ok(rows)
+    })();
+    // A graceful stop (the learner writes its checkpoint and stops its workers).
+    let _ = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
+    let _ = child.wait();
+    result
+}
+
 pub fn run(args: RolloutBenchArgs) -> Result<()> {
     let scratch = std::env::temp_dir().join(format!("tender-bench-rollout-{}", std::process::id()));
     let mut report = Report::new(
@@ -200,6 +320,17 @@ pub fn run(args: RolloutBenchArgs) -> Result<()> {
     );
     for row in &chunk_rows {
         report.row(row);
+    }
+    if args.kills > 0 {
+        let rows = rejoins(&scratch.join("rejoin"), &args)?;
+        report.table(
+            "rejoins",
+            Some("SIGKILL of rollout worker 0 during a distributed run, until its replacement holds the newest weights (polled every 2 ms)"),
+            REJOINS,
+        );
+        for row in &rows {
+            report.row(row);
+        }
     }
     let _ = std::fs::remove_dir_all(&scratch);
     report.finish()

@@ -140,6 +140,8 @@ pub fn run(args: RolloutArgs) -> Result<()> {
         last_learner: Instant::now(),
         shutdown: false,
         pending: None,
+        started: Instant::now(),
+        ready_run: None,
     };
     let result = worker.work(&stop);
     let s = &worker.stats;
@@ -167,6 +169,9 @@ struct Worker<'a> {
     shutdown: bool,
     /// Weights of a learner run whose description has not arrived yet.
     pending: Option<(WeightsHeader, Vec<f32>)>,
+    /// When this process started working, and the last learner run it announced it is ready for.
+    started: Instant,
+    ready_run: Option<u64>,
 }
 
 /// How long a worker sleeps between checks while it has nothing to do.
@@ -306,6 +311,20 @@ impl Worker<'_> {
                 let (header, payload) = self.pending.take().expect("checked");
                 self.shutdown = load_weights(active, &header, &payload)?;
             }
+        }
+        if let Some(active) = &self.active
+            && let Some(version) = active.weights_version
+            && self.ready_run != Some(active.learner_run)
+        {
+            // `tender bench rollout` times a restarted worker's rejoin by this line.
+            self.ready_run = Some(active.learner_run);
+            println!(
+                "rollout {} (pid {}): ready with weights version {version} of learner run {}, {} ms after start",
+                self.args.id,
+                std::process::id(),
+                active.learner_run,
+                self.started.elapsed().as_millis()
+            );
         }
         Ok(())
     }
