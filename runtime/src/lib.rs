@@ -24,6 +24,7 @@
 //! The runtime only moves and checks these shapes; what the numbers mean is the trainer's business.
 
 pub mod agent;
+pub mod floor;
 pub mod observer;
 pub mod server;
 pub mod training;

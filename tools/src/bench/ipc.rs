@@ -29,6 +29,55 @@ pub struct IpcBenchArgs {
     json: bool,
 }
 
+/// The echo side of the transport floor (`tender bench floor-echo`, started by `tender bench ipc`).
+#[derive(clap::Args)]
+pub struct FloorEchoArgs {
+    #[arg(long)]
+    cluster: String,
+    #[arg(long, value_parser = ["worker", "station"])]
+    role: String,
+}
+
+pub fn floor_echo(args: FloorEchoArgs) -> Result<()> {
+    let role = if args.role == "worker" {
+        tender_world::Role::Worker
+    } else {
+        tender_world::Role::Station
+    };
+    tender_runtime::floor::echo(&args.cluster, role, std::time::Duration::from_secs(30))?;
+    Ok(())
+}
+
+/// Round trips of the cluster's services with empty payloads (`tender_runtime::floor`): two echo processes
+/// and this one, `rounds` steps; (p50 us, p99 us).
+fn transport_floor(rounds: u64) -> Result<(f64, f64)> {
+    use std::process::{Command, Stdio};
+    let exe = std::env::current_exe()?;
+    let cluster = format!("bench-floor-{}", std::process::id());
+    let echoes: Vec<_> = ["worker", "station"]
+        .iter()
+        .map(|role| {
+            Command::new(&exe)
+                .args(["bench", "floor-echo", "--cluster", &cluster, "--role", role])
+                .stdout(Stdio::null())
+                .stderr(Stdio::piped())
+                .spawn()
+        })
+        .collect::<Result<_, _>>()?;
+    let stats = tender_runtime::floor::ping(&cluster, rounds);
+    for echo in echoes {
+        let out = echo.wait_with_output()?;
+        if !out.status.success() {
+            anyhow::bail!(
+                "a transport-floor echo failed: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+    }
+    let stats = stats?;
+    Ok((stats.quantile(0.5), stats.quantile(0.99)))
+}
+
 /// Environment steps per second of `worlds` worlds driven by `planner` in this process.
 fn in_process_rate(scenario: &Scenario, planner: &str, worlds: usize, steps: u64) -> Result<f64> {
     let mut batch = WorldBatch::new(scenario.clone(), EnergyMode::Hard, worlds, 0);
@@ -166,7 +215,7 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
     let mut report = Report::new(
         args.json,
         format!(
-            "tender bench ipc: planner {} in both, {} steps of the batch; cross-process = world-server + worker agent + station agent processes over iceoryx2",
+            "tender bench ipc: planner {} in both, {} steps of the batch; cross-process = world-server + worker agent + station agent processes over iceoryx2; floor = the same services and processes with empty payloads and no work (tender_runtime::floor), measured after each row",
             args.planner, args.steps
         ),
     );
@@ -179,6 +228,10 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
         column("ratio", "ratio", 2),
         column("round_trip_p50_us", "round trip p50 (us)", 0),
         column("round_trip_p99_us", "p99 (us)", 0),
+        column("floor_p50_us", "floor p50 (us)", 0),
+        column("floor_p99_us", "floor p99 (us)", 0),
+        column("p50_over_floor", "p50 / floor", 2),
+        column("p99_over_floor", "p99 / floor", 2),
     ];
     report.table("cross_process", None, RATES);
     for (name, scenario) in args.scenarios.iter().zip(&scenarios) {
@@ -193,6 +246,8 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                     observations,
                     false,
                 )?;
+                // The floor right after the row, on the same machine state.
+                let (floor50, floor99) = transport_floor(args.steps)?;
                 report.row(&[
                     json!(name),
                     json!(worlds),
@@ -202,6 +257,10 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                     json!(across / inside),
                     json!(p50),
                     json!(p99),
+                    json!(floor50),
+                    json!(floor99),
+                    json!(p50 / floor50),
+                    json!(p99 / floor99),
                 ]);
             }
         }
