@@ -144,16 +144,24 @@ impl LearnerPorts {
     /// publisher's history only when that publisher looks for new subscribers, and a learner waiting for
     /// chunks publishes nothing (without this, a worker started after the learner would wait forever).
     pub fn wait_for_chunk(&self, timeout: Duration) -> Result<(), RuntimeError> {
-        ipc(self.run.update_connections(), "serve late joiners (run)")?;
-        ipc(
-            self.weights.update_connections(),
-            "serve late joiners (weights)",
-        )?;
+        self.serve_late_joiners()?;
         ipc(
             self.listener.timed_wait(|_| {}, timeout),
             "wait for a chunk",
         )?;
         Ok(())
+    }
+
+    /// Hands the run description and the latest weights to rollout workers that joined since the last
+    /// call (iceoryx2 delivers a publisher's history when that publisher looks for new subscribers). Call it
+    /// every few milliseconds while the learner is busy, so that a restarted worker does not wait for an
+    /// update or an evaluation to end.
+    pub fn serve_late_joiners(&self) -> Result<(), RuntimeError> {
+        ipc(self.run.update_connections(), "serve late joiners (run)")?;
+        ipc(
+            self.weights.update_connections(),
+            "serve late joiners (weights)",
+        )
     }
 
     /// Rollout worker processes connected now, per worker id (after removing killed ones); more than one

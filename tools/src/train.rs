@@ -282,6 +282,9 @@ impl Algorithm {
     fn evaluate(&mut self, scenario: &Scenario, seeds: &[u64]) -> Vec<EvalOutcome> {
         match self {
             Algorithm::Central(t) => t.evaluate(scenario, seeds),
+            Algorithm::Distributed(d) => d.serving(|l| {
+                evaluate_actors(&l.nets.actors, Acting::of(&l.hyper), scenario, seeds)
+            }),
             other => {
                 let l = other.poca().expect("MA-POCA");
                 evaluate_actors(&l.nets.actors, Acting::of(&l.hyper), scenario, seeds)

@@ -81,6 +81,8 @@ const QUIET_NOTICE: Duration = Duration::from_secs(5);
 /// After this long without a chunk while its buffer is not full (a worker died, or joined late), the
 /// learner doubles the workers' quota on the same weights.
 const QUOTA_RAISE: Duration = Duration::from_secs(1);
+/// How often a busy learner serves rollout workers that joined (see [`DistributedLearner::serving`]).
+const SERVE_PERIOD: Duration = Duration::from_millis(10);
 
 impl DistributedLearner {
     /// Opens the learner's ports on `cluster`, publishes `description` and the current weights.
@@ -138,6 +140,28 @@ impl DistributedLearner {
     }
 
     /// Takes chunks until the buffer is full, runs one update, publishes the new weights.
+    /// Runs `work` on the learner on another thread while this one keeps serving rollout workers that join
+    /// meanwhile (the run description and the newest weights), so that a restarted worker is back within
+    /// moments, not after the update or evaluation in progress (seconds, minutes on a campus map).
+    /// A failure to serve them is reported once and ends the serving, not the work.
+    pub fn serving<R: Send>(&mut self, work: impl FnOnce(&mut Learner) -> R + Send) -> R {
+        let (learner, ports) = (&mut self.learner, &self.ports);
+        std::thread::scope(|scope| {
+            let handle = scope.spawn(move || work(learner));
+            let mut serve = true;
+            while !handle.is_finished() {
+                if serve && let Err(e) = ports.serve_late_joiners() {
+                    eprintln!("learner: cannot serve rollout workers that join now: {e}");
+                    serve = false;
+                }
+                std::thread::sleep(SERVE_PERIOD);
+            }
+            handle
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+        })
+    }
+
     pub fn step(&mut self, stop: &AtomicBool) -> Result<Option<UpdateReport>> {
         let mut quiet_since = Instant::now();
         let mut told = false;
@@ -229,7 +253,7 @@ impl DistributedLearner {
                 }
             }
         }
-        let report = self.learner.update();
+        let report = self.serving(|learner| learner.update());
         self.quota = self.fair_quota();
         self.publish_weights(false)?;
         Ok(Some(report))

@@ -142,6 +142,7 @@ pub fn run(args: RolloutArgs) -> Result<()> {
         pending: None,
         started: Instant::now(),
         ready_run: None,
+        joined: Default::default(),
     };
     let result = worker.work(&stop);
     let s = &worker.stats;
@@ -172,6 +173,8 @@ struct Worker<'a> {
     /// When this process started working, and the last learner run it announced it is ready for.
     started: Instant,
     ready_run: Option<u64>,
+    /// When the current run's description arrived and its worlds were built (from `started`).
+    joined: (Duration, Duration),
 }
 
 /// How long a worker sleeps between checks while it has nothing to do.
@@ -319,11 +322,13 @@ impl Worker<'_> {
             // `tender bench rollout` times a restarted worker's rejoin by this line.
             self.ready_run = Some(active.learner_run);
             println!(
-                "rollout {} (pid {}): ready with weights version {version} of learner run {}, {} ms after start",
+                "rollout {} (pid {}): ready with weights version {version} of learner run {}, {} ms after start (its description at {} ms, worlds built at {} ms)",
                 self.args.id,
                 std::process::id(),
                 active.learner_run,
-                self.started.elapsed().as_millis()
+                self.started.elapsed().as_millis(),
+                self.joined.0.as_millis(),
+                self.joined.1.as_millis()
             );
         }
         Ok(())
@@ -334,8 +339,10 @@ impl Worker<'_> {
         if let Some(run) = self.ports.newest_run()?
             && self.active.as_ref().map(|a| a.learner_run) != Some(run.learner_run)
         {
+            let arrived = self.started.elapsed();
             let description = RunDescription::from_json(&run.description)?;
             self.active = Some(Active::new(run.learner_run, &description, self.args)?);
+            self.joined = (arrived, self.started.elapsed());
             self.stats.runs += 1;
             if self.pending.as_ref().map(|(h, _)| h.learner_run) != Some(run.learner_run) {
                 self.pending = None;
