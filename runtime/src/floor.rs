@@ -53,18 +53,7 @@ pub fn ping(cluster: &str, rounds: u64) -> Result<FloorStats, RuntimeError> {
             .create(),
         "state publisher",
     )?;
-    let subscribers = [
-        ipc(
-            services.actions[0].subscriber_builder().create(),
-            "worker action subscriber",
-        )?,
-        ipc(
-            services.actions[1].subscriber_builder().create(),
-            "station action subscriber",
-        )?,
-    ];
-    let notifier = ipc(services.step.notifier_builder().create(), "step notifier")?;
-    let listener = ipc(services.acted.listener_builder().create(), "acted listener")?;
+    let (subscribers, notifier, listener) = services.server_step_ports()?;
     let publish = |step: u64, shutdown: bool| -> Result<(), RuntimeError> {
         let mut sample = ipc(state.loan_slice(0), "loan state")?;
         *sample.user_header_mut() = StateHeader::new(0, 0, 0, step, shutdown, EnergyMode::Hard);

@@ -619,6 +619,37 @@ pub struct Services {
     pub acted: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
 }
 
+/// A world-server's subscriber to one role's actions.
+pub type ActionSubscriber =
+    iceoryx2::port::subscriber::Subscriber<ipc::Service, [f32], ActionHeader>;
+
+/// What [`Services::server_step_ports`] opens.
+pub type ServerStepPorts = (
+    [ActionSubscriber; 2],
+    iceoryx2::port::notifier::Notifier<ipc::Service>,
+    iceoryx2::port::listener::Listener<ipc::Service>,
+);
+
+impl Services {
+    /// The world-server's side of the step: subscribers to both roles' actions (worker, station), the
+    /// `step` notifier and the `acted` listener.
+    pub fn server_step_ports(&self) -> Result<ServerStepPorts, RuntimeError> {
+        let subscribers = [
+            ipc(
+                self.actions[0].subscriber_builder().create(),
+                "worker action subscriber",
+            )?,
+            ipc(
+                self.actions[1].subscriber_builder().create(),
+                "station action subscriber",
+            )?,
+        ];
+        let notifier = ipc(self.step.notifier_builder().create(), "step notifier")?;
+        let listener = ipc(self.acted.listener_builder().create(), "acted listener")?;
+        Ok((subscribers, notifier, listener))
+    }
+}
+
 /// State samples a subscriber can hold: room for an observer that is briefly slower than the server.
 pub const STATE_BUFFER: usize = 128;
 

@@ -9,8 +9,8 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use tender_world::{Action, EnergyMode, Role, Scenario, World};
 
 use crate::{
-    ActionHeader, ObservationHeader, PROTOCOL_VERSION, RuntimeError, Services, StateHeader,
-    create_node, ipc, open_services,
+    ObservationHeader, PROTOCOL_VERSION, RuntimeError, Services, StateHeader, create_node, ipc,
+    open_services,
 };
 
 /// Longest single wait for actions, so that newly attached agents are served their history promptly.
@@ -103,8 +103,7 @@ struct Ports {
     scenario_publisher: iceoryx2::port::publisher::Publisher<ipc::Service, [u8], ()>,
     state_publisher: StatePublisher,
     obs_publisher: ObservationPublisher,
-    action_subscribers:
-        [iceoryx2::port::subscriber::Subscriber<ipc::Service, [f32], ActionHeader>; 2],
+    action_subscribers: [crate::ActionSubscriber; 2],
     notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
     listener: iceoryx2::port::listener::Listener<ipc::Service>,
 }
@@ -147,18 +146,7 @@ impl Ports {
                 .create(),
             "observation publisher",
         )?;
-        let action_subscribers = [
-            ipc(
-                services.actions[0].subscriber_builder().create(),
-                "worker action subscriber",
-            )?,
-            ipc(
-                services.actions[1].subscriber_builder().create(),
-                "station action subscriber",
-            )?,
-        ];
-        let notifier = ipc(services.step.notifier_builder().create(), "step notifier")?;
-        let listener = ipc(services.acted.listener_builder().create(), "acted listener")?;
+        let (action_subscribers, notifier, listener) = services.server_step_ports()?;
         Ok(Ports {
             scenario_publisher,
             state_publisher,
