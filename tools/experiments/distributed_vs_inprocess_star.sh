@@ -4,15 +4,15 @@
 # default), the same budget; metrics into docs/data/distributed-star1/, curves on one set of axes into
 # docs/distributed-star1.png. Run from the repository root after `cargo build --release`:
 #   tools/experiments/distributed_vs_inprocess_star.sh [STEPS]
+# SEEDS="1 2" trains only those seeds (a run cut off part way goes on); the curves take every seed in $data.
 set -euo pipefail
 steps=${1:-163840}
-bin=./target/release/tender
+bin=${TENDER_BIN:-./target/release/tender}
 out=runs/distributed-star1
 data=docs/data/distributed-star1
 mkdir -p "$out" "$data"
 flags=(--config configs/star.toml --stage 1 --steps "$steps" --eval-every 2 --eval-seeds 4)
-curves=()
-for seed in 0 1 2; do
+for seed in ${SEEDS:-0 1 2}; do
   for mode in in-process distributed; do
     dir="$out/$mode-s$seed"
     extra=()
@@ -23,7 +23,12 @@ for seed in 0 1 2; do
     mkdir -p "$data/$mode-s$seed"
     cp "$dir/stage1/metrics.csv" "$data/$mode-s$seed/"
     if [ -f "$dir/stage1/chunks.json" ]; then cp "$dir/stage1/chunks.json" "$data/$mode-s$seed/"; fi
-    curves+=("$mode-s$seed=$data/$mode-s$seed")
+  done
+done
+curves=()
+for seed in 0 1 2; do
+  for mode in in-process distributed; do
+    if [ -f "$data/$mode-s$seed/metrics.csv" ]; then curves+=("$mode-s$seed=$data/$mode-s$seed"); fi
   done
 done
 "$bin" curves --out docs/distributed-star1.png "${curves[@]}"
