@@ -1,7 +1,9 @@
 //! `tender soak`: a local cluster (a world-server with several worlds, one agent process per role and a
-//! recorder) runs for a set time while its agent processes are SIGKILLed and restarted at random. It
-//! samples every process's resident memory and the shared-memory files, and fails when an episode
-//! stalls, memory grows after warm-up, or shared-memory files pile up.
+//! recorder; with `--training`, also a learner and two rollout workers on a second cluster) runs for a set
+//! time while its agent and rollout processes, and now and then its learner, are SIGKILLed and restarted at
+//! random. It samples every process's resident memory and the shared-memory files, and fails when an
+//! episode or the training stalls, memory grows after warm-up, shared-memory files pile up, or the learner
+//! rejected a chunk (a killed worker must never leave a partial one).
 //!
 //! The shared-memory files are iceoryx2's entries in `/dev/shm` (`iox2_*`); their names hash the service
 //! names, so they are counted for the whole machine: run a soak alone.
@@ -45,6 +47,11 @@ pub struct SoakArgs {
     /// The share of the run before memory is compared (warm-up), in (0, 1).
     #[arg(long, default_value_t = 0.2)]
     warm_up: f64,
+    /// Also train (distributed, stage 1 of the scenario, default hyperparameters): a `tender learner` and
+    /// two `tender rollout` workers on a second cluster. The rollout workers join the kill pool, and every
+    /// `LEARNER_KILL_EVERY`-th kill is the learner's, restarted `--from` its last checkpoint.
+    #[arg(long)]
+    training: bool,
     /// Folder for the recordings and the samples CSV (default: a new temporary folder).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -75,6 +82,12 @@ struct Process {
 /// An agent or recorder process is compared from this long after its own start (it allocates its mirrors and
 /// planner state first), and only if it then lived at least as long again.
 const PROCESS_WARM_UP: f64 = 30.0;
+/// The learner fills its first update buffer and runs its first evaluation before its memory settles.
+const LEARNER_WARM_UP: f64 = 90.0;
+/// With `--training`, every this many-th kill is the learner's (the others hit agents and rollout workers).
+const LEARNER_KILL_EVERY: u32 = 5;
+/// Rollout workers of the soak's training (each steps half of the run's worlds on one core).
+const ROLLOUT_WORKERS: u32 = 2;
 
 fn spawn(args: &[String], stdout: Stdio) -> Result<Child> {
     Command::new(std::env::current_exe()?)
@@ -104,6 +117,17 @@ fn shm_files() -> usize {
             .filter(|e| is_service_shm(&e.file_name().to_string_lossy()))
             .count()
     })
+}
+
+/// The learner's counts of chunks (`chunks.json` in its run folder), if it has written them.
+fn chunk_counts(run: &std::path::Path) -> Option<serde_json::Value> {
+    serde_json::from_str(&std::fs::read_to_string(run.join("chunks.json")).ok()?).ok()
+}
+
+/// The last `agent_steps` of the learner's `metrics.csv`, if any.
+fn trained_decisions(run: &std::path::Path) -> Option<u64> {
+    let text = std::fs::read_to_string(run.join("metrics.csv")).ok()?;
+    text.lines().last()?.split(',').nth(1)?.parse().ok()
 }
 
 fn is_service_shm(name: &str) -> bool {
@@ -254,12 +278,81 @@ pub fn run(args: SoakArgs) -> Result<()> {
         born: 0.0,
     };
 
+    // Training on a cluster of its own: the learner, and rollout workers that share the kill pool with the
+    // agents. The learner is restarted from its last checkpoint (written at each evaluation).
+    let training_cluster = format!("{cluster}-train");
+    let learner_run = out.join("learner");
+    let learner_args = || {
+        let mut a = vec![
+            s("learner"),
+            s("--cluster"),
+            training_cluster.clone(),
+            s("--scenario"),
+            args.scenario.clone(),
+            s("--stage"),
+            s("1"),
+            s("--out"),
+            learner_run.display().to_string(),
+            s("--steps"),
+            s("1000000000000"),
+            s("--eval-every"),
+            s("2"),
+            s("--eval-seeds"),
+            s("1"),
+            s("--seed"),
+            args.seed.to_string(),
+        ];
+        let checkpoint = learner_run.join("checkpoint.tck");
+        if checkpoint.exists() {
+            a.extend([s("--from"), checkpoint.display().to_string()]);
+        }
+        a
+    };
+    let mut learner = None;
+    if args.training {
+        let a = learner_args();
+        learner = Some(Process {
+            role: "learner",
+            child: spawn(&a, Stdio::null())?,
+            args: a,
+            rss: Vec::new(),
+            restarts: 0,
+            unexpected_exits: 0,
+            born: 0.0,
+        });
+        for id in 0..ROLLOUT_WORKERS {
+            let a = vec![
+                s("rollout"),
+                s("--cluster"),
+                training_cluster.clone(),
+                s("--id"),
+                id.to_string(),
+                s("--share"),
+                ROLLOUT_WORKERS.to_string(),
+                s("--threads"),
+                s("1"),
+                s("--idle-exit"),
+                s("60"),
+            ];
+            agents.push(Process {
+                role: ["rollout-0", "rollout-1"][id as usize],
+                child: spawn(&a, Stdio::null())?,
+                args: a,
+                rss: Vec::new(),
+                restarts: 0,
+                unexpected_exits: 0,
+                born: 0.0,
+            });
+        }
+    }
+    let mut last_training_progress = (Instant::now(), None::<std::time::SystemTime>);
+
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
     let period = Duration::from_secs_f64(args.kill_every);
     let mut next_kill = started + period.mul_f64(rng.random_range(0.5..1.5));
     let mut next_sample = started;
     let mut samples = String::from("seconds,process,pid,rss_kib,shm_files\n");
-    let (mut episodes, mut finished, mut kills) = (0u64, 0u64, 0u32);
+    let (mut episodes, mut finished, mut kills, mut learner_kills) = (0u64, 0u64, 0u32, 0u32);
     let mut last_episode = Instant::now();
     let mut shm_at_warm: Option<usize> = None;
     let mut shm_peak_after_warm = 0usize;
@@ -288,6 +381,26 @@ pub fn run(args: SoakArgs) -> Result<()> {
             failures.push(format!("the world-server exited ({status})"));
             break;
         }
+        if let Some(l) = &mut learner {
+            if let Some(status) = l.child.try_wait()? {
+                failures.push(format!("the learner exited ({status})"));
+                break;
+            }
+            // Training progress: the learner rewrites metrics.csv after every update.
+            let modified = std::fs::metadata(learner_run.join("metrics.csv"))
+                .and_then(|m| m.modified())
+                .ok();
+            if modified != last_training_progress.1 {
+                last_training_progress = (Instant::now(), modified);
+            } else if last_training_progress.0.elapsed().as_secs_f64() > args.stall_seconds {
+                failures.push(format!(
+                    "the learner finished no update for {:.0} s (--stall-seconds {})",
+                    last_training_progress.0.elapsed().as_secs_f64(),
+                    args.stall_seconds
+                ));
+                break;
+            }
+        }
         // Agents that exit by themselves are restarted too, and counted.
         for p in &mut agents {
             if p.child.try_wait()?.is_some() {
@@ -312,14 +425,27 @@ pub fn run(args: SoakArgs) -> Result<()> {
         }
         let now = Instant::now();
         if now >= next_kill {
-            let victim = &mut agents[rng.random_range(0..2)];
-            victim.child.kill()?; // SIGKILL
-            victim.child.wait()?;
+            kills += 1;
+            let victim = match &mut learner {
+                Some(l) if kills.is_multiple_of(LEARNER_KILL_EVERY) => {
+                    learner_kills += 1;
+                    l.child.kill()?; // SIGKILL
+                    l.child.wait()?;
+                    l.args = learner_args();
+                    l
+                }
+                _ => {
+                    let n = agents.len();
+                    let victim = &mut agents[rng.random_range(0..n)];
+                    victim.child.kill()?; // SIGKILL
+                    victim.child.wait()?;
+                    victim
+                }
+            };
             victim.child = spawn(&victim.args, Stdio::null())?;
             victim.rss.clear();
             victim.born = started.elapsed().as_secs_f64();
             victim.restarts += 1;
-            kills += 1;
             next_kill = now + period.mul_f64(rng.random_range(0.5..1.5));
         }
         if now >= next_sample {
@@ -328,6 +454,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
             for p in std::iter::once(&mut server)
                 .chain(agents.iter_mut())
                 .chain(std::iter::once(&mut recorder))
+                .chain(learner.as_mut())
             {
                 let pid = p.child.id();
                 if let Some(kib) = rss_kib(pid) {
@@ -363,12 +490,13 @@ pub fn run(args: SoakArgs) -> Result<()> {
     for p in std::iter::once(&server)
         .chain(agents.iter())
         .chain(std::iter::once(&recorder))
+        .chain(learner.as_ref())
     {
         let (start_kib, end_kib) = (p.rss.first().map(|s| s.1), p.rss.last().map(|s| s.1));
-        let growth = if p.role == "world-server" {
-            growth_after(&p.rss, warm, 0.0)
-        } else {
-            growth_after(&p.rss, p.born + PROCESS_WARM_UP, PROCESS_WARM_UP)
+        let growth = match p.role {
+            "world-server" => growth_after(&p.rss, warm, 0.0),
+            "learner" => growth_after(&p.rss, warm.max(p.born + LEARNER_WARM_UP), PROCESS_WARM_UP),
+            _ => growth_after(&p.rss, p.born + PROCESS_WARM_UP, PROCESS_WARM_UP),
         };
         if let Some((_, _, g)) = growth
             && g > MEMORY_GROWTH_LIMIT
@@ -393,6 +521,10 @@ pub fn run(args: SoakArgs) -> Result<()> {
     // cleanup removes what the killed processes left, and the files must be back to the start count.
     server.child.kill()?;
     server.child.wait()?;
+    if let Some(l) = &mut learner {
+        l.child.kill()?;
+        l.child.wait()?;
+    }
     for p in agents.iter_mut().chain(std::iter::once(&mut recorder)) {
         let deadline = Instant::now() + Duration::from_secs(5);
         while p.child.try_wait()?.is_none() && Instant::now() < deadline {
@@ -412,6 +544,33 @@ pub fn run(args: SoakArgs) -> Result<()> {
     if episodes == 0 {
         failures.push("no episode ended".into());
     }
+    let training = if args.training {
+        let counts = chunk_counts(&learner_run);
+        let count = |key: &str| counts.as_ref().and_then(|c| c[key].as_u64());
+        let decisions = trained_decisions(&learner_run);
+        if count("rejected").unwrap_or(0) > 0 {
+            failures.push(format!(
+                "the learner rejected {} chunks (last: {})",
+                count("rejected").unwrap_or(0),
+                counts
+                    .as_ref()
+                    .map_or(serde_json::Value::Null, |c| c["last_rejection"].clone())
+            ));
+        }
+        if decisions.unwrap_or(0) == 0 {
+            failures.push("the learner trained on nothing".into());
+        }
+        json!({
+            "learner_kills": learner_kills,
+            "decisions_trained": decisions,
+            "chunks_accepted": count("accepted"),
+            "chunks_stale": count("stale"),
+            "chunks_rejected": count("rejected"),
+            "run": learner_run.display().to_string(),
+        })
+    } else {
+        serde_json::Value::Null
+    };
     let csv = out.join("soak-samples.csv");
     crate::write_atomically(&csv, samples.as_bytes())?;
 
@@ -425,6 +584,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
         "episodes": episodes,
         "episodes_finished": finished,
         "recordings": recordings,
+        "training": training,
         "shm_files": {"start": shm_at_start, "after_warm_up": shm_at_warm, "peak_after_warm_up": shm_peak_after_warm, "end": shm_at_end},
         "memory": memory,
         "samples_csv": csv.display().to_string(),
@@ -434,9 +594,18 @@ pub fn run(args: SoakArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         println!(
-            "soak: {seconds:.0} s on {} ({} worlds, {}) | {kills} agents SIGKILLed and restarted | {episodes} episodes ended ({finished} finished) | {recordings} recordings",
+            "soak: {seconds:.0} s on {} ({} worlds, {}) | {kills} processes SIGKILLed and restarted | {episodes} episodes ended ({finished} finished) | {recordings} recordings",
             scenario.name, args.worlds, args.planner
         );
+        if args.training {
+            println!(
+                "training: {} decisions trained | chunks {} accepted, {} stale, {} rejected | learner SIGKILLed and resumed {learner_kills} times",
+                training["decisions_trained"],
+                training["chunks_accepted"],
+                training["chunks_stale"],
+                training["chunks_rejected"]
+            );
+        }
         println!(
             "shared-memory files: {shm_at_start} before, {} after warm-up, peak {shm_peak_after_warm}, {shm_at_end} after cleanup",
             shm_at_warm.map_or("-".to_string(), |n| n.to_string())
