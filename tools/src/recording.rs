@@ -7,7 +7,8 @@
 //! - `/actions` (`tender.Actions`, every step): the actions the world was stepped with.
 //! - `/tf` (`foxglove.FrameTransform`, every frame): `world` -> `worker_i` / `station_j` / `interferer_k`.
 //! - `/map` (`foxglove.SceneUpdate`, once): area outline and obstacles as line loops.
-//! - `/scene` (`foxglove.SceneUpdate`, every frame): robot bodies, heading arrows, labels, trails.
+//! - `/scene` (`foxglove.SceneUpdate`, every frame): robot bodies, heading arrows, labels; every
+//!   [`TRAIL_EVERY_FRAMES`] frames also each body's trail (entity `<frame>/trail`).
 //! - `/coverage` (`foxglove.Grid`, every 10 frames and at the end): covered percentage per cell.
 //! - `/paths` (`foxglove.PosesInFrame`, every 10 frames): planned paths of planners that have them.
 //! - `/metrics` (`tender.Metrics`, every frame): coverage, charges, reward, collisions, recharges.
@@ -35,11 +36,19 @@ pub const RECORDING_VERSION: u32 = 1;
 pub const FLUSH_STEPS: u32 = 500;
 /// Trail points kept per body in `/scene`.
 const TRAIL_POINTS: usize = 200;
+/// Frames between two updates of the trails (entities `<body>/trail` of `/scene`, kept by the viewer in
+/// between): a trail is most of a frame's bytes, and a 2 s lag at the default frame rate is invisible.
+const TRAIL_EVERY_FRAMES: u32 = 4;
 /// Largest coverage grid sent, in cells (coarser cells beyond that).
 const GRID_CELLS: usize = 60_000;
 
+/// A message's log time: simulation time in nanoseconds.
+fn time_nanos(world: &World) -> u64 {
+    (world.steps() as f64 * world.scenario().sim.dt as f64 * 1e9).round() as u64
+}
+
 fn time(world: &World) -> (u64, Value) {
-    let nanos = (world.steps() as f64 * world.scenario().sim.dt as f64 * 1e9).round() as u64;
+    let nanos = time_nanos(world);
     (
         nanos,
         json!({"sec": nanos / 1_000_000_000, "nsec": nanos % 1_000_000_000}),
@@ -60,6 +69,165 @@ fn pose(x: f32, y: f32, z: f32, h: f32) -> Value {
 
 fn colour(r: f32, g: f32, b: f32, a: f32) -> Value {
     json!({"r": r, "g": g, "b": b, "a": a})
+}
+
+/// The messages written every step or frame, as plain structs in the Foxglove types' JSON layout: serialized
+/// straight into a reused buffer, with no `serde_json::Value` tree in between (building those trees, a map per
+/// point of every trail, was most of a recording's cost: `tender run --record` took 8x the CPU of the
+/// episode itself on cuhksz-2).
+mod messages {
+    use serde::Serialize;
+
+    #[derive(Serialize, Clone, Copy)]
+    pub struct Time {
+        pub sec: u64,
+        pub nsec: u64,
+    }
+    #[derive(Serialize, Clone, Copy)]
+    pub struct Vec3 {
+        pub x: f32,
+        pub y: f32,
+        pub z: f32,
+    }
+    #[derive(Serialize, Clone, Copy)]
+    pub struct Quaternion {
+        pub x: f32,
+        pub y: f32,
+        pub z: f32,
+        pub w: f32,
+    }
+    #[derive(Serialize, Clone, Copy)]
+    pub struct Pose {
+        pub position: Vec3,
+        pub orientation: Quaternion,
+    }
+    #[derive(Serialize, Clone, Copy)]
+    pub struct Color {
+        pub r: f32,
+        pub g: f32,
+        pub b: f32,
+        pub a: f32,
+    }
+    /// Kinds of primitive we never send: always an empty array.
+    pub type None_ = [(); 0];
+
+    #[derive(Serialize)]
+    pub struct FrameTransform<'a> {
+        pub timestamp: Time,
+        pub parent_frame_id: &'a str,
+        pub child_frame_id: &'a str,
+        pub translation: Vec3,
+        pub rotation: Quaternion,
+    }
+    #[derive(Serialize)]
+    pub struct KeyValue<'a> {
+        pub key: &'a str,
+        pub value: &'a str,
+    }
+    #[derive(Serialize)]
+    pub struct Arrow {
+        pub pose: Pose,
+        pub shaft_length: f32,
+        pub shaft_diameter: f32,
+        pub head_length: f32,
+        pub head_diameter: f32,
+        pub color: Color,
+    }
+    #[derive(Serialize)]
+    pub struct Cylinder {
+        pub pose: Pose,
+        pub size: Vec3,
+        pub bottom_scale: f32,
+        pub top_scale: f32,
+        pub color: Color,
+    }
+    #[derive(Serialize)]
+    pub struct Line {
+        #[serde(rename = "type")]
+        pub kind: u8,
+        pub pose: Pose,
+        pub thickness: f32,
+        pub scale_invariant: bool,
+        pub points: Vec<Vec3>,
+        pub color: Color,
+        pub colors: None_,
+        pub indices: None_,
+    }
+    #[derive(Serialize)]
+    pub struct Text {
+        pub pose: Pose,
+        pub billboard: bool,
+        pub font_size: f32,
+        pub scale_invariant: bool,
+        pub color: Color,
+        pub text: String,
+    }
+    #[derive(Serialize)]
+    pub struct Entity<'a> {
+        pub timestamp: Time,
+        pub frame_id: &'a str,
+        pub id: String,
+        pub lifetime: Time,
+        pub frame_locked: bool,
+        pub metadata: Vec<KeyValue<'a>>,
+        pub arrows: Vec<Arrow>,
+        pub cubes: None_,
+        pub spheres: None_,
+        pub cylinders: Vec<Cylinder>,
+        pub lines: Vec<Line>,
+        pub triangles: None_,
+        pub texts: Vec<Text>,
+        pub models: None_,
+    }
+    #[derive(Serialize)]
+    pub struct SceneUpdate<'a> {
+        pub deletions: None_,
+        pub entities: Vec<Entity<'a>>,
+    }
+    #[derive(Serialize)]
+    pub struct Metrics {
+        pub step: u32,
+        pub time: f32,
+        pub coverage_percent: f64,
+        pub charges: Vec<f32>,
+        pub reward: f32,
+        pub collisions: u64,
+        pub recharges: u32,
+    }
+    /// Actions as f64 (exact), so the text is what a `serde_json::Value` of the f32 pair always wrote.
+    #[derive(Serialize)]
+    pub struct Actions {
+        pub step: u32,
+        pub actions: Vec<[f64; 2]>,
+    }
+    #[derive(Serialize)]
+    pub struct PosesInFrame {
+        pub timestamp: Time,
+        pub frame_id: &'static str,
+        pub worker: usize,
+        pub poses: Vec<Pose>,
+    }
+
+    pub fn vec3(x: f32, y: f32, z: f32) -> Vec3 {
+        Vec3 { x, y, z }
+    }
+    pub fn yaw(h: f32) -> Quaternion {
+        Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: (h * 0.5).sin(),
+            w: (h * 0.5).cos(),
+        }
+    }
+    pub fn pose(x: f32, y: f32, z: f32, h: f32) -> Pose {
+        Pose {
+            position: vec3(x, y, z),
+            orientation: yaw(h),
+        }
+    }
+    pub fn colour(r: f32, g: f32, b: f32, a: f32) -> Color {
+        Color { r, g, b, a }
+    }
 }
 
 /// A body's frame name.
@@ -150,6 +318,8 @@ pub struct Recorder {
     frames: u32,
     trails: Vec<VecDeque<Vec2>>,
     last_reward: f32,
+    /// The last message's JSON, its allocation kept for the next.
+    buffer: Vec<u8>,
 }
 
 impl Recorder {
@@ -255,6 +425,7 @@ impl Recorder {
             frames: 0,
             trails: vec![VecDeque::new(); world.body_count()],
             last_reward: 0.0,
+            buffer: Vec::new(),
         };
         let episode = json!({
             "recording_version": RECORDING_VERSION,
@@ -276,22 +447,28 @@ impl Recorder {
         Ok(recorder)
     }
 
-    fn write(&mut self, world: &World, channel: u16, message: &Value) -> Result<()> {
-        let (nanos, _) = time(world);
-        let data = serde_json::to_vec(message)?;
+    fn write(
+        &mut self,
+        world: &World,
+        channel: u16,
+        message: &impl serde::Serialize,
+    ) -> Result<()> {
+        let nanos = time_nanos(world);
+        let mut data = std::mem::take(&mut self.buffer);
+        data.clear();
+        serde_json::to_writer(&mut data, message)?;
         let sequence = self.sequence;
-        let file = self.path.display().to_string();
-        self.writer()
-            .write_to_known_channel(
-                &mcap::records::MessageHeader {
-                    channel_id: channel,
-                    sequence,
-                    log_time: nanos,
-                    publish_time: nanos,
-                },
-                &data,
-            )
-            .with_context(|| format!("{file}: cannot write the recording"))?;
+        let written = self.writer().write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence,
+                log_time: nanos,
+                publish_time: nanos,
+            },
+            &data,
+        );
+        self.buffer = data;
+        written.with_context(|| format!("{}: cannot write the recording", self.path.display()))?;
         self.sequence += 1;
         Ok(())
     }
@@ -344,8 +521,17 @@ impl Recorder {
     }
 
     fn frame(&mut self, world: &World, paths: &[(usize, Vec<Vec2>)]) -> Result<()> {
-        let (_, stamp) = time(world);
-        let mut entities = Vec::new();
+        use messages::{
+            Arrow, Cylinder, Entity, FrameTransform, KeyValue, Line, Metrics, PosesInFrame,
+            SceneUpdate, Text, colour, pose, vec3, yaw,
+        };
+        let nanos = time_nanos(world);
+        let stamp = messages::Time {
+            sec: nanos / 1_000_000_000,
+            nsec: nanos % 1_000_000_000,
+        };
+        let forever = messages::Time { sec: 0, nsec: 0 };
+        let mut entities = Vec::with_capacity(world.body_count());
         for body in 0..world.body_count() {
             let p = world.position(body);
             let h = world.heading(body);
@@ -355,8 +541,13 @@ impl Recorder {
             if trail.len() > TRAIL_POINTS {
                 trail.pop_front();
             }
-            let transform = json!({"timestamp": stamp, "parent_frame_id": "world", "child_frame_id": name,
-                "translation": vec3(p[0], p[1], 0.0), "rotation": yaw(h)});
+            let transform = FrameTransform {
+                timestamp: stamp,
+                parent_frame_id: "world",
+                child_frame_id: &name,
+                translation: vec3(p[0], p[1], 0.0),
+                rotation: yaw(h),
+            };
             self.write(world, self.channels.tf, &transform)?;
             let r = world.body_radius(body);
             let (state, fill, label) = match world.kind(body) {
@@ -388,49 +579,108 @@ impl Recorder {
                     ("interferer", colour(0.85, 0.15, 0.15, 0.9), String::new())
                 }
             };
-            let trail_points: Vec<Value> = self.trails[body]
-                .iter()
-                .map(|q| vec3(q[0], q[1], 0.02))
-                .collect();
-            let mut texts = Vec::new();
-            if !label.is_empty() {
-                texts.push(
-                    json!({"pose": pose(p[0], p[1], 0.8, 0.0), "billboard": true, "font_size": 14.0,
-                    "scale_invariant": true, "color": colour(0.0, 0.0, 0.0, 1.0), "text": label}),
-                );
+            let texts = if label.is_empty() {
+                Vec::new()
+            } else {
+                vec![Text {
+                    pose: pose(p[0], p[1], 0.8, 0.0),
+                    billboard: true,
+                    font_size: 14.0,
+                    scale_invariant: true,
+                    color: colour(0.0, 0.0, 0.0, 1.0),
+                    text: label,
+                }]
+            };
+            if self.frames.is_multiple_of(TRAIL_EVERY_FRAMES) {
+                entities.push(Entity {
+                    timestamp: stamp,
+                    frame_id: "world",
+                    id: format!("{name}/trail"),
+                    lifetime: forever,
+                    frame_locked: false,
+                    metadata: Vec::new(),
+                    arrows: Vec::new(),
+                    cubes: [],
+                    spheres: [],
+                    cylinders: Vec::new(),
+                    lines: vec![Line {
+                        kind: 0,
+                        pose: pose(0.0, 0.0, 0.0, 0.0),
+                        thickness: 0.06,
+                        scale_invariant: false,
+                        points: self.trails[body]
+                            .iter()
+                            .map(|q| vec3(q[0], q[1], 0.02))
+                            .collect(),
+                        color: colour(0.2, 0.2, 0.2, 0.6),
+                        colors: [],
+                        indices: [],
+                    }],
+                    triangles: [],
+                    texts: Vec::new(),
+                    models: [],
+                });
             }
-            entities.push(json!({"timestamp": stamp, "frame_id": "world", "id": name,
-                "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": false,
-                "metadata": [{"key": "state", "value": state}],
-                "arrows": [{"pose": pose(p[0], p[1], 0.35, h), "shaft_length": 2.0 * r, "shaft_diameter": 0.08,
-                    "head_length": 0.3, "head_diameter": 0.25, "color": colour(0.0, 0.0, 0.0, 1.0)}],
-                "cubes": [], "spheres": [],
-                "cylinders": [{"pose": pose(p[0], p[1], 0.15, h), "size": vec3(2.0 * r, 2.0 * r, 0.3),
-                    "bottom_scale": 1.0, "top_scale": 1.0, "color": fill}],
-                "lines": [{"type": 0, "pose": pose(0.0, 0.0, 0.0, 0.0), "thickness": 0.06, "scale_invariant": false,
-                    "points": trail_points, "color": colour(0.2, 0.2, 0.2, 0.6), "colors": [], "indices": []}],
-                "triangles": [], "texts": texts, "models": []}));
+            entities.push(Entity {
+                timestamp: stamp,
+                frame_id: "world",
+                id: name,
+                lifetime: forever,
+                frame_locked: false,
+                metadata: vec![KeyValue {
+                    key: "state",
+                    value: state,
+                }],
+                arrows: vec![Arrow {
+                    pose: pose(p[0], p[1], 0.35, h),
+                    shaft_length: 2.0 * r,
+                    shaft_diameter: 0.08,
+                    head_length: 0.3,
+                    head_diameter: 0.25,
+                    color: colour(0.0, 0.0, 0.0, 1.0),
+                }],
+                cubes: [],
+                spheres: [],
+                cylinders: vec![Cylinder {
+                    pose: pose(p[0], p[1], 0.15, h),
+                    size: vec3(2.0 * r, 2.0 * r, 0.3),
+                    bottom_scale: 1.0,
+                    top_scale: 1.0,
+                    color: fill,
+                }],
+                lines: Vec::new(),
+                triangles: [],
+                texts,
+                models: [],
+            });
         }
-        let scene = json!({"deletions": [], "entities": entities});
+        let scene = SceneUpdate {
+            deletions: [],
+            entities,
+        };
         self.write(world, self.channels.scene, &scene)?;
         let m = world.worker_count();
-        let metrics = json!({
-            "step": world.steps(),
-            "time": world.time(),
-            "coverage_percent": world.coverage() * 100.0,
-            "charges": (0..m).map(|w| world.charge(w)).collect::<Vec<_>>(),
-            "reward": self.last_reward,
-            "collisions": world.total_collisions(),
-            "recharges": world.total_recharges(),
-        });
+        let metrics = Metrics {
+            step: world.steps(),
+            time: world.time(),
+            coverage_percent: world.coverage() * 100.0,
+            charges: (0..m).map(|w| world.charge(w)).collect(),
+            reward: self.last_reward,
+            collisions: world.total_collisions(),
+            recharges: world.total_recharges(),
+        };
         self.write(world, self.channels.metrics, &metrics)?;
         if self.frames.is_multiple_of(10) {
             let coverage = self.coverage_message(world);
             self.write(world, self.channels.coverage, &coverage)?;
             // One message per worker, tagged with an extra `worker` field.
             for (worker, points) in paths {
-                let message = json!({"timestamp": stamp, "frame_id": "world", "worker": worker,
-                    "poses": points.iter().map(|q| pose(q[0], q[1], 0.05, 0.0)).collect::<Vec<_>>()});
+                let message = PosesInFrame {
+                    timestamp: stamp,
+                    frame_id: "world",
+                    worker: *worker,
+                    poses: points.iter().map(|q| pose(q[0], q[1], 0.05, 0.0)).collect(),
+                };
                 self.write(world, self.channels.paths, &message)?;
             }
         }
@@ -447,7 +697,13 @@ impl Recorder {
         paths: impl FnOnce() -> Vec<(usize, Vec<Vec2>)>,
     ) -> Result<()> {
         self.last_reward = reward;
-        let message = json!({"step": world.steps(), "actions": actions});
+        let message = messages::Actions {
+            step: world.steps(),
+            actions: actions
+                .iter()
+                .map(|a| [f64::from(a[0]), f64::from(a[1])])
+                .collect(),
+        };
         self.write(world, self.channels.actions, &message)?;
         if world.steps().is_multiple_of(self.frame_every) {
             let paths = if self.frames.is_multiple_of(10) {
