@@ -4,8 +4,9 @@
 //!
 //! Channels (log time = simulation time):
 //! - `/episode` (`tender.Episode`, once): scenario name and TOML text, seed, planner, energy, version.
-//! - `/actions` (`tender.Actions`, every step): the actions the world was stepped with.
-//! - `/tf` (`foxglove.FrameTransform`, every frame): `world` -> `worker_i` / `station_j` / `interferer_k`.
+//! - `/actions` (`tender.Actions`, every frame): the actions the world was stepped with in each step since
+//!   the last message (`first_step`, then `steps`: one list of actions per step).
+//! - `/tf` (`foxglove.FrameTransforms`, every frame): `world` -> `worker_i` / `station_j` / `interferer_k`.
 //! - `/map` (`foxglove.SceneUpdate`, once): area outline and obstacles as line loops.
 //! - `/scene` (`foxglove.SceneUpdate`, every frame): robot bodies, heading arrows, labels; every
 //!   [`TRAIL_EVERY_FRAMES`] frames also each body's trail (entity `<frame>/trail`).
@@ -30,12 +31,18 @@ use serde_json::{Value, json};
 use tender_world::files::WriteTarget;
 use tender_world::{Action, BodyKind, EnergyMode, World};
 
-/// Format version of our own channels; replay refuses other versions.
-pub const RECORDING_VERSION: u32 = 1;
+/// Format version of our own channels. Version 2 batches `/actions` (one message per frame, `first_step`
+/// and `steps`) and `/tf` (`foxglove.FrameTransforms`, one message per frame); replay reads versions
+/// [`OLDEST_READABLE_VERSION`] to this one and refuses others.
+pub const RECORDING_VERSION: u32 = 2;
+/// Version 1 wrote one `/actions` message per step (`step`, `actions`).
+pub const OLDEST_READABLE_VERSION: u32 = 1;
 /// Steps between chunk flushes: a killed run loses at most this much.
 pub const FLUSH_STEPS: u32 = 500;
-/// Trail points kept per body in `/scene`.
-const TRAIL_POINTS: usize = 200;
+/// Trail points kept per body in `/scene`, one every [`TRAIL_POINT_FRAMES`] frames (100 s of trail at the
+/// default 0.5 s between frames).
+const TRAIL_POINTS: usize = 100;
+const TRAIL_POINT_FRAMES: u32 = 2;
 /// Frames between two updates of the trails (entities `<body>/trail` of `/scene`, kept by the viewer in
 /// between): a trail is most of a frame's bytes, and a 2 s lag at the default frame rate is invisible.
 const TRAIL_EVERY_FRAMES: u32 = 4;
@@ -194,11 +201,16 @@ mod messages {
         pub collisions: u64,
         pub recharges: u32,
     }
-    /// Actions as f64 (exact), so the text is what a `serde_json::Value` of the f32 pair always wrote.
+    /// Actions as f64 (exact), so the text is what a `serde_json::Value` of the f32 pair always wrote:
+    /// replay must read back the very f32 the world was stepped with.
     #[derive(Serialize)]
-    pub struct Actions {
-        pub step: u32,
-        pub actions: Vec<[f64; 2]>,
+    pub struct Actions<'a> {
+        pub first_step: u32,
+        pub steps: &'a [Vec<[f64; 2]>],
+    }
+    #[derive(Serialize)]
+    pub struct FrameTransforms<'a> {
+        pub transforms: Vec<FrameTransform<'a>>,
     }
     #[derive(Serialize)]
     pub struct PosesInFrame {
@@ -208,15 +220,26 @@ mod messages {
         pub poses: Vec<Pose>,
     }
 
-    pub fn vec3(x: f32, y: f32, z: f32) -> Vec3 {
-        Vec3 { x, y, z }
+    /// `v` to `step` (a power of ten): what the viewer shows needs no more, and the shortest text of the
+    /// rounded f32 is a few digits instead of nine. (Replay reads only `/actions` and `/final`, exact.)
+    fn rounded(v: f32, step: f64) -> f32 {
+        ((f64::from(v) / step).round() * step) as f32
     }
+    /// A point, to the millimetre.
+    pub fn vec3(x: f32, y: f32, z: f32) -> Vec3 {
+        Vec3 {
+            x: rounded(x, 1e-3),
+            y: rounded(y, 1e-3),
+            z: rounded(z, 1e-3),
+        }
+    }
+    /// A rotation about the vertical, components to 1e-4 (under 0.02 degrees).
     pub fn yaw(h: f32) -> Quaternion {
         Quaternion {
             x: 0.0,
             y: 0.0,
-            z: (h * 0.5).sin(),
-            w: (h * 0.5).cos(),
+            z: rounded((h * 0.5).sin(), 1e-4),
+            w: rounded((h * 0.5).cos(), 1e-4),
         }
     }
     pub fn pose(x: f32, y: f32, z: f32, h: f32) -> Pose {
@@ -252,9 +275,10 @@ fn schema(name: &str) -> Value {
     let array = |items: Value| json!({"type": "array", "items": items});
     let string = json!({"type": "string"});
     let body = match name {
-        "foxglove.FrameTransform" => {
-            json!({"timestamp": time, "parent_frame_id": string, "child_frame_id": string,
-            "translation": v3, "rotation": quat})
+        "foxglove.FrameTransforms" => {
+            let transform = json!({"type": "object", "properties": {"timestamp": time,
+                "parent_frame_id": string, "child_frame_id": string, "translation": v3, "rotation": quat}});
+            json!({"transforms": array(transform)})
         }
         "foxglove.SceneUpdate" => {
             let line = json!({"type": "object", "properties": {"type": {"type": "integer"}, "pose": pose,
@@ -320,6 +344,9 @@ pub struct Recorder {
     last_reward: f32,
     /// The last message's JSON, its allocation kept for the next.
     buffer: Vec<u8>,
+    /// Actions of the steps not written yet (from step `pending_from` on).
+    pending_actions: Vec<Vec<[f64; 2]>>,
+    pending_from: u32,
 }
 
 impl Recorder {
@@ -386,7 +413,7 @@ impl Recorder {
         let channels = Channels {
             episode: channel(&mut writer, "/episode", "tender.Episode")?,
             actions: channel(&mut writer, "/actions", "tender.Actions")?,
-            tf: channel(&mut writer, "/tf", "foxglove.FrameTransform")?,
+            tf: channel(&mut writer, "/tf", "foxglove.FrameTransforms")?,
             map: channel(&mut writer, "/map", "foxglove.SceneUpdate")?,
             scene: channel(&mut writer, "/scene", "foxglove.SceneUpdate")?,
             coverage: channel(&mut writer, "/coverage", "foxglove.Grid")?,
@@ -426,6 +453,8 @@ impl Recorder {
             trails: vec![VecDeque::new(); world.body_count()],
             last_reward: 0.0,
             buffer: Vec::new(),
+            pending_actions: Vec::new(),
+            pending_from: 0,
         };
         let episode = json!({
             "recording_version": RECORDING_VERSION,
@@ -525,6 +554,7 @@ impl Recorder {
             Arrow, Cylinder, Entity, FrameTransform, KeyValue, Line, Metrics, PosesInFrame,
             SceneUpdate, Text, colour, pose, vec3, yaw,
         };
+        self.write_actions(world)?;
         let nanos = time_nanos(world);
         let stamp = messages::Time {
             sec: nanos / 1_000_000_000,
@@ -532,23 +562,36 @@ impl Recorder {
         };
         let forever = messages::Time { sec: 0, nsec: 0 };
         let mut entities = Vec::with_capacity(world.body_count());
-        for body in 0..world.body_count() {
+        let names: Vec<String> = (0..world.body_count())
+            .map(|body| frame_name(world, body))
+            .collect();
+        let transforms = messages::FrameTransforms {
+            transforms: names
+                .iter()
+                .enumerate()
+                .map(|(body, name)| {
+                    let p = world.position(body);
+                    FrameTransform {
+                        timestamp: stamp,
+                        parent_frame_id: "world",
+                        child_frame_id: name,
+                        translation: vec3(p[0], p[1], 0.0),
+                        rotation: yaw(world.heading(body)),
+                    }
+                })
+                .collect(),
+        };
+        self.write(world, self.channels.tf, &transforms)?;
+        for (body, name) in names.into_iter().enumerate() {
             let p = world.position(body);
             let h = world.heading(body);
-            let name = frame_name(world, body);
             let trail = &mut self.trails[body];
-            trail.push_back(p);
-            if trail.len() > TRAIL_POINTS {
-                trail.pop_front();
+            if self.frames.is_multiple_of(TRAIL_POINT_FRAMES) {
+                trail.push_back(p);
+                if trail.len() > TRAIL_POINTS {
+                    trail.pop_front();
+                }
             }
-            let transform = FrameTransform {
-                timestamp: stamp,
-                parent_frame_id: "world",
-                child_frame_id: &name,
-                translation: vec3(p[0], p[1], 0.0),
-                rotation: yaw(h),
-            };
-            self.write(world, self.channels.tf, &transform)?;
             let r = world.body_radius(body);
             let (state, fill, label) = match world.kind(body) {
                 BodyKind::Worker => {
@@ -608,8 +651,10 @@ impl Recorder {
                         pose: pose(0.0, 0.0, 0.0, 0.0),
                         thickness: 0.06,
                         scale_invariant: false,
+                        // The trail ends at the body, wherever the last kept point is.
                         points: self.trails[body]
                             .iter()
+                            .chain(std::iter::once(&p))
                             .map(|q| vec3(q[0], q[1], 0.02))
                             .collect(),
                         color: colour(0.2, 0.2, 0.2, 0.6),
@@ -697,14 +742,15 @@ impl Recorder {
         paths: impl FnOnce() -> Vec<(usize, Vec<Vec2>)>,
     ) -> Result<()> {
         self.last_reward = reward;
-        let message = messages::Actions {
-            step: world.steps(),
-            actions: actions
+        if self.pending_actions.is_empty() {
+            self.pending_from = world.steps();
+        }
+        self.pending_actions.push(
+            actions
                 .iter()
                 .map(|a| [f64::from(a[0]), f64::from(a[1])])
                 .collect(),
-        };
-        self.write(world, self.channels.actions, &message)?;
+        );
         if world.steps().is_multiple_of(self.frame_every) {
             let paths = if self.frames.is_multiple_of(10) {
                 paths()
@@ -714,6 +760,7 @@ impl Recorder {
             self.frame(world, &paths)?;
         }
         if world.steps().is_multiple_of(FLUSH_STEPS) {
+            self.write_actions(world)?;
             let file = self.path.display().to_string();
             self.writer()
                 .flush()
@@ -724,6 +771,7 @@ impl Recorder {
 
     /// Writes the final state, closes the file and moves it into place.
     pub fn finish(mut self, world: &World) -> Result<PathBuf> {
+        self.write_actions(world)?;
         let coverage = self.coverage_message(world);
         self.write(world, self.channels.coverage, &coverage)?;
         let state = final_state(world);
@@ -740,6 +788,22 @@ impl Recorder {
             })?;
         }
         Ok(self.path.clone())
+    }
+
+    /// Writes the actions of the steps since the last `/actions` message, if any.
+    fn write_actions(&mut self, world: &World) -> Result<()> {
+        if self.pending_actions.is_empty() {
+            return Ok(());
+        }
+        let steps = std::mem::take(&mut self.pending_actions);
+        let message = messages::Actions {
+            first_step: self.pending_from,
+            steps: &steps,
+        };
+        let written = self.write(world, self.channels.actions, &message);
+        self.pending_actions = steps;
+        self.pending_actions.clear();
+        written
     }
 
     fn writer(&mut self) -> &mut mcap::Writer<BufWriter<File>> {

@@ -10,7 +10,7 @@ use serde_json::Value;
 
 use tender_world::{Action, EnergyMode, Scenario, World};
 
-use crate::recording::{RECORDING_VERSION, final_state};
+use crate::recording::{OLDEST_READABLE_VERSION, RECORDING_VERSION, final_state};
 use crate::render;
 
 #[derive(clap::Args)]
@@ -137,21 +137,30 @@ pub fn read_bytes(bytes: &[u8], file: &str) -> Result<Recording> {
             "/episode" => recording.episode = value,
             "/final" => recording.final_state = Some(value),
             _ => {
-                let step = value.get("step").and_then(Value::as_u64);
                 let start = recording
                     .episode
                     .get("start_step")
                     .and_then(Value::as_u64)
                     .unwrap_or(0);
                 let expected = start + recording.actions.len() as u64 + 1;
+                // Version 2: the steps since the last message; version 1: one step.
+                let (step, steps) = match value.get("first_step") {
+                    Some(first) => (first.as_u64(), value.get("steps").cloned()),
+                    None => (
+                        value.get("step").and_then(Value::as_u64),
+                        value.get("actions").map(|a| Value::Array(vec![a.clone()])),
+                    ),
+                };
                 if step != Some(expected) {
                     bail!(
                         "{file}: /actions message {sequence} has step {step:?}, expected {expected}"
                     );
                 }
-                let actions: Vec<Action> = serde_json::from_value(value["actions"].clone())
-                    .with_context(|| format!("{file}: /actions step {expected}: bad actions"))?;
-                recording.actions.push(actions);
+                let steps: Vec<Vec<Action>> =
+                    serde_json::from_value(steps.unwrap_or(Value::Null)).with_context(|| {
+                        format!("{file}: /actions message {sequence} (from step {expected}): bad actions")
+                    })?;
+                recording.actions.extend(steps);
             }
         }
     }
@@ -162,9 +171,11 @@ pub fn read_bytes(bytes: &[u8], file: &str) -> Result<Recording> {
         .episode
         .get("recording_version")
         .and_then(Value::as_u64);
-    if version != Some(RECORDING_VERSION as u64) {
+    if !version
+        .is_some_and(|v| (OLDEST_READABLE_VERSION as u64..=RECORDING_VERSION as u64).contains(&v))
+    {
         bail!(
-            "{file}: recording_version {version:?}; this tender reads version {RECORDING_VERSION}"
+            "{file}: recording_version {version:?}; this tender reads versions {OLDEST_READABLE_VERSION} to {RECORDING_VERSION}"
         );
     }
     Ok(recording)

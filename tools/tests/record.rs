@@ -1,6 +1,6 @@
 //! Recordings: record then replay gives the same result; `--verify` passes on every test case and fails on
 //! altered actions; the channels, schemas and message counts are what the episode implies; a cut file still
-//! replays what is complete.
+//! replays what is complete; a file of the previous recording version still replays.
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -115,9 +115,12 @@ fn alter_actions(from: &Path, to: &Path, step: u64) {
         });
         let mut data = message.data.to_vec();
         if channel.topic == "/actions" {
+            // One message per frame: the steps from `first_step` on.
             let mut value: serde_json::Value = serde_json::from_slice(&data).unwrap();
-            if value["step"] == step {
-                value["actions"][0][1] = serde_json::json!(-0.987);
+            let first = value["first_step"].as_u64().unwrap();
+            let count = value["steps"].as_array().unwrap().len() as u64;
+            if (first..first + count).contains(&step) {
+                value["steps"][(step - first) as usize][0][1] = serde_json::json!(-0.987);
                 data = serde_json::to_vec(&value).unwrap();
             }
         }
@@ -169,19 +172,20 @@ fn channels_schemas_and_counts_match_the_episode() {
     }
     let schema_of = |t: &str| by_topic[t].0.as_str();
     let count_of = |t: &str| by_topic[t].1;
-    assert_eq!(schema_of("/tf"), "foxglove.FrameTransform");
+    assert_eq!(schema_of("/tf"), "foxglove.FrameTransforms");
     assert_eq!(schema_of("/scene"), "foxglove.SceneUpdate");
     assert_eq!(schema_of("/map"), "foxglove.SceneUpdate");
     assert_eq!(schema_of("/coverage"), "foxglove.Grid");
     assert_eq!(schema_of("/paths"), "foxglove.PosesInFrame");
     assert_eq!(schema_of("/metrics"), "tender.Metrics");
-    // Star: 4 bodies; a frame at reset and every 5 steps; actions every step.
+    // Star: a frame at reset and every 5 steps, all bodies' transforms in one message; the actions of the
+    // steps since the last frame with each frame, and the rest at the end.
     let frames = 1 + steps / 5;
-    assert_eq!(count_of("/actions"), steps);
+    assert_eq!(count_of("/actions"), steps.div_ceil(5));
     assert_eq!(count_of("/episode"), 1);
     assert_eq!(count_of("/final"), 1);
     assert_eq!(count_of("/map"), 1);
-    assert_eq!(count_of("/tf"), 4 * frames);
+    assert_eq!(count_of("/tf"), frames);
     assert_eq!(count_of("/scene"), frames);
     assert_eq!(count_of("/metrics"), frames);
     assert_eq!(count_of("/coverage"), frames.div_ceil(10) + 1);
@@ -247,6 +251,23 @@ fn a_cut_recording_replays_what_is_complete_with_a_warning() {
     assert!(
         !ok && stderr.contains("junk.mcap") && !stderr.contains("panicked"),
         "{stderr}"
+    );
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn a_version_1_recording_still_replays_and_verifies() {
+    // Written by recording version 1 (one `/actions` message per step, one `/tf` message per body); kept
+    // as a fuzzing seed.
+    let dir = temp_dir("version-1");
+    let v1 = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fuzz/corpus/recording/seed-mirror");
+    let file = dir.join("v1.mcap");
+    std::fs::copy(&v1, &file).unwrap();
+    let (ok, stdout, stderr) = tender(&["replay", file.to_str().unwrap(), "--verify"]);
+    assert!(ok, "{stdout}{stderr}");
+    assert!(
+        stdout.contains("12 steps") && stdout.contains("verify: OK"),
+        "{stdout}"
     );
     std::fs::remove_dir_all(dir).unwrap();
 }
