@@ -79,6 +79,21 @@ struct Process {
     born: f64,
 }
 
+impl Process {
+    /// Starts `tender <args>` as the soak's process `role`.
+    fn start(role: &'static str, args: Vec<String>, stdout: Stdio) -> Result<Process> {
+        Ok(Process {
+            role,
+            child: spawn(&args, stdout)?,
+            args,
+            rss: Vec::new(),
+            restarts: 0,
+            unexpected_exits: 0,
+            born: 0.0,
+        })
+    }
+}
+
 /// An agent or recorder process is compared from this long after its own start (it allocates its mirrors and
 /// planner state first), and only if it then lived at least as long again.
 const PROCESS_WARM_UP: f64 = 30.0;
@@ -201,15 +216,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
         s("--action-timeout"),
         s("50"),
     ];
-    let mut server = Process {
-        role: "world-server",
-        child: spawn(&server_args, Stdio::piped())?,
-        args: server_args,
-        rss: Vec::new(),
-        restarts: 0,
-        unexpected_exits: 0,
-        born: 0.0,
-    };
+    let mut server = Process::start("world-server", server_args, Stdio::piped())?;
     let (episodes_tx, episodes_rx) = mpsc::channel::<bool>();
     let stdout = server.child.stdout.take().context("the server's output")?;
     std::thread::spawn(move || {
@@ -241,15 +248,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
     let mut agents = Vec::new();
     for (role, name) in [("worker", "worker-agent"), ("station", "station-agent")] {
         let a = agent(role);
-        agents.push(Process {
-            role: name,
-            child: spawn(&a, Stdio::null())?,
-            args: a,
-            rss: Vec::new(),
-            restarts: 0,
-            unexpected_exits: 0,
-            born: 0.0,
-        });
+        agents.push(Process::start(name, a, Stdio::null())?);
     }
     // The recorder records one episode of world 0 per file; a new one starts when it is done. The last
     // two files are kept.
@@ -268,15 +267,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
         ]
     };
     let r = record_args(0);
-    let mut recorder = Process {
-        role: "recorder",
-        child: spawn(&r, Stdio::null())?,
-        args: r,
-        rss: Vec::new(),
-        restarts: 0,
-        unexpected_exits: 0,
-        born: 0.0,
-    };
+    let mut recorder = Process::start("recorder", r, Stdio::null())?;
 
     // Training on a cluster of its own: the learner, and rollout workers that share the kill pool with the
     // agents. The learner is restarted from its last checkpoint (written at each evaluation).
@@ -311,15 +302,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
     let mut learner = None;
     if args.training {
         let a = learner_args();
-        learner = Some(Process {
-            role: "learner",
-            child: spawn(&a, Stdio::null())?,
-            args: a,
-            rss: Vec::new(),
-            restarts: 0,
-            unexpected_exits: 0,
-            born: 0.0,
-        });
+        learner = Some(Process::start("learner", a, Stdio::null())?);
         for id in 0..ROLLOUT_WORKERS {
             let a = vec![
                 s("rollout"),
@@ -334,15 +317,8 @@ pub fn run(args: SoakArgs) -> Result<()> {
                 s("--idle-exit"),
                 s("60"),
             ];
-            agents.push(Process {
-                role: ["rollout-0", "rollout-1"][id as usize],
-                child: spawn(&a, Stdio::null())?,
-                args: a,
-                rss: Vec::new(),
-                restarts: 0,
-                unexpected_exits: 0,
-                born: 0.0,
-            });
+            let role = ["rollout-0", "rollout-1"][id as usize];
+            agents.push(Process::start(role, a, Stdio::null())?);
         }
     }
     let mut last_training_progress = (Instant::now(), None::<std::time::SystemTime>);
