@@ -588,6 +588,12 @@ fn run_stage(
     let hyper = stage.hyper.clone();
     let steps = stage.steps;
     let seed = settings.seed;
+    if stage.centralized && hyper.mark_uncovered {
+        bail!(
+            "stage {}: mark_uncovered is an addition to the decentralized actors' observation; the centralized ablation sees the whole map already (drop one of them)",
+            stage.index
+        );
+    }
     if let (true, Some(from)) = (stage.centralized, from) {
         bail!(
             "{}: the centralized ablation trains from scratch (it neither starts from nor resumes a checkpoint); give it a new folder",

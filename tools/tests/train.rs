@@ -357,6 +357,7 @@ team = "full"
 steps = 500
 [stages.hyperparameters]
 gamma = 0.998
+mark_uncovered = true
 [stages.workers]
 energy_capacity = 42.0
 "#
@@ -402,6 +403,7 @@ fn a_config_runs_every_stage_in_turn_records_its_settings_and_resumes() {
         "seed = 3",
         "team = \"full\"",
         "energy_capacity = 42.0",
+        "mark_uncovered = true",
     ] {
         assert!(second.contains(line), "`{line}` missing from:\n{second}");
     }
@@ -414,6 +416,12 @@ fn a_config_runs_every_stage_in_turn_records_its_settings_and_resumes() {
         .header;
     assert_eq!(header.stage, 2);
     assert_eq!(header.acting().decision_period, 3);
+    // ... and the observation it was trained with (stage two's own setting, not stage one's).
+    assert!(header.acting().observation.mark_uncovered);
+    let first_header = tender_trainer::Checkpoint::read(&out.join("first/best.tck"))
+        .unwrap()
+        .header;
+    assert!(!first_header.acting().observation.mark_uncovered);
     // The same command again: both stages are done and skipped.
     let (ok, stdout, stderr) = tender(&args);
     assert!(ok, "{stdout}\n{stderr}");

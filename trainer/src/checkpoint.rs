@@ -87,6 +87,7 @@ impl CheckpointHeader {
             None => crate::planner::Acting {
                 decision_period: 1,
                 mapping: crate::nets::ActionMapping::Clamp3,
+                observation: tender_world::ObservationOptions::default(),
             },
         }
     }

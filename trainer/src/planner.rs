@@ -8,17 +8,19 @@
 use std::path::Path;
 
 use tender_agents::Planner;
-use tender_world::{Action, Role, World};
+use tender_world::{Action, ObservationOptions, Role, World};
 
 use crate::checkpoint::{Checkpoint, CheckpointError};
 use crate::nets::{ActionMapping, Actor, ActorCache};
 use crate::poca::{Hyperparameters, Networks, Team};
 
-/// How trained actors act: the decision period and the action mapping they were trained with.
+/// How trained actors act: the decision period, the action mapping and the observation they were trained
+/// with.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Acting {
     pub decision_period: u32,
     pub mapping: ActionMapping,
+    pub observation: ObservationOptions,
 }
 
 impl Acting {
@@ -26,6 +28,7 @@ impl Acting {
         Acting {
             decision_period: hyper.decision_period.max(1),
             mapping: hyper.action_mapping,
+            observation: hyper.observation_options(),
         }
     }
 }
@@ -108,7 +111,11 @@ impl Planner for LearnedPlanner {
         for agent in 0..world.agent_count() {
             let (role, k) = team.slot_role(agent);
             let len = Team::obs_len(role);
-            world.observe(agent, &mut self.obs[role.index()][k * len..(k + 1) * len]);
+            world.observe_with(
+                agent,
+                self.acting.observation,
+                &mut self.obs[role.index()][k * len..(k + 1) * len],
+            );
         }
         for role in Role::ALL {
             let r = role.index();

@@ -84,6 +84,10 @@ pub struct Hyperparameters {
     /// Train in hard energy (a worker with no charge stops, as at evaluation) instead of soft.
     #[serde(default)]
     pub hard_energy: bool,
+    /// Workers see uncovered area that the paper's communication image cannot show
+    /// ([`tender_world::ObservationOptions::mark_uncovered`]); ours, off by default (the paper's observation).
+    #[serde(default)]
+    pub mark_uncovered: bool,
 }
 
 fn legacy_decision_period() -> u32 {
@@ -121,6 +125,7 @@ impl Default for Hyperparameters {
             coverage_goals: Vec::new(),
             goal_promotion: default_goal_promotion(),
             hard_energy: false,
+            mark_uncovered: false,
         }
     }
 }
@@ -259,6 +264,12 @@ impl Hyperparameters {
             EnergyMode::Hard
         } else {
             EnergyMode::Soft
+        }
+    }
+    /// What the agents see beyond the paper's observation.
+    pub fn observation_options(&self) -> tender_world::ObservationOptions {
+        tender_world::ObservationOptions {
+            mark_uncovered: self.mark_uncovered,
         }
     }
 }
@@ -950,6 +961,7 @@ pub fn collect_chunk(
             observe_team(
                 &rollout.worlds[e],
                 team,
+                rollout.observation,
                 (w_len > 0).then(|| &mut worker_obs[e * w_len..(e + 1) * w_len]),
                 (s_len > 0).then(|| &mut station_obs[e * s_len..(e + 1) * s_len]),
             );

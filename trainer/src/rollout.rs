@@ -5,7 +5,7 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
-use tender_world::{Role, Scenario, World};
+use tender_world::{ObservationOptions, Role, Scenario, World};
 
 use crate::episodes::{EpisodeClock, EpisodeRules, GoalCurriculum};
 use crate::nn::fit;
@@ -26,6 +26,8 @@ pub struct Rollout {
     pub clocks: Vec<EpisodeClock>,
     pub rules: EpisodeRules,
     pub goals: GoalCurriculum,
+    /// What the agents see beyond the paper's observation (`Hyperparameters::observation_options`).
+    pub observation: ObservationOptions,
 }
 
 /// How one training episode ended.
@@ -86,13 +88,14 @@ impl Rollout {
             clocks: vec![EpisodeClock::default(); envs],
             rules: hyper.episode_rules(),
             goals: GoalCurriculum::new(&hyper.coverage_goals, hyper.goal_promotion, 0),
+            observation: hyper.observation_options(),
         };
         rollout.observe();
         rollout
     }
 
     pub(crate) fn observe(&mut self) {
-        let team = self.team;
+        let (team, options) = (self.team, self.observation);
         for role in Role::ALL {
             let r = role.index();
             let len = Team::obs_len(role);
@@ -120,7 +123,7 @@ impl Rollout {
             .map(|w| (w, worker_iter.next(), station_iter.next()))
             .collect();
         jobs.into_par_iter()
-            .for_each(|(world, wo, so)| observe_team(world, team, wo, so));
+            .for_each(|(world, wo, so)| observe_team(world, team, options, wo, so));
     }
 }
 
@@ -131,19 +134,20 @@ type ObserveJob<'a> = (&'a World, Option<&'a mut [f32]>, Option<&'a mut [f32]>);
 pub fn observe_team(
     world: &World,
     team: Team,
+    options: ObservationOptions,
     workers: Option<&mut [f32]>,
     stations: Option<&mut [f32]>,
 ) {
     if let Some(out) = workers {
         let len = Team::obs_len(Role::Worker);
         for k in 0..team.workers {
-            world.observe(k, &mut out[k * len..(k + 1) * len]);
+            world.observe_with(k, options, &mut out[k * len..(k + 1) * len]);
         }
     }
     if let Some(out) = stations {
         let len = Team::obs_len(Role::Station);
         for k in 0..team.stations {
-            world.observe(team.workers + k, &mut out[k * len..(k + 1) * len]);
+            world.observe_with(team.workers + k, options, &mut out[k * len..(k + 1) * len]);
         }
     }
 }

@@ -36,14 +36,22 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn learned_planner_steps_without_allocating() {
+    steps_without_allocating(Hyperparameters::default());
+}
+
+#[test]
+fn learned_planner_with_marked_uncovered_area_steps_without_allocating() {
+    steps_without_allocating(Hyperparameters {
+        mark_uncovered: true,
+        ..Hyperparameters::default()
+    });
+}
+
+fn steps_without_allocating(hyper: Hyperparameters) {
     let mut world = World::new(Scenario::load("star").unwrap(), EnergyMode::Hard);
     world.reset(0);
     let [worker, station] = Networks::new(0).actors;
-    let mut planner = LearnedPlanner::new(
-        [worker, station],
-        Acting::of(&Hyperparameters::default()),
-        "star".into(),
-    );
+    let mut planner = LearnedPlanner::new([worker, station], Acting::of(&hyper), "star".into());
     planner.reset(&world);
     let mut actions = vec![[0.0f32; 2]; world.agent_count()];
     for _ in 0..3 {

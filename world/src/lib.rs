@@ -19,7 +19,9 @@ pub mod world;
 pub use batch::WorldBatch;
 pub use bound::{LowerBound, lower_bound};
 pub use map::Map;
-pub use observe::{COMMUNICATION_SIZE, ObservationLayout, PERCEPTION_SIZE, ZERO_RANGE_LEN};
+pub use observe::{
+    COMMUNICATION_SIZE, ObservationLayout, ObservationOptions, PERCEPTION_SIZE, ZERO_RANGE_LEN,
+};
 pub use scenario::{CoverReward, EnergyPenalty, Scenario, ScenarioError};
 pub use snapshot::SnapshotError;
 pub use world::{Action, BodyKind, EnergyMode, RewardParts, Role, StepResult, World};

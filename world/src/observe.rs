@@ -60,6 +60,26 @@ pub mod channel {
     }
 }
 
+/// Additions to the paper's observation (Table I) that a policy chooses when it is trained (its checkpoint
+/// records them, so that it is run with what it was trained on). The default is the paper's observation.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ObservationOptions {
+    /// In a worker's communication image, make uncovered area visible that the paper's pixels cannot show.
+    /// A pixel's value is the uncovered fraction of its coarse cell, so the last scattered raster points of
+    /// an area are invisible (one point of a 6 m cell at 0.25 m raster is 0.002); and area beyond the image
+    /// is not shown at all. With this on, a cell with any uncovered point shows at least [`MARKED_FLOOR`]
+    /// (`MARKED_FLOOR + (1 - MARKED_FLOOR) * fraction`), and when the nearest uncovered cell (straight-line
+    /// distance) lies outside the image, the border pixel in its direction is set to 1. Ours: the campus and
+    /// corridor teams stop short of the last 0.1-3% (`docs/learning.md`); multi-scale coverage maps address
+    /// the same blindness in Jonnarth et al., "Learning coverage paths in unknown environments with deep
+    /// reinforcement learning", ICML 2024.
+    pub mark_uncovered: bool,
+}
+
+/// Least value of a communication pixel whose cell holds any uncovered point, with
+/// [`ObservationOptions::mark_uncovered`].
+pub const MARKED_FLOOR: f32 = 0.5;
+
 /// Sizes and offsets of one role's observation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ObservationLayout {
@@ -120,6 +140,32 @@ pub fn pixel_of(forward: f32, right: f32, size: usize, res: f32) -> Option<(usiz
     }
 }
 
+/// Centre of the grid cell nearest to `p` (straight-line distance between centres) whose value is positive.
+fn nearest_positive_cell(grid: &crate::map::Grid, values: &[f32], p: Vec2) -> Option<Vec2> {
+    let mut best: Option<(f32, Vec2)> = None;
+    for (i, _) in values.iter().enumerate().filter(|(_, v)| **v > 0.0) {
+        let centre = grid.centre(i % grid.cols, i / grid.cols);
+        let d = centre.distance_squared(p);
+        if best.is_none_or(|(b, _)| d < b) {
+            best = Some((d, centre));
+        }
+    }
+    best.map(|(_, centre)| centre)
+}
+
+/// The pixel on the border of a `size`-pixel image in the direction of ego-frame offset `(forward, right)`
+/// (not zero), for a point beyond the image.
+pub fn border_pixel(forward: f32, right: f32, size: usize) -> (usize, usize) {
+    let half = size as f32 * 0.5;
+    // Scale the offset onto the square of half-side just under `half` pixels.
+    let scale = (half - 0.5) / forward.abs().max(right.abs()).max(f32::MIN_POSITIVE);
+    let row = (half - forward * scale)
+        .floor()
+        .clamp(0.0, size as f32 - 1.0) as usize;
+    let col = (right * scale + half).floor().clamp(0.0, size as f32 - 1.0) as usize;
+    (row, col)
+}
+
 impl World {
     /// The observation layout of an agent.
     pub fn observation_layout(&self, agent: usize) -> ObservationLayout {
@@ -145,13 +191,18 @@ impl World {
 
     /// Writes one agent's observation into `out` (length `observation_layout(agent).len()`). Allocation-free.
     pub fn observe(&self, agent: usize, out: &mut [f32]) {
+        self.observe_with(agent, ObservationOptions::default(), out);
+    }
+
+    /// [`World::observe`] with additions to the paper's observation ([`ObservationOptions`]).
+    pub fn observe_with(&self, agent: usize, options: ObservationOptions, out: &mut [f32]) {
         let layout = self.observation_layout(agent);
         assert_eq!(out.len(), layout.len(), "observation buffer length");
         let (zero, rest) = out.split_at_mut(ZERO_RANGE_LEN);
         let (perception, communication) = rest.split_at_mut(layout.perception_len());
         self.write_zero_range(agent, zero);
         self.write_perception(agent, perception);
-        self.write_communication(agent, communication);
+        self.write_communication(agent, options, communication);
     }
 
     fn normalized_pose(&self, body: usize, out: &mut [f32]) {
@@ -286,7 +337,7 @@ impl World {
         }
     }
 
-    fn write_communication(&self, ego: usize, out: &mut [f32]) {
+    fn write_communication(&self, ego: usize, options: ObservationOptions, out: &mut [f32]) {
         out.fill(0.0);
         let size = COMMUNICATION_SIZE;
         let plane = size * size;
@@ -318,10 +369,25 @@ impl World {
                 for col in 0..size {
                     let (c, r) = ((fx >> 32) as usize, (fy >> 32) as usize);
                     if c < cols && r < rows {
-                        target[row * size + col] = fractions[r * comm.cols + c];
+                        let f = fractions[r * comm.cols + c];
+                        target[row * size + col] = if options.mark_uncovered && f > 0.0 {
+                            MARKED_FLOOR + (1.0 - MARKED_FLOOR) * f
+                        } else {
+                            f
+                        };
                     }
                     fx += step_x;
                     fy += step_y;
+                }
+            }
+            if options.mark_uncovered
+                && let Some(nearest) = nearest_positive_cell(comm, fractions, p)
+            {
+                let rel = nearest - p;
+                let (fwd, right) = (rel.dot(forward_dir), rel.dot(right_dir));
+                if pixel_of(fwd, right, size, res).is_none() {
+                    let (r, c) = border_pixel(fwd, right, size);
+                    target[r * size + c] = 1.0;
                 }
             }
         }

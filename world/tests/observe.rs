@@ -244,3 +244,103 @@ fn global_state_lists_every_body() {
     assert_eq!(&state[19..22], &[0.0, 1.0, 0.0]);
     assert!((state[22] as f64 - world.coverage()).abs() < 1e-6);
 }
+
+/// A 40 x 4 m strip, communication at 0.25 m per pixel (the image spans 7.5 m), and a cover radius that
+/// covers everything the image shows at reset: what is left lies beyond the image.
+fn strip_world(heading_deg: f32) -> World {
+    let text = format!(
+        r#"
+name = "test-strip"
+[area]
+outer = [[0.0, 0.0], [40.0, 0.0], [40.0, 4.0], [0.0, 4.0]]
+[sim]
+dt = 0.1
+max_steps = 1000
+raster_resolution = 0.25
+[workers]
+count = 1
+start = [[2.0, 2.0, {heading_deg}]]
+cover_radius = 6.0
+discharge_rate = 10.0
+charge_rate = 20.0
+energy_capacity = 100.0
+exhausted_threshold = 0.5
+rendezvous_radius = 1.5
+[stations]
+count = 1
+start = [[2.0, 3.0, 0.0]]
+[observation]
+perception_resolution = 0.5
+communication_resolution = 0.25
+communication_range = 5.0
+"#
+    );
+    World::new(common::load(&text), EnergyMode::Hard)
+}
+
+fn uncovered_plane(world: &World, options: tender_world::ObservationOptions) -> Vec<f32> {
+    let layout = world.observation_layout(0);
+    let mut obs = vec![0.0; layout.len()];
+    world.observe_with(0, options, &mut obs);
+    let plane = COMMUNICATION_SIZE * COMMUNICATION_SIZE;
+    obs[layout.communication_offset() + worker_communication::UNCOVERED * plane..][..plane].to_vec()
+}
+
+#[test]
+fn marked_uncovered_area_beyond_the_image_shows_on_its_border_in_its_direction() {
+    let marked = tender_world::ObservationOptions {
+        mark_uncovered: true,
+    };
+    // Facing east: the uncovered rest of the strip (x > 8 m) is straight ahead, row 0, middle columns.
+    let world = strip_world(0.0);
+    assert!(world.coverage() < 0.3, "most of the strip is uncovered");
+    let paper = uncovered_plane(&world, Default::default());
+    assert!(
+        paper.iter().all(|&v| v == 0.0),
+        "the paper's image shows nothing: all it spans is covered"
+    );
+    let hinted = uncovered_plane(&world, marked);
+    let lit: Vec<usize> = (0..hinted.len()).filter(|&i| hinted[i] > 0.0).collect();
+    assert_eq!(lit.len(), 1, "one border pixel: {lit:?}");
+    let (row, col) = (lit[0] / COMMUNICATION_SIZE, lit[0] % COMMUNICATION_SIZE);
+    assert_eq!(row, 0, "ahead");
+    // The nearest uncovered cells are at the rim of the disc by the strip's edges, about 20 degrees
+    // off straight ahead: columns 15 +- 14.5 * tan(20).
+    assert!((9..=21).contains(&col), "ahead, column {col}");
+    assert_eq!(hinted[lit[0]], 1.0);
+    // Facing north: east is to the right, the last column.
+    let world = strip_world(90.0);
+    let hinted = uncovered_plane(&world, marked);
+    let lit: Vec<usize> = (0..hinted.len()).filter(|&i| hinted[i] > 0.0).collect();
+    assert_eq!(lit.len(), 1);
+    let (row, col) = (lit[0] / COMMUNICATION_SIZE, lit[0] % COMMUNICATION_SIZE);
+    assert_eq!(col, COMMUNICATION_SIZE - 1, "to the right");
+    assert!((9..=21).contains(&row), "level with the worker, row {row}");
+}
+
+#[test]
+fn marked_uncovered_cells_show_at_least_the_floor_and_keep_their_order() {
+    // At reset nothing near the west wall of the square is covered beyond the worker's disc: the image
+    // shows cells of fraction 1 and partly covered cells at the disc's rim.
+    let world = world_with([10.0, 10.0, 90.0], [30.0, 30.0], TAIL);
+    let paper = uncovered_plane(&world, Default::default());
+    let marked = uncovered_plane(
+        &world,
+        tender_world::ObservationOptions {
+            mark_uncovered: true,
+        },
+    );
+    let mut partial = 0;
+    for (&p, &m) in paper.iter().zip(&marked) {
+        if p == 0.0 {
+            assert_eq!(m, 0.0, "covered or outside stays 0");
+        } else {
+            assert!((tender_world::observe::MARKED_FLOOR..=1.0).contains(&m));
+            assert!((m - (0.5 + 0.5 * p)).abs() < 1e-6);
+            if p < 1.0 {
+                partial += 1;
+            }
+        }
+    }
+    assert!(partial > 0, "the disc's rim gives partly covered cells");
+}
