@@ -54,30 +54,6 @@ fn time_nanos(world: &World) -> u64 {
     (world.steps() as f64 * world.scenario().sim.dt as f64 * 1e9).round() as u64
 }
 
-fn time(world: &World) -> (u64, Value) {
-    let nanos = time_nanos(world);
-    (
-        nanos,
-        json!({"sec": nanos / 1_000_000_000, "nsec": nanos % 1_000_000_000}),
-    )
-}
-
-fn vec3(x: f32, y: f32, z: f32) -> Value {
-    json!({"x": x, "y": y, "z": z})
-}
-
-fn yaw(h: f32) -> Value {
-    json!({"x": 0.0, "y": 0.0, "z": (h * 0.5).sin(), "w": (h * 0.5).cos()})
-}
-
-fn pose(x: f32, y: f32, z: f32, h: f32) -> Value {
-    json!({"position": vec3(x, y, z), "orientation": yaw(h)})
-}
-
-fn colour(r: f32, g: f32, b: f32, a: f32) -> Value {
-    json!({"r": r, "g": g, "b": b, "a": a})
-}
-
 /// The messages written every step or frame, as plain structs in the Foxglove types' JSON layout: serialized
 /// straight into a reused buffer, with no `serde_json::Value` tree in between (building those trees, a map per
 /// point of every trail, was most of a recording's cost: `tender run --record` took 8x the CPU of the
@@ -89,6 +65,18 @@ mod messages {
     pub struct Time {
         pub sec: u64,
         pub nsec: u64,
+    }
+    impl Time {
+        /// The world's simulated time.
+        pub fn of(world: &tender_world::World) -> Time {
+            let nanos = super::time_nanos(world);
+            Time {
+                sec: nanos / 1_000_000_000,
+                nsec: nanos % 1_000_000_000,
+            }
+        }
+        /// A lifetime that never ends.
+        pub const FOREVER: Time = Time { sec: 0, nsec: 0 };
     }
     #[derive(Serialize, Clone, Copy)]
     pub struct Vec3 {
@@ -211,6 +199,31 @@ mod messages {
     #[derive(Serialize)]
     pub struct FrameTransforms<'a> {
         pub transforms: Vec<FrameTransform<'a>>,
+    }
+    #[derive(Serialize)]
+    pub struct CellSize {
+        pub x: f32,
+        pub y: f32,
+    }
+    #[derive(Serialize)]
+    pub struct PackedElementField {
+        pub name: &'static str,
+        pub offset: u32,
+        #[serde(rename = "type")]
+        pub kind: u8,
+    }
+    /// `foxglove.Grid`, its bytes in base64 (the JSON encoding of a `bytes` field).
+    #[derive(Serialize)]
+    pub struct Grid {
+        pub timestamp: Time,
+        pub frame_id: &'static str,
+        pub pose: Pose,
+        pub column_count: usize,
+        pub cell_size: CellSize,
+        pub row_stride: usize,
+        pub cell_stride: usize,
+        pub fields: [PackedElementField; 1],
+        pub data: String,
     }
     #[derive(Serialize)]
     pub struct PosesInFrame {
@@ -502,24 +515,44 @@ impl Recorder {
         Ok(())
     }
 
-    fn map_message(&self, world: &World) -> Value {
-        let (_, stamp) = time(world);
+    fn map_message(&self, world: &World) -> messages::SceneUpdate<'static> {
+        use messages::{Entity, Line, Time, colour, pose, vec3};
         let walls = &world.map().walls;
-        let lines: Vec<Value> = std::iter::once(walls.outer())
+        let lines = std::iter::once(walls.outer())
             .chain(walls.obstacles().iter().map(|o| o.as_slice()))
-            .map(|ring| {
-                json!({"type": 1, "pose": pose(0.0, 0.0, 0.0, 0.0), "thickness": 0.15, "scale_invariant": false,
-                    "points": ring.iter().map(|p| vec3(p[0], p[1], 0.0)).collect::<Vec<_>>(),
-                    "color": colour(0.15, 0.15, 0.15, 1.0), "colors": [], "indices": []})
+            .map(|ring| Line {
+                kind: 1,
+                pose: pose(0.0, 0.0, 0.0, 0.0),
+                thickness: 0.15,
+                scale_invariant: false,
+                points: ring.iter().map(|p| vec3(p[0], p[1], 0.0)).collect(),
+                color: colour(0.15, 0.15, 0.15, 1.0),
+                colors: [],
+                indices: [],
             })
             .collect();
-        json!({"deletions": [], "entities": [{"timestamp": stamp, "frame_id": "world", "id": "map",
-            "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": true, "metadata": [], "arrows": [], "cubes": [],
-            "spheres": [], "cylinders": [], "lines": lines, "triangles": [], "texts": [], "models": []}]})
+        messages::SceneUpdate {
+            deletions: [],
+            entities: vec![Entity {
+                timestamp: Time::of(world),
+                frame_id: "world",
+                id: "map".into(),
+                lifetime: Time::FOREVER,
+                frame_locked: true,
+                metadata: Vec::new(),
+                arrows: Vec::new(),
+                cubes: [],
+                spheres: [],
+                cylinders: Vec::new(),
+                lines,
+                triangles: [],
+                texts: Vec::new(),
+                models: [],
+            }],
+        }
     }
 
-    fn coverage_message(&self, world: &World) -> Value {
-        let (_, stamp) = time(world);
+    fn coverage_message(&self, world: &World) -> messages::Grid {
         let map = world.map();
         let raster = &map.raster;
         let factor = ((raster.len() as f64 / GRID_CELLS as f64).sqrt().ceil() as usize).max(1);
@@ -542,11 +575,22 @@ impl Recorder {
                 .map_or(255, |p| p as u8);
         }
         let size = raster.resolution * factor as f32;
-        json!({"timestamp": stamp, "frame_id": "world",
-            "pose": pose(raster.origin[0], raster.origin[1], -0.05, 0.0),
-            "column_count": cols, "cell_size": {"x": size, "y": size}, "row_stride": cols, "cell_stride": 1,
-            "fields": [{"name": "covered_percent", "offset": 0, "type": 1}],
-            "data": base64::engine::general_purpose::STANDARD.encode(&data)})
+        messages::Grid {
+            timestamp: messages::Time::of(world),
+            frame_id: "world",
+            pose: messages::pose(raster.origin[0], raster.origin[1], -0.05, 0.0),
+            column_count: cols,
+            cell_size: messages::CellSize { x: size, y: size },
+            row_stride: cols,
+            cell_stride: 1,
+            // 1: UINT8.
+            fields: [messages::PackedElementField {
+                name: "covered_percent",
+                offset: 0,
+                kind: 1,
+            }],
+            data: base64::engine::general_purpose::STANDARD.encode(&data),
+        }
     }
 
     fn frame(&mut self, world: &World, paths: &[(usize, Vec<Vec2>)]) -> Result<()> {
@@ -555,12 +599,8 @@ impl Recorder {
             SceneUpdate, Text, colour, pose, vec3, yaw,
         };
         self.write_actions(world)?;
-        let nanos = time_nanos(world);
-        let stamp = messages::Time {
-            sec: nanos / 1_000_000_000,
-            nsec: nanos % 1_000_000_000,
-        };
-        let forever = messages::Time { sec: 0, nsec: 0 };
+        let stamp = messages::Time::of(world);
+        let forever = messages::Time::FOREVER;
         let mut entities = Vec::with_capacity(world.body_count());
         let names: Vec<String> = (0..world.body_count())
             .map(|body| frame_name(world, body))

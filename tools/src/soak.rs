@@ -67,7 +67,7 @@ const MEMORY_GROWTH_LIMIT: f64 = 0.05;
 const SHM_SLACK: usize = 16;
 
 struct Process {
-    role: &'static str,
+    role: String,
     args: Vec<String>,
     child: Child,
     /// Resident memory (KiB) samples of the current process: (seconds since start, KiB).
@@ -81,9 +81,9 @@ struct Process {
 
 impl Process {
     /// Starts `tender <args>` as the soak's process `role`.
-    fn start(role: &'static str, args: Vec<String>, stdout: Stdio) -> Result<Process> {
+    fn start(role: impl Into<String>, args: Vec<String>, stdout: Stdio) -> Result<Process> {
         Ok(Process {
-            role,
+            role: role.into(),
             child: spawn(&args, stdout)?,
             args,
             rss: Vec::new(),
@@ -317,8 +317,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
                 s("--idle-exit"),
                 s("60"),
             ];
-            let role = ["rollout-0", "rollout-1"][id as usize];
-            agents.push(Process::start(role, a, Stdio::null())?);
+            agents.push(Process::start(format!("rollout-{id}"), a, Stdio::null())?);
         }
     }
     let mut last_training_progress = (Instant::now(), None::<std::time::SystemTime>);
@@ -469,7 +468,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
         .chain(learner.as_ref())
     {
         let (start_kib, end_kib) = (p.rss.first().map(|s| s.1), p.rss.last().map(|s| s.1));
-        let growth = match p.role {
+        let growth = match p.role.as_str() {
             "world-server" => growth_after(&p.rss, warm, 0.0),
             "learner" => growth_after(&p.rss, warm.max(p.born + LEARNER_WARM_UP), PROCESS_WARM_UP),
             _ => growth_after(&p.rss, p.born + PROCESS_WARM_UP, PROCESS_WARM_UP),
