@@ -49,9 +49,11 @@ const TRAIL_EVERY_FRAMES: u32 = 4;
 /// Largest coverage grid sent, in cells (coarser cells beyond that).
 const GRID_CELLS: usize = 60_000;
 
-/// A message's log time: simulation time in nanoseconds.
+/// A message's log time, simulated time in nanoseconds: whole steps of `dt` rounded to the microsecond (`dt = 0.1` read as an `f32` is
+/// 0.100000001 s; the viewer's clock needs no nanoseconds of it, and short numbers compress better).
 fn time_nanos(world: &World) -> u64 {
-    (world.steps() as f64 * world.scenario().sim.dt as f64 * 1e9).round() as u64
+    let step_micros = (f64::from(world.scenario().sim.dt) * 1e6).round() as u64;
+    u64::from(world.steps()) * step_micros * 1000
 }
 
 /// The messages written every step or frame, as plain structs in the Foxglove types' JSON layout: serialized
@@ -189,12 +191,36 @@ mod messages {
         pub collisions: u64,
         pub recharges: u32,
     }
-    /// Actions as f64 (exact), so the text is what a `serde_json::Value` of the f32 pair always wrote:
-    /// replay must read back the very f32 the world was stepped with.
+    /// The actions of the steps since the last message: replay must read back the very f32 the world was
+    /// stepped with ([`ExactF32`]).
     #[derive(Serialize)]
     pub struct Actions<'a> {
         pub first_step: u32,
-        pub steps: &'a [Vec<[f64; 2]>],
+        pub steps: &'a [Vec<[ExactF32; 2]>],
+    }
+    /// An `f32` written as the shortest text that reads back as the same `f32` the way replay reads it
+    /// (`serde_json` parses a number to `f64`, then it is cast to `f32`; the cast rounds a second time, so
+    /// the shortest `f32` text is checked by reading it back, and written as the exact `f64` text of the
+    /// value where the check fails). Both are plain JSON numbers: version-2 readers read either.
+    #[derive(Clone, Copy)]
+    pub struct ExactF32(pub f32);
+    impl Serialize for ExactF32 {
+        fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+            let v = self.0;
+            // An f32's JSON text is at most 16 bytes ("-1.1754944e-38").
+            let mut text = [0u8; 32];
+            let mut cursor = std::io::Cursor::new(&mut text[..]);
+            let short_reads_back = serde_json::to_writer(&mut cursor, &v).is_ok() && {
+                let len = cursor.position() as usize;
+                serde_json::from_slice::<f64>(&text[..len])
+                    .is_ok_and(|back| (back as f32).to_bits() == v.to_bits())
+            };
+            if short_reads_back {
+                serializer.serialize_f32(v)
+            } else {
+                serializer.serialize_f64(f64::from(v))
+            }
+        }
     }
     #[derive(Serialize)]
     pub struct FrameTransforms<'a> {
@@ -358,7 +384,7 @@ pub struct Recorder {
     /// The last message's JSON, its allocation kept for the next.
     buffer: Vec<u8>,
     /// Actions of the steps not written yet (from step `pending_from` on).
-    pending_actions: Vec<Vec<[f64; 2]>>,
+    pending_actions: Vec<Vec<[messages::ExactF32; 2]>>,
     pending_from: u32,
 }
 
@@ -788,7 +814,7 @@ impl Recorder {
         self.pending_actions.push(
             actions
                 .iter()
-                .map(|a| [f64::from(a[0]), f64::from(a[1])])
+                .map(|a| [messages::ExactF32(a[0]), messages::ExactF32(a[1])])
                 .collect(),
         );
         if world.steps().is_multiple_of(self.frame_every) {
@@ -879,4 +905,50 @@ pub fn final_state(world: &World) -> Value {
         "headings": (0..world.body_count()).map(|b| bits(world.heading(b))).collect::<Vec<_>>(),
         "energies": (0..world.worker_count()).map(|w| bits(world.energy(w))).collect::<Vec<_>>(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::messages::ExactF32;
+
+    /// What replay does with an action component: a JSON number parsed to `f64`, cast to `f32`.
+    fn read_back(text: &str) -> f32 {
+        serde_json::from_str::<f64>(text).unwrap() as f32
+    }
+
+    #[test]
+    fn action_components_read_back_bit_for_bit() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let (mut short, mut long) = (0u32, 0u32);
+        let special = [
+            0.0f32,
+            -0.0,
+            1.0,
+            -1.0,
+            0.1,
+            f32::MIN_POSITIVE,
+            f32::MAX,
+            -f32::MAX,
+            1e-45,
+        ];
+        let random = (0..400_000).map(|_| f32::from_bits(rng.random::<u32>()));
+        for v in special.into_iter().chain(random).filter(|v| v.is_finite()) {
+            let text = serde_json::to_string(&ExactF32(v)).unwrap();
+            assert_eq!(
+                read_back(&text).to_bits(),
+                v.to_bits(),
+                "{v:e} written as {text}"
+            );
+            if text == serde_json::to_string(&v).unwrap() {
+                short += 1;
+            } else {
+                long += 1;
+            }
+        }
+        assert!(
+            short > 390_000,
+            "the shortest text almost always reads back ({long} long)"
+        );
+    }
 }
