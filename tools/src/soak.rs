@@ -72,6 +72,9 @@ struct Process {
     child: Child,
     /// Resident memory (KiB) samples of the current process: (seconds since start, KiB).
     rss: Vec<(f64, u64)>,
+    /// The parts of each sample in `rss`: anonymous (heap, stacks), file-backed, shared memory (iceoryx2's
+    /// segments count as the pages a process has touched), KiB.
+    parts: Vec<[u64; 3]>,
     restarts: u32,
     /// Exits it made by itself (not killed by the soak).
     unexpected_exits: u32,
@@ -87,6 +90,7 @@ impl Process {
             child: spawn(&args, stdout)?,
             args,
             rss: Vec::new(),
+            parts: Vec::new(),
             restarts: 0,
             unexpected_exits: 0,
             born: 0.0,
@@ -114,11 +118,18 @@ fn spawn(args: &[String], stdout: Stdio) -> Result<Child> {
         .context("starting a soak process")
 }
 
-/// Resident memory of `pid` in KiB (`VmRSS` of `/proc/<pid>/status`).
-fn rss_kib(pid: u32) -> Option<u64> {
+/// Resident memory of `pid` in KiB and its parts (`VmRSS`, `RssAnon`, `RssFile`, `RssShmem` of
+/// `/proc/<pid>/status`), so that a growth can be told apart: the heap, mapped files, or shared memory.
+fn rss_kib(pid: u32) -> Option<(u64, [u64; 3])> {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
-    line.split_whitespace().nth(1)?.parse().ok()
+    let field = |name: &str| -> Option<u64> {
+        let line = status.lines().find(|l| l.starts_with(name))?;
+        line.split_whitespace().nth(1)?.parse().ok()
+    };
+    Some((
+        field("VmRSS:")?,
+        [field("RssAnon:")?, field("RssFile:")?, field("RssShmem:")?],
+    ))
 }
 
 /// iceoryx2's shared-memory files on this machine that belong to services and ports. Its one global
@@ -150,14 +161,19 @@ fn is_service_shm(name: &str) -> bool {
 }
 
 /// Growth of the last sample over the first sample at or after `warm`, if the samples span `min_span`
-/// seconds after it.
-fn growth_after(rss: &[(f64, u64)], warm: f64, min_span: f64) -> Option<(u64, u64, f64)> {
-    let first = rss.iter().find(|(t, _)| *t >= warm)?;
-    let last = rss.last()?;
+/// seconds after it: (index of that first sample, its KiB, the last KiB, the growth fraction).
+fn growth_after(rss: &[(f64, u64)], warm: f64, min_span: f64) -> Option<(usize, u64, u64, f64)> {
+    let index = rss.iter().position(|(t, _)| *t >= warm)?;
+    let (first, last) = (rss[index], *rss.last()?);
     if last.0 - first.0 < min_span.max(f64::MIN_POSITIVE) {
         return None;
     }
-    Some((first.1, last.1, last.1 as f64 / first.1.max(1) as f64 - 1.0))
+    Some((
+        index,
+        first.1,
+        last.1,
+        last.1 as f64 / first.1.max(1) as f64 - 1.0,
+    ))
 }
 
 pub fn run(args: SoakArgs) -> Result<()> {
@@ -326,7 +342,8 @@ pub fn run(args: SoakArgs) -> Result<()> {
     let period = Duration::from_secs_f64(args.kill_every);
     let mut next_kill = started + period.mul_f64(rng.random_range(0.5..1.5));
     let mut next_sample = started;
-    let mut samples = String::from("seconds,process,pid,rss_kib,shm_files\n");
+    let mut samples =
+        String::from("seconds,process,pid,rss_kib,anon_kib,file_kib,shmem_kib,shm_files\n");
     let (mut episodes, mut finished, mut kills, mut learner_kills) = (0u64, 0u64, 0u32, 0u32);
     let mut last_episode = Instant::now();
     let mut shm_at_warm: Option<usize> = None;
@@ -382,6 +399,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
                 p.unexpected_exits += 1;
                 p.child = spawn(&p.args, Stdio::null())?;
                 p.rss.clear();
+                p.parts.clear();
                 p.born = started.elapsed().as_secs_f64();
                 p.restarts += 1;
             }
@@ -395,6 +413,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
             recorder.args = record_args(recordings);
             recorder.child = spawn(&recorder.args, Stdio::null())?;
             recorder.rss.clear();
+            recorder.parts.clear();
             recorder.born = started.elapsed().as_secs_f64();
             recorder.restarts += 1;
         }
@@ -419,6 +438,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
             };
             victim.child = spawn(&victim.args, Stdio::null())?;
             victim.rss.clear();
+            victim.parts.clear();
             victim.born = started.elapsed().as_secs_f64();
             victim.restarts += 1;
             next_kill = now + period.mul_f64(rng.random_range(0.5..1.5));
@@ -432,9 +452,14 @@ pub fn run(args: SoakArgs) -> Result<()> {
                 .chain(learner.as_mut())
             {
                 let pid = p.child.id();
-                if let Some(kib) = rss_kib(pid) {
+                if let Some((kib, parts)) = rss_kib(pid) {
                     p.rss.push((t, kib));
-                    samples.push_str(&format!("{t:.1},{},{pid},{kib},{shm}\n", p.role));
+                    p.parts.push(parts);
+                    let [anon, file, shmem] = parts;
+                    samples.push_str(&format!(
+                        "{t:.1},{},{pid},{kib},{anon},{file},{shmem},{shm}\n",
+                        p.role
+                    ));
                 }
             }
             if t >= warm {
@@ -473,11 +498,21 @@ pub fn run(args: SoakArgs) -> Result<()> {
             "learner" => growth_after(&p.rss, warm.max(p.born + LEARNER_WARM_UP), PROCESS_WARM_UP),
             _ => growth_after(&p.rss, p.born + PROCESS_WARM_UP, PROCESS_WARM_UP),
         };
-        if let Some((_, _, g)) = growth
+        // Which part grew, from the first compared sample to the last.
+        let part_growth = growth.and_then(|(first, _, _, _)| {
+            let (a, b) = (p.parts.get(first)?, p.parts.last()?);
+            Some([0, 1, 2].map(|i| b[i] as i64 - a[i] as i64))
+        });
+        if let Some((_, _, _, g)) = growth
             && g > MEMORY_GROWTH_LIMIT
         {
+            let parts = part_growth.map_or(String::new(), |[anon, file, shmem]| {
+                format!(
+                    " (anonymous {anon:+} KiB, files {file:+} KiB, shared memory {shmem:+} KiB)"
+                )
+            });
             failures.push(format!(
-                "{}: resident memory grew {:.1}% after warm-up",
+                "{}: resident memory grew {:.1}% after warm-up{parts}",
                 p.role,
                 g * 100.0
             ));
@@ -486,7 +521,8 @@ pub fn run(args: SoakArgs) -> Result<()> {
             "process": p.role,
             "rss_kib_first": start_kib,
             "rss_kib_last": end_kib,
-            "growth_after_warm_up": growth.map(|g| g.2),
+            "growth_after_warm_up": growth.map(|g| g.3),
+            "growth_kib_anon_file_shmem": part_growth,
             "restarts": p.restarts,
             "unexpected_exits": p.unexpected_exits,
         }));

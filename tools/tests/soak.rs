@@ -46,5 +46,22 @@ fn a_two_minute_soak_with_random_kills_passes() {
         .map(|m| m["restarts"].as_u64().unwrap())
         .sum();
     assert_eq!(restarts, summary["kills"].as_u64().unwrap(), "{stdout}");
-    assert!(out.join("soak-samples.csv").exists());
+    let samples = std::fs::read_to_string(out.join("soak-samples.csv")).unwrap();
+    let mut lines = samples.lines();
+    assert_eq!(
+        lines.next(),
+        Some("seconds,process,pid,rss_kib,anon_kib,file_kib,shmem_kib,shm_files")
+    );
+    // Every sample's parts add up to its resident total (the kernel's own accounting of VmRSS).
+    let mut rows = 0;
+    for line in lines {
+        let f: Vec<u64> = line
+            .split(',')
+            .skip(3)
+            .map(|v| v.parse().unwrap())
+            .collect();
+        assert_eq!(f[0], f[1] + f[2] + f[3], "{line}");
+        rows += 1;
+    }
+    assert!(rows > 10, "{samples}");
 }
