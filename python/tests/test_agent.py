@@ -107,11 +107,13 @@ def test_python_worker_beside_a_rust_station_finishes_like_tender_run():
 
 
 def test_live_swap_across_languages_rust_python_rust():
-    # corridor takes greedy 10,977 steps (`tender run --scenario corridor --planner greedy`): enough to swap
-    # the worker agent twice mid-episode (Rust, then Python, then Rust to the end), with a second without a
-    # worker agent before each new one (20-ms deadlines: about 50 missed steps each time).
+    # Six corridor episodes (greedy takes 10,977 steps each, `tender run --scenario corridor --planner greedy`):
+    # far more than the 3.7 s of swapping below can use up on a fast machine (one corridor episode alone was
+    # over before the Python agent's two seconds on one), so the worker agent is swapped twice while the
+    # server runs (Rust, then Python, then Rust to the end), with a second without a worker agent before each
+    # new one (20-ms deadlines: about 50 missed steps each time).
     name = cluster("swap")
-    server = world_server(name, "corridor", "20")
+    server = world_server(name, "corridor", "20", "--episodes", "6")
     station = rust_agent(name, "station")
     worker = rust_agent(name, "worker")
     time.sleep(0.7)
@@ -120,6 +122,7 @@ def test_live_swap_across_languages_rust_python_rust():
     time.sleep(1.0)
     worker = python_agent(name, "worker", "--planner", "greedy")
     time.sleep(2.0)
+    assert server.poll() is None, f"the server ran all its episodes before the swap: {server.communicate()}"
     assert worker.poll() is None, f"the Python worker agent is driving: {worker.communicate()}"
     worker.send_signal(signal.SIGTERM)
     code, _, err = finish(worker, 30)
@@ -130,12 +133,15 @@ def test_live_swap_across_languages_rust_python_rust():
     worker = rust_agent(name, "worker")
     code, out, err = finish(server, 300)
     assert code == 0, err
-    episode = json.loads(out)["episodes"][0]
-    assert episode["coverage"] == 1.0, f"the episode went on and finished: {episode}"
-    workers = episode["misses"][:-1]
-    assert all(m >= 20 for m in workers), f"workers missed during the two swaps: {episode}"
-    assert episode["misses"][-1] < workers[0], f"the station agent kept answering: {episode}"
-    assert episode["steps"] > answered + workers[0], "the Rust agents drove before and after the Python one"
+    summary = json.loads(out)
+    episodes = summary["episodes"]
+    assert len(episodes) == 6, out
+    assert all(e["coverage"] == 1.0 for e in episodes), f"every episode went on and finished: {episodes}"
+    misses = [sum(e["misses"][k] for e in episodes) for k in range(len(episodes[0]["misses"]))]
+    workers = misses[:-1]
+    assert all(m >= 20 for m in workers), f"workers missed during the two swaps: {misses}"
+    assert misses[-1] < workers[0], f"the station agent kept answering: {misses}"
+    assert summary["world_steps"] > answered + workers[0], "the Rust agents drove before and after the Python one"
     for p in (worker, station):
         c, _, e = finish(p, 30)
         assert c == 0, e

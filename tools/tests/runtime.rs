@@ -14,7 +14,16 @@ fn cluster(name: &str) -> String {
 
 /// A world-server that prints its episodes and totals as JSON (`--json`) when it ends.
 fn world_server(cluster: &str, scenario: &str, action_timeout_ms: &str) -> Child {
-    spawn(&[
+    world_server_with(cluster, scenario, action_timeout_ms, &[])
+}
+
+fn world_server_with(
+    cluster: &str,
+    scenario: &str,
+    action_timeout_ms: &str,
+    extra: &[&str],
+) -> Child {
+    let mut args = vec![
         "world-server",
         "--cluster",
         cluster,
@@ -23,8 +32,14 @@ fn world_server(cluster: &str, scenario: &str, action_timeout_ms: &str) -> Child
         "--action-timeout",
         action_timeout_ms,
         "--json",
-    ])
+    ];
+    args.extend_from_slice(extra);
+    spawn(&args)
 }
+
+/// Corridor episodes a test that kills processes mid-run asks for: greedy takes 10,977 steps per episode,
+/// which a fast machine's agents drive in about a second, so one episode could end before the kill.
+const CORRIDOR_EPISODES: &str = "4";
 
 /// The first episode of a world-server's `--json` summary.
 fn first_episode(summary: &str) -> serde_json::Value {
@@ -96,7 +111,7 @@ fn cross_process_episode_equals_the_single_process_run() {
 #[test]
 fn sigkilled_agent_is_replaced_and_its_misses_are_counted() {
     let name = cluster("kill");
-    let server = world_server(&name, "corridor", "20");
+    let server = world_server_with(&name, "corridor", "20", &["--episodes", CORRIDOR_EPISODES]);
     let mut agents = agents(&name, "greedy");
     std::thread::sleep(Duration::from_millis(1500));
     // SIGKILL the worker agent: no chance to clean up.
@@ -116,26 +131,33 @@ fn sigkilled_agent_is_replaced_and_its_misses_are_counted() {
     ]);
     let (ok, stdout, stderr) = finish(server, Duration::from_secs(240));
     assert!(ok, "{stderr}");
-    let episode = first_episode(&stdout);
-    let line = episode.to_string();
-    let misses: Vec<u64> = episode["misses"]
+    let episodes = json(&stdout)["episodes"]
         .as_array()
-        .unwrap_or_else(|| panic!("{stdout}"))
-        .iter()
-        .map(|m| m.as_u64().unwrap())
-        .collect();
-    assert_eq!(misses.len(), 4);
+        .cloned()
+        .unwrap_or_else(|| panic!("{stdout}"));
+    assert_eq!(episodes.len(), 4, "{stdout}");
+    // Misses per agent, summed over the episodes (the kill falls in one of them).
+    let mut misses = [0u64; 4];
+    for episode in &episodes {
+        let per_agent = episode["misses"]
+            .as_array()
+            .unwrap_or_else(|| panic!("{stdout}"));
+        assert_eq!(per_agent.len(), 4, "{stdout}");
+        for (sum, m) in misses.iter_mut().zip(per_agent) {
+            *sum += m.as_u64().unwrap();
+        }
+        assert_eq!(
+            episode["coverage"], 1.0,
+            "the replacement finished the job: {episode}"
+        );
+    }
     assert!(
         misses[..3].iter().all(|&m| m >= 10),
-        "workers missed while no agent drove them: {line}"
+        "workers missed while no agent drove them: {misses:?}"
     );
     assert!(
         misses[3] < misses[0],
-        "the station agent kept answering: {line}"
-    );
-    assert_eq!(
-        episode["coverage"], 1.0,
-        "the replacement finished the job: {line}"
+        "the station agent kept answering: {misses:?}"
     );
     let (ok, _, stderr) = finish(replacement, Duration::from_secs(30));
     assert!(ok, "{stderr}");
@@ -171,7 +193,12 @@ fn another_cluster_name_sees_nothing() {
 #[test]
 fn a_killed_world_server_leaves_nothing_that_stops_the_next_one() {
     let name = cluster("stale");
-    let mut first = world_server(&name, "corridor", "5000");
+    let mut first = world_server_with(
+        &name,
+        "corridor",
+        "5000",
+        &["--episodes", CORRIDOR_EPISODES],
+    );
     let agents_first = agents(&name, "greedy");
     std::thread::sleep(Duration::from_millis(1200));
     first.kill().unwrap();
@@ -247,6 +274,8 @@ fn cluster_up_supervises_restarts_a_killed_agent_and_goes_down() {
         "corridor",
         "--action-timeout",
         "20",
+        "--episodes",
+        CORRIDOR_EPISODES,
     ]);
     std::thread::sleep(Duration::from_millis(1500));
     let worker_agent = |status: &serde_json::Value| {
