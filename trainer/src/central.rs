@@ -13,7 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use tender_world::{Action, EnergyMode, Scenario, World, ZERO_RANGE_LEN};
 
-use crate::episodes::{EpisodeClock, GoalCurriculum, step_decision};
+use crate::episodes::{EpisodeClock, FrontierShaping, GoalCurriculum, step_decision};
 use crate::nets::{ACTIONS, HIDDEN, VisualCache, VisualEncoder};
 use crate::nn::*;
 use crate::poca::{
@@ -250,6 +250,7 @@ pub struct CentralTrainer {
     returns_so_far: Vec<f32>,
     finished: Vec<EpisodeEnd>,
     clocks: Vec<EpisodeClock>,
+    shaping: Vec<Option<FrontierShaping>>,
     goals: GoalCurriculum,
 }
 
@@ -260,6 +261,7 @@ impl CentralTrainer {
         let base = World::new(scenario.clone(), hyper.energy_mode());
         let agents = base.agent_count();
         let view = GlobalView::new(&base);
+        let map = std::sync::Arc::clone(base.map_arc());
         let mut worlds = vec![base; hyper.envs];
         for (i, w) in worlds.iter_mut().enumerate() {
             w.reset(seed.wrapping_mul(1_000_003).wrapping_add(i as u64));
@@ -279,6 +281,7 @@ impl CentralTrainer {
             returns_so_far: vec![0.0; envs],
             finished: Vec::new(),
             clocks: vec![EpisodeClock::default(); envs],
+            shaping: FrontierShaping::for_worlds(&map, hyper.frontier_shaping, envs),
             goals: GoalCurriculum::new(&hyper.coverage_goals, hyper.goal_promotion, 0),
             hyper,
         };
@@ -344,10 +347,11 @@ impl CentralTrainer {
                     .worlds
                     .par_iter_mut()
                     .zip(self.clocks.par_iter_mut())
+                    .zip(self.shaping.par_iter_mut())
                     .enumerate()
-                    .map(|(e, (w, clock))| {
+                    .map(|(e, ((w, clock), shaping))| {
                         let actions = &env_actions[e * agents..(e + 1) * agents];
-                        step_decision(w, actions, rules, goal, clock)
+                        step_decision(w, actions, rules, goal, clock, shaping.as_mut())
                     })
                     .collect();
                 self.observe();

@@ -12,11 +12,19 @@
 //!   cut follow Jonnarth, Zhao and Felsberg, "Learning coverage paths in unknown environments with deep
 //!   reinforcement learning", ICML 2024 (`max_non_new_steps`, goal coverage raised from 0.9).
 //!
+//! - **Frontier shaping** (ours, off by default): potential-based shaping (Ng, Harada and Russell, "Policy
+//!   invariance under reward transformations", ICML 1999) with `Φ(s) = -frontier_shaping · Σ_workers` the
+//!   geodesic distance of each worker to the nearest uncovered point (`tender_world::frontier`). A decision
+//!   from `s` to `s'` adds `γ Φ(s') - Φ(s)`, with `Φ = 0` at a success (a terminal state) and the real
+//!   `Φ(s')` at a cut (which bootstraps), so the optimal policy is unchanged while workers are paid at once
+//!   for heading to the work that is left.
+//!
 //! See `docs/learning.md` for what each of these did in our runs.
 
 use std::collections::VecDeque;
+use std::sync::Arc;
 
-use tender_world::{Action, World};
+use tender_world::{Action, Frontier, FrontierGraph, World};
 
 /// Training-episode settings, taken from the hyperparameters.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -27,6 +35,48 @@ pub struct EpisodeRules {
     pub episode_decisions: u32,
     /// Decisions without any new coverage after which a training episode is cut (0: never).
     pub stall_decisions: u32,
+    /// Scale of the frontier shaping's potential, per metre (0: off).
+    pub frontier_shaping: f32,
+    /// Discount per decision (the shaping's `γ`).
+    pub gamma: f32,
+}
+
+/// One world's frontier shaping: the distance search and `Σ` distances at the current decision's start.
+#[derive(Debug, Clone)]
+pub struct FrontierShaping {
+    frontier: Frontier,
+    scratch: Vec<f32>,
+    start: Option<f32>,
+}
+
+impl FrontierShaping {
+    /// `graph` built from the world's map (`FrontierGraph::build`), shared by the worlds of a rollout.
+    pub fn new(graph: Arc<FrontierGraph>) -> FrontierShaping {
+        FrontierShaping {
+            frontier: Frontier::new(graph),
+            scratch: Vec::new(),
+            start: None,
+        }
+    }
+
+    /// One shaping state per world of a rollout on `map`, or `None`s when `scale` is 0 (off).
+    pub fn for_worlds(
+        map: &tender_world::Map,
+        scale: f32,
+        worlds: usize,
+    ) -> Vec<Option<FrontierShaping>> {
+        if scale == 0.0 {
+            return vec![None; worlds];
+        }
+        let graph = Arc::new(FrontierGraph::build(map));
+        (0..worlds)
+            .map(|_| Some(FrontierShaping::new(Arc::clone(&graph))))
+            .collect()
+    }
+
+    fn distance_sum(&mut self, world: &World) -> f32 {
+        self.frontier.distance_sum(world, &mut self.scratch)
+    }
 }
 
 /// Where one training episode stands.
@@ -57,13 +107,19 @@ impl Decision {
 
 /// Steps `world` with `actions` held for one decision and applies the training ends. `goal` is the current
 /// coverage goal (1.0: every coverable point). The clock is reset when the decision ends the episode.
+/// `shaping` (with `rules.frontier_shaping` not 0) adds the frontier shaping term to the reward.
 pub fn step_decision(
     world: &mut World,
     actions: &[Action],
     rules: EpisodeRules,
     goal: f64,
     clock: &mut EpisodeClock,
+    shaping: Option<&mut FrontierShaping>,
 ) -> Decision {
+    let mut shaping = shaping.filter(|_| rules.frontier_shaping != 0.0);
+    let before = shaping
+        .as_mut()
+        .map(|s| s.start.take().unwrap_or_else(|| s.distance_sum(world)));
     let mut decision = Decision::default();
     let mut newly_covered = 0u64;
     for _ in 0..rules.decision_period.max(1) {
@@ -93,6 +149,16 @@ pub fn step_decision(
         {
             decision.truncated = true;
         }
+    }
+    if let (Some(s), Some(before)) = (shaping, before) {
+        let after = if decision.terminated {
+            0.0
+        } else {
+            s.distance_sum(world)
+        };
+        decision.reward += rules.frontier_shaping * (before - rules.gamma * after);
+        // An ended episode's world is reset before its next decision.
+        s.start = (!decision.ended()).then_some(after);
     }
     if decision.ended() {
         *clock = EpisodeClock::default();

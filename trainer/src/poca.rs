@@ -88,6 +88,10 @@ pub struct Hyperparameters {
     /// ([`tender_world::ObservationOptions::mark_uncovered`]); ours, off by default (the paper's observation).
     #[serde(default)]
     pub mark_uncovered: bool,
+    /// Frontier shaping per metre ([`crate::episodes`]): potential-based, from each worker's geodesic
+    /// distance to the nearest uncovered point; ours, 0 (off) by default.
+    #[serde(default)]
+    pub frontier_shaping: f32,
 }
 
 fn legacy_decision_period() -> u32 {
@@ -126,6 +130,7 @@ impl Default for Hyperparameters {
             goal_promotion: default_goal_promotion(),
             hard_energy: false,
             mark_uncovered: false,
+            frontier_shaping: 0.0,
         }
     }
 }
@@ -247,6 +252,12 @@ impl Hyperparameters {
             self.goal_promotion,
             "must be in (0, 1]",
         )?;
+        check(
+            self.frontier_shaping.is_finite() && (0.0..=10.0).contains(&self.frontier_shaping),
+            "frontier_shaping",
+            self.frontier_shaping,
+            "must be 0 (off) to 10 per metre",
+        )?;
         Ok(())
     }
 
@@ -256,6 +267,8 @@ impl Hyperparameters {
             decision_period: self.decision_period.max(1),
             episode_decisions: self.episode_decisions,
             stall_decisions: self.stall_decisions,
+            frontier_shaping: self.frontier_shaping,
+            gamma: self.gamma,
         }
     }
     /// The energy mode of the training worlds.
@@ -907,14 +920,16 @@ pub fn collect_chunk(
             .worlds
             .par_iter_mut()
             .zip(rollout.clocks.par_iter_mut())
+            .zip(rollout.shaping.par_iter_mut())
             .enumerate()
-            .map(|(e, (world, clock))| {
+            .map(|(e, ((world, clock), shaping))| {
                 step_decision(
                     world,
                     &env_actions[e * slots..(e + 1) * slots],
                     rules,
                     goal,
                     clock,
+                    shaping.as_mut(),
                 )
             })
             .collect();

@@ -7,7 +7,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use tender_world::{ObservationOptions, Role, Scenario, World};
 
-use crate::episodes::{EpisodeClock, EpisodeRules, GoalCurriculum};
+use crate::episodes::{EpisodeClock, EpisodeRules, FrontierShaping, GoalCurriculum};
 use crate::nn::fit;
 use crate::poca::Hyperparameters;
 use crate::team::Team;
@@ -24,6 +24,8 @@ pub struct Rollout {
     pub episode_returns: Vec<f32>,
     /// Decision counters of each env's episode (for the decision cap and the no-progress cut).
     pub clocks: Vec<EpisodeClock>,
+    /// Each env's frontier shaping state (`None` with the shaping off).
+    pub shaping: Vec<Option<FrontierShaping>>,
     pub rules: EpisodeRules,
     pub goals: GoalCurriculum,
     /// What the agents see beyond the paper's observation (`Hyperparameters::observation_options`).
@@ -74,6 +76,7 @@ impl Rollout {
         let envs = hyper.envs;
         let team = Team::of(scenario);
         let base = World::new(scenario.clone(), hyper.energy_mode());
+        let worlds_map = std::sync::Arc::clone(base.map_arc());
         let mut worlds = vec![base; envs];
         for (i, w) in worlds.iter_mut().enumerate() {
             w.reset(seed.wrapping_mul(1_000_003).wrapping_add(i as u64));
@@ -86,6 +89,7 @@ impl Rollout {
             next_seed: seed.wrapping_mul(1_000_003).wrapping_add(envs as u64),
             episode_returns: vec![0.0; envs],
             clocks: vec![EpisodeClock::default(); envs],
+            shaping: FrontierShaping::for_worlds(&worlds_map, hyper.frontier_shaping, envs),
             rules: hyper.episode_rules(),
             goals: GoalCurriculum::new(&hyper.coverage_goals, hyper.goal_promotion, 0),
             observation: hyper.observation_options(),

@@ -1,13 +1,15 @@
 //! The decision period (held actions, summed rewards, decisions counted), the training-only episode ends
 //! and how each bootstraps, the coverage-goal curriculum, and the learned planner's held actions.
 
+use std::sync::Arc;
 use tender_agents::Planner;
+
 use tender_trainer::episodes::{
-    EpisodeClock, EpisodeRules, GOAL_WINDOW, GoalCurriculum, step_decision,
+    EpisodeClock, EpisodeRules, FrontierShaping, GOAL_WINDOW, GoalCurriculum, step_decision,
 };
 use tender_trainer::planner::{Acting, LearnedPlanner};
 use tender_trainer::poca::{Hyperparameters, Networks, Trainer, bootstrap_value};
-use tender_world::{EnergyMode, Scenario, World};
+use tender_world::{EnergyMode, Frontier, FrontierGraph, Scenario, World};
 
 const TINY: &str = include_str!("data/tiny-square.toml");
 
@@ -20,6 +22,8 @@ fn rules(decision_period: u32) -> EpisodeRules {
         decision_period,
         episode_decisions: 0,
         stall_decisions: 0,
+        frontier_shaping: 0.0,
+        gamma: 0.99,
     }
 }
 
@@ -30,7 +34,7 @@ fn a_decision_holds_the_action_for_k_steps_and_sums_their_rewards() {
     let mut by_steps = world.clone();
     let actions = [[1.0, 0.3], [0.7, -0.5], [0.5, 0.0]];
     let mut clock = EpisodeClock::default();
-    let decision = step_decision(&mut world, &actions, rules(5), 1.0, &mut clock);
+    let decision = step_decision(&mut world, &actions, rules(5), 1.0, &mut clock, None);
     let mut sum = 0.0;
     for _ in 0..5 {
         sum += by_steps.step(&actions).reward;
@@ -57,9 +61,9 @@ fn a_decision_stops_at_the_end_of_the_episode() {
     world.reset(0);
     let actions = [[0.0, 0.0], [0.0, 0.0]];
     let mut clock = EpisodeClock::default();
-    let first = step_decision(&mut world, &actions, rules(5), 1.0, &mut clock);
+    let first = step_decision(&mut world, &actions, rules(5), 1.0, &mut clock, None);
     assert_eq!((first.steps, first.truncated), (5, false));
-    let second = step_decision(&mut world, &actions, rules(5), 1.0, &mut clock);
+    let second = step_decision(&mut world, &actions, rules(5), 1.0, &mut clock, None);
     assert_eq!(second.steps, 2, "only the two steps left before max_steps");
     assert!(second.truncated && !second.terminated);
     assert_eq!(
@@ -78,13 +82,14 @@ fn no_new_coverage_cuts_the_episode_as_a_truncation() {
         decision_period: 2,
         episode_decisions: 0,
         stall_decisions: 3,
+        ..rules(1)
     };
     let mut clock = EpisodeClock::default();
     for i in 0..2 {
-        let d = step_decision(&mut world, &still, rules, 1.0, &mut clock);
+        let d = step_decision(&mut world, &still, rules, 1.0, &mut clock, None);
         assert!(!d.ended(), "decision {i}");
     }
-    let d = step_decision(&mut world, &still, rules, 1.0, &mut clock);
+    let d = step_decision(&mut world, &still, rules, 1.0, &mut clock, None);
     assert!(d.truncated && !d.terminated, "{d:?}");
     // A cut bootstraps on the value of the state where it happened; a success does not.
     assert_eq!(bootstrap_value(true, true, d.truncated, false, 2.5), 2.5);
@@ -98,11 +103,12 @@ fn moving_resets_the_no_progress_count() {
         decision_period: 5,
         episode_decisions: 0,
         stall_decisions: 2,
+        ..rules(1)
     };
     let mut clock = EpisodeClock::default();
     let forward = [[1.0, 0.0], [0.0, 0.0]];
     for _ in 0..6 {
-        let d = step_decision(&mut world, &forward, rules, 1.0, &mut clock);
+        let d = step_decision(&mut world, &forward, rules, 1.0, &mut clock, None);
         assert!(
             !d.ended(),
             "a worker driving into uncovered area is never cut"
@@ -119,11 +125,12 @@ fn the_decision_cap_cuts_the_episode_as_a_truncation() {
         decision_period: 1,
         episode_decisions: 4,
         stall_decisions: 0,
+        ..rules(1)
     };
     let mut clock = EpisodeClock::default();
     let forward = [[1.0, 0.2], [0.0, 0.0]];
     let ends: Vec<bool> = (0..4)
-        .map(|_| step_decision(&mut world, &forward, rules, 1.0, &mut clock).truncated)
+        .map(|_| step_decision(&mut world, &forward, rules, 1.0, &mut clock, None).truncated)
         .collect();
     assert_eq!(ends, [false, false, false, true]);
 }
@@ -138,7 +145,7 @@ fn reaching_the_coverage_goal_is_a_success_with_the_finish_bonus() {
     let goal = world.coverage() + 0.002;
     let forward = [[1.0, 0.0], [0.0, 0.0]];
     let mut clock = EpisodeClock::default();
-    let d = step_decision(&mut world, &forward, rules(5), goal, &mut clock);
+    let d = step_decision(&mut world, &forward, rules(5), goal, &mut clock, None);
     let reward: f32 = (0..5).map(|_| plain.step(&forward).reward).sum();
     assert!(world.coverage() >= goal);
     assert!(d.terminated && !d.truncated, "{d:?}");
@@ -156,6 +163,7 @@ fn reaching_the_coverage_goal_is_a_success_with_the_finish_bonus() {
         rules(5),
         1.0,
         &mut EpisodeClock::default(),
+        None,
     );
     assert!(!d.ended());
 }
@@ -247,4 +255,151 @@ fn the_learned_planner_decides_every_k_steps_and_holds_in_between() {
         actions, decided,
         "the state moved on, and so did the decision"
     );
+}
+
+fn shaped(decision_period: u32, scale: f32, gamma: f32) -> EpisodeRules {
+    EpisodeRules {
+        frontier_shaping: scale,
+        gamma,
+        ..rules(decision_period)
+    }
+}
+
+/// Σ over the workers of the geodesic distance to the nearest uncovered point, computed afresh.
+fn frontier_sum(world: &World) -> f32 {
+    let graph = Arc::new(FrontierGraph::build(world.map()));
+    Frontier::new(graph).distance_sum(world, &mut Vec::new())
+}
+
+#[test]
+fn frontier_shaping_adds_gamma_phi_next_minus_phi_and_keeps_the_start_between_decisions() {
+    let (scale, gamma) = (0.05, 0.9);
+    let mut world = World::new(tiny(), EnergyMode::Soft);
+    world.reset(0);
+    // Drive off, turn back over covered ground: the distance to the work left changes both ways.
+    let mut plain = world.clone();
+    let mut shaping = FrontierShaping::for_worlds(world.map(), scale, 1).remove(0);
+    assert!(shaping.is_some());
+    let (mut clock, mut plain_clock) = (EpisodeClock::default(), EpisodeClock::default());
+    let moves = [
+        [1.0, 0.0],
+        [1.0, 0.0],
+        [0.0, 1.0],
+        [0.0, 1.0],
+        [1.0, 0.0],
+        [1.0, 0.0],
+    ];
+    let mut changed = false;
+    for (i, &forward) in moves.iter().enumerate() {
+        let actions = [forward, [0.0, 0.0]];
+        let before = frontier_sum(&world);
+        let d = step_decision(
+            &mut world,
+            &actions,
+            shaped(5, scale, gamma),
+            1.0,
+            &mut clock,
+            shaping.as_mut(),
+        );
+        let p = step_decision(&mut plain, &actions, rules(5), 1.0, &mut plain_clock, None);
+        assert!(!d.ended());
+        let after = frontier_sum(&world);
+        let expected = scale * (before - gamma * after);
+        assert!(
+            (d.reward - p.reward - expected).abs() < 1e-5,
+            "decision {i}: shaping {} vs {expected} (Φ distances {before} -> {after})",
+            d.reward - p.reward
+        );
+        changed |= (before - after).abs() > 0.05;
+    }
+    assert!(changed, "the distances moved");
+    // With the shaping scale 0 the state is ignored and the reward is the plain one.
+    let mut a = plain.clone();
+    let mut b = plain.clone();
+    let off = step_decision(
+        &mut a,
+        &[[1.0, 0.0], [0.0, 0.0]],
+        rules(5),
+        1.0,
+        &mut EpisodeClock::default(),
+        shaping.as_mut(),
+    );
+    let none = step_decision(
+        &mut b,
+        &[[1.0, 0.0], [0.0, 0.0]],
+        rules(5),
+        1.0,
+        &mut EpisodeClock::default(),
+        None,
+    );
+    assert_eq!(off.reward, none.reward);
+}
+
+#[test]
+fn frontier_shaping_telescopes_with_gamma_one_and_a_success_ends_at_potential_zero() {
+    let scale = 0.1;
+    let mut world = World::new(tiny(), EnergyMode::Soft);
+    world.reset(0);
+    let mut plain = world.clone();
+    let mut shaping = FrontierShaping::for_worlds(world.map(), scale, 1).remove(0);
+    let start = frontier_sum(&world);
+    let (mut clock, mut plain_clock) = (EpisodeClock::default(), EpisodeClock::default());
+    let mut total = 0.0f32;
+    for i in 0..8 {
+        let actions = [[1.0, if i % 3 == 2 { 1.0 } else { 0.0 }], [0.0, 0.0]];
+        let d = step_decision(
+            &mut world,
+            &actions,
+            shaped(5, scale, 1.0),
+            1.0,
+            &mut clock,
+            shaping.as_mut(),
+        );
+        let p = step_decision(&mut plain, &actions, rules(5), 1.0, &mut plain_clock, None);
+        total += d.reward - p.reward;
+    }
+    let end = frontier_sum(&world);
+    assert!(
+        (total - scale * (start - end)).abs() < 1e-4,
+        "Σ shaping {total} vs scale (Φ distance start {start} - end {end})"
+    );
+    // A success (the coverage goal reached) is terminal: Φ(s') = 0, the term is -Φ(s) = scale · distance.
+    let goal = world.coverage() + 0.001;
+    let before = frontier_sum(&world);
+    let d = step_decision(
+        &mut world,
+        &[[1.0, 0.0], [0.0, 0.0]],
+        shaped(5, scale, 0.9),
+        goal,
+        &mut clock,
+        shaping.as_mut(),
+    );
+    let p = step_decision(
+        &mut plain,
+        &[[1.0, 0.0], [0.0, 0.0]],
+        rules(5),
+        goal,
+        &mut plain_clock,
+        None,
+    );
+    assert!(d.terminated && p.terminated, "{d:?}");
+    assert!(
+        (d.reward - p.reward - scale * before).abs() < 1e-5,
+        "{} vs {}",
+        d.reward - p.reward,
+        scale * before
+    );
+}
+
+#[test]
+fn frontier_shaping_out_of_range_is_refused_by_name() {
+    for bad in [-0.1, f32::NAN, 11.0] {
+        let hyper = Hyperparameters {
+            frontier_shaping: bad,
+            ..Hyperparameters::default()
+        };
+        let (field, value, _) = hyper.validate().unwrap_err();
+        assert_eq!(field, "frontier_shaping");
+        assert_eq!(value, bad.to_string());
+    }
 }

@@ -8,6 +8,7 @@
 pub mod batch;
 pub mod bound;
 pub mod files;
+pub mod frontier;
 pub mod generate;
 pub mod geometry;
 pub mod map;
@@ -18,6 +19,7 @@ pub mod world;
 
 pub use batch::WorldBatch;
 pub use bound::{LowerBound, lower_bound};
+pub use frontier::{Frontier, FrontierGraph};
 pub use map::Map;
 pub use observe::{
     COMMUNICATION_SIZE, ObservationLayout, ObservationOptions, PERCEPTION_SIZE, ZERO_RANGE_LEN,

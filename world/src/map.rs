@@ -158,6 +158,8 @@ pub struct Map {
     pub raster: Grid,
     /// Sample points inside the area (outside every obstacle).
     pub inside: RowBits,
+    /// Raster centres a worker's centre reaches collision-free from a start (4-connected over the raster).
+    pub reachable: RowBits,
     /// Sample points some reachable, collision-free worker position can cover.
     pub coverable: RowBits,
     pub coverable_count: u64,
@@ -234,6 +236,14 @@ impl Map {
                 }
             }
         }
+        let mut reachable = RowBits::new(&raster);
+        for row in 0..raster.rows {
+            for col in 0..raster.cols {
+                if reached[row * raster.cols + col] {
+                    reachable.set(col, row);
+                }
+            }
+        }
         for (cov, ins) in coverable.words.iter_mut().zip(&inside.words) {
             *cov &= *ins;
         }
@@ -266,6 +276,7 @@ impl Map {
             walls,
             raster,
             inside,
+            reachable,
             coverable,
             coverable_count,
             dropped_count,
