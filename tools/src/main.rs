@@ -1,7 +1,7 @@
 //! `tender`: run, measure, train and soak-test worker-station coverage planners.
 
 use tender_tools::{
-    bench, cluster, curves, distributed, eval, generate, plan, replay, run, soak, train,
+    bench, cluster, curves, distributed, eval, generate, plan, replay, run, select, soak, train,
 };
 
 /// mimalloc keeps freed blocks for reuse; with glibc's allocator the trainer's large per-minibatch
@@ -56,6 +56,8 @@ enum Command {
     Learner(train::TrainArgs),
     /// Collect trajectory chunks for a cluster's learner with its latest weights.
     Rollout(distributed::rollout::RolloutArgs),
+    /// Rank policy files on episodes of their own and copy the best (after `tender train --keep-policies`).
+    Select(select::SelectArgs),
     /// Draw learning curves of several training runs on the same axes.
     Curves(curves::CurvesArgs),
     /// Print throughput figures.
@@ -168,6 +170,7 @@ fn main() {
         Command::Rollout(args) => distributed::rollout::run(args),
         Command::Soak(args) => soak::run(args),
         Command::Curves(args) => curves::command(args),
+        Command::Select(args) => select::run(args),
         Command::Plan {
             what: PlanWhat::MstcStar(args),
         } => plan::mstc_star(args),

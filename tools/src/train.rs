@@ -105,6 +105,11 @@ pub struct TrainArgs {
     /// tiny square (README, "Distributed training").
     #[arg(long, default_value_t = 0)]
     max_policy_lag: u64,
+    /// Also keep every evaluated policy as `<stage folder>/policies/<agent decisions>.tck`, so that
+    /// `tender select` can pick among them on more episodes than the training evaluations have. Training is
+    /// unchanged by it.
+    #[arg(long)]
+    keep_policies: bool,
     /// Any hyperparameter or reward override, `key=value` in TOML syntax (repeatable):
     /// `--set gamma=0.995`, `--set action_mapping=clip`, `--set reward.time=-0.001`. Keys:
     /// docs/training-config.md.
@@ -182,7 +187,7 @@ pub fn summarize(outcomes: &[EvalOutcome]) -> (Option<f32>, f32, f64) {
 }
 
 /// Lower is better: every episode finished and early, else more coverage.
-fn eval_score(t: Option<f32>, finished: f32, coverage: f64) -> f64 {
+pub fn eval_score(t: Option<f32>, finished: f32, coverage: f64) -> f64 {
     match t {
         Some(t) if finished >= 1.0 => t as f64,
         _ => 1e9 - coverage * 1e6,
@@ -290,6 +295,18 @@ impl Algorithm {
                 evaluate_actors(&l.nets.actors, Acting::of(&l.hyper), scenario, seeds)
             }
         }
+    }
+    /// Writes the evaluated policy alone to `path` (`--keep-policies`): the actors, or for the centralized
+    /// ablation its whole network.
+    fn save_policy(&mut self, path: &Path, meta: CheckpointMeta) -> Result<()> {
+        match self {
+            Algorithm::Central(t) => Checkpoint::from_module(&mut t.nets, meta).write(path)?,
+            other => {
+                let nets = &mut other.poca().expect("MA-POCA").nets;
+                Checkpoint::policy(nets, meta).write(path)?;
+            }
+        }
+        Ok(())
     }
     /// Writes the training checkpoint and the policy file (and `best.tck` if asked).
     fn save(&mut self, out: &Path, meta: CheckpointMeta, best: bool) -> Result<()> {
@@ -455,6 +472,7 @@ fn train_from_flags(
         eval_every: args.eval_every.unwrap_or(4),
         eval_seeds: args.eval_seeds.unwrap_or(4),
         source: "command line".into(),
+        keep_policies: args.keep_policies,
         distributed,
         stop,
     };
@@ -478,6 +496,7 @@ fn train_from_config(
         eval_every: args.eval_every.unwrap_or(plan.eval_every),
         eval_seeds: args.eval_seeds.unwrap_or(plan.eval_seeds),
         source: plan.source.clone(),
+        keep_policies: args.keep_policies,
         distributed,
         stop,
     };
@@ -554,6 +573,8 @@ struct RunSettings {
     eval_seeds: u64,
     /// Where the stage came from (config file or command line), for the copy in the run folder.
     source: String,
+    /// Keep every evaluated policy in `<stage folder>/policies/` (`--keep-policies`).
+    keep_policies: bool,
     /// Learn from rollout workers on a cluster instead of stepping worlds here.
     distributed: Option<DistributedSettings>,
     /// Set by SIGINT/SIGTERM: stop after the current update with a checkpoint.
@@ -833,6 +854,10 @@ fn run_stage(
         // checkpoint and drops the newer rows, so every update appears in metrics.csv once.
         write_metrics(out, &previous_rows, &rows)?;
         if let Some((meta, improved)) = checkpoint {
+            if settings.keep_policies {
+                let path = kept_policy_path(out, meta.agent_steps);
+                trainer.save_policy(&path, meta.clone())?;
+            }
             trainer.save(out, meta, improved)?;
         }
         if let (Algorithm::Distributed(d), Some(settings)) = (&trainer, &settings.distributed) {
@@ -872,6 +897,14 @@ fn run_stage(
     );
     println!("wrote {}", out.display());
     Ok(())
+}
+
+/// Where `--keep-policies` keeps the policy evaluated after `agent_steps` decisions (zero-padded, so that
+/// the names sort in training order).
+pub fn kept_policy_path(stage_dir: &Path, agent_steps: u64) -> std::path::PathBuf {
+    stage_dir
+        .join("policies")
+        .join(format!("{agent_steps:010}.tck"))
 }
 
 /// Writes the training checkpoint of a run stopped by a signal (the metrics rows are already written up to

@@ -607,3 +607,106 @@ fn every_config_key_is_documented_and_the_shipped_configs_load() {
         );
     }
 }
+
+/// `--keep-policies` keeps one policy per evaluation; `tender select` ranks them on episodes of its own,
+/// copies the best, writes one CSV row per policy, and names a bad file or an empty folder.
+#[test]
+fn kept_policies_are_ranked_by_select_and_the_best_is_copied() {
+    let dir = temp_dir("select");
+    let out = dir.join("run");
+    let out_s = out.to_str().unwrap();
+    let (ok, stdout, stderr) = tender(&[
+        "train",
+        "--scenario",
+        TINY,
+        "--steps",
+        "1200",
+        "--envs",
+        "2",
+        "--time-horizon",
+        "16",
+        "--buffer-size",
+        "400",
+        "--batch-size",
+        "128",
+        "--eval-every",
+        "1",
+        "--eval-seeds",
+        "1",
+        "--keep-policies",
+        "--out",
+        out_s,
+    ]);
+    assert!(ok, "{stdout}{stderr}");
+    let metrics = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+    let evaluations = metrics.lines().skip(1).count();
+    let mut kept: Vec<_> = std::fs::read_dir(out.join("policies"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    kept.sort();
+    assert_eq!(
+        kept.len(),
+        evaluations,
+        "one policy per evaluation: {kept:?}"
+    );
+    assert!(evaluations >= 2, "{metrics}");
+    // The names are the decisions trained, zero-padded: name order is training order.
+    let steps: Vec<u64> = kept
+        .iter()
+        .map(|p| p.file_stem().unwrap().to_str().unwrap().parse().unwrap())
+        .collect();
+    assert!(steps.windows(2).all(|w| w[0] < w[1]), "{steps:?}");
+    let last = std::fs::read(kept.last().unwrap()).unwrap();
+    assert_eq!(
+        last,
+        std::fs::read(out.join("policy.tck")).unwrap(),
+        "the last kept is the last policy"
+    );
+
+    let best = dir.join("selected.tck");
+    let csv = dir.join("select.csv");
+    let (ok, stdout, stderr) = tender(&[
+        "select",
+        out.join("policies").to_str().unwrap(),
+        "--scenario",
+        TINY,
+        "--seeds",
+        "2",
+        "--out",
+        best.to_str().unwrap(),
+        "--csv",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stdout}{stderr}");
+    assert!(stdout.contains("world seeds 2000..2001"), "{stdout}");
+    let rows = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(rows.lines().count(), kept.len() + 1, "{rows}");
+    let picked = std::fs::read(&best).unwrap();
+    assert!(
+        kept.iter().any(|p| std::fs::read(p).unwrap() == picked),
+        "the copy is one of the kept policies"
+    );
+    // The winner has the lowest score: its row is the table's first.
+    let first_row = stdout.lines().find(|l| l.starts_with("| 1 |")).unwrap();
+    let winner = stdout.lines().find(|l| l.starts_with("best: ")).unwrap();
+    let winner_path = winner["best: ".len()..].split(" -> ").next().unwrap();
+    assert!(first_row.contains(winner_path), "{stdout}");
+
+    // Bad input: a file that is no checkpoint, an empty folder.
+    let junk = dir.join("junk.tck");
+    std::fs::write(&junk, b"not a checkpoint").unwrap();
+    let (ok, _, stderr) = tender(&["select", junk.to_str().unwrap(), "--seeds", "1"]);
+    assert!(!ok && stderr.contains("junk.tck"), "{stderr}");
+    // A policy of a scenario that is not a test case, without --scenario: named, with the way out.
+    let (ok, _, stderr) = tender(&["select", kept[0].to_str().unwrap()]);
+    assert!(
+        !ok && stderr.contains("tiny-square") && stderr.contains("--scenario"),
+        "{stderr}"
+    );
+    let empty = dir.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let (ok, _, stderr) = tender(&["select", empty.to_str().unwrap()]);
+    assert!(!ok && stderr.contains("no .tck policy files"), "{stderr}");
+    std::fs::remove_dir_all(dir).unwrap();
+}

@@ -67,14 +67,9 @@ impl LearnedPlanner {
 
     /// [`LearnedPlanner::from_checkpoint`] on a checkpoint already read.
     pub fn from_loaded(checkpoint: &Checkpoint) -> Result<LearnedPlanner, CheckpointError> {
-        let mut nets = Networks::new(0);
-        checkpoint.load_module(&mut nets.actors[0], "actor.worker")?;
-        checkpoint.load_module(&mut nets.actors[1], "actor.station")?;
-        let [worker, station] = nets.actors;
-        let acting = checkpoint.header.acting();
         Ok(LearnedPlanner::new(
-            [worker, station],
-            acting,
+            load_actors(checkpoint)?,
+            checkpoint.header.acting(),
             checkpoint.header.scenario.clone(),
         ))
     }
@@ -146,6 +141,14 @@ pub struct EvalOutcome {
     pub t_finish: Option<f32>,
     pub coverage: f64,
     pub steps: u32,
+}
+
+/// The worker and station actors of a policy or training checkpoint.
+pub fn load_actors(checkpoint: &Checkpoint) -> Result<[Actor; 2], CheckpointError> {
+    let mut nets = Networks::new(0);
+    checkpoint.load_module(&mut nets.actors[0], "actor.worker")?;
+    checkpoint.load_module(&mut nets.actors[1], "actor.station")?;
+    Ok(nets.actors)
 }
 
 /// Runs the actors deterministically in hard energy mode, one episode per seed, in parallel.

@@ -155,7 +155,7 @@ fn nearest_positive_cell(grid: &crate::map::Grid, values: &[f32], p: Vec2) -> Op
 
 /// The pixel on the border of a `size`-pixel image in the direction of ego-frame offset `(forward, right)`
 /// (not zero), for a point beyond the image.
-pub fn border_pixel(forward: f32, right: f32, size: usize) -> (usize, usize) {
+fn border_pixel(forward: f32, right: f32, size: usize) -> (usize, usize) {
     let half = size as f32 * 0.5;
     // Scale the offset onto the square of half-side just under `half` pixels.
     let scale = (half - 0.5) / forward.abs().max(right.abs()).max(f32::MIN_POSITIVE);
