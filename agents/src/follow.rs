@@ -13,8 +13,8 @@ use glam::Vec2;
 use tender_world::{Action, World};
 
 use crate::route::{
-    Mover, REACHED, RETURN_MARGIN, RETURN_TRIP_FACTOR, SHADOW_DISTANCE, dock_approach, must_return,
-    nearest_station,
+    Mover, REACHED, RETURN_MARGIN, RETURN_TRIP_FACTOR, SHADOW_DISTANCE, dock_approach, make_way,
+    must_return, nearest_station,
 };
 use crate::{GreedyPlanner, Planner};
 
@@ -189,7 +189,12 @@ pub(crate) fn station_actions(
             .filter(|&w| world.docked_on(w).is_none())
             .min_by(|&a, &b| world.charge(a).total_cmp(&world.charge(b)))
         {
-            mover.drive(world, body, world.position(w), SHADOW_DISTANCE, &[])
+            // Shadowing: keep near the worker, but never parked in front of it (in a door or a lane one
+            // body wide, the worker would wait behind the station for good).
+            match make_way(world, body, w) {
+                Some(aside) => mover.drive(world, body, aside, REACHED, &[]),
+                None => mover.drive(world, body, world.position(w), SHADOW_DISTANCE, &[]),
+            }
         } else {
             [0.0, 0.0]
         };

@@ -77,8 +77,8 @@ impl MobileBcd {
             let cell = &decomposition.cells[id];
             for col in crate::bcd::lane_columns(cell, reach) {
                 let (lo, hi) = cell.intervals[col - cell.first_col];
-                let a = nav.grid.centre(col, lo);
-                let b = nav.grid.centre(col, hi);
+                let a = nav.centre_of(nav.index(col, lo));
+                let b = nav.centre_of(nav.index(col, hi));
                 let lane = if last_point.distance(a) <= last_point.distance(b) {
                     [a, b]
                 } else {

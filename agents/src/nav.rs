@@ -1,5 +1,12 @@
 //! A navigation grid over the area for one body radius, with breadth-first search (8-connected, no corner
 //! cutting) to the nearest cell that satisfies a goal test.
+//!
+//! A cell is free when a body fits at its centre. Where a passage a body fits through is narrower than the
+//! grid can see (a 1.2 m door leaves a band of 0.4 m for a 0.35 m body's centre, which the centres of 0.5 m
+//! cells can all miss), the grid adds *bridge* cells: cells whose centre is blocked but which hold a point
+//! where the body fits (an *anchor*, one of the coverage raster's centres), chosen as the shortest chain of
+//! such cells between two parts of the grid that are otherwise not connected. A bridge cell's position is
+//! its anchor. Nothing else changes, so a map whose free cells are all connected gets no bridge cells.
 
 use glam::Vec2;
 
@@ -11,6 +18,8 @@ use tender_world::map::{Grid, Map};
 pub struct NavGrid {
     pub grid: Grid,
     pub free: Vec<bool>,
+    /// Where a body stands in each bridge cell (its centre is blocked); other cells use their centre.
+    anchors: std::collections::HashMap<usize, Vec2>,
     // BFS scratch, reused between searches.
     parent: Vec<u32>,
     stamp: Vec<u32>,
@@ -19,9 +28,66 @@ pub struct NavGrid {
 }
 
 const NONE: u32 = u32::MAX;
+const EIGHT: [(i64, i64); 8] = [
+    (1, 0),
+    (-1, 0),
+    (0, 1),
+    (0, -1),
+    (1, 1),
+    (1, -1),
+    (-1, 1),
+    (-1, -1),
+];
+
+/// Connected parts of a grid's free cells.
+struct Parts {
+    label: Vec<u32>,
+    count: u32,
+}
+
+/// For each blocked-centre cell of `grid` that holds a coverage raster centre with `clearance` (inside the
+/// area), the one nearest its centre. The raster's clearances are exact at its centres
+/// (`Map::clearance_lower_bound` plus the half diagonal).
+fn raster_anchors(
+    map: &Map,
+    grid: &Grid,
+    free: &[bool],
+    clearance: f32,
+) -> std::collections::HashMap<usize, Vec2> {
+    let raster = &map.raster;
+    let half_diagonal = raster.resolution * std::f32::consts::FRAC_1_SQRT_2;
+    let mut anchors: std::collections::HashMap<usize, (Vec2, f32)> =
+        std::collections::HashMap::new();
+    for row in 0..raster.rows {
+        for col in 0..raster.cols {
+            let lower = map.clearance_lower_bound[row * raster.cols + col];
+            if lower + half_diagonal < clearance || !map.inside.get(col, row) {
+                continue;
+            }
+            let p = raster.centre(col, row);
+            let Some((c, r)) = grid.cell_of(p) else {
+                continue;
+            };
+            let cell = r * grid.cols + c;
+            if free[cell] {
+                continue;
+            }
+            let d = p.distance_squared(grid.centre(c, r));
+            let entry = anchors.entry(cell).or_insert((p, d));
+            if d < entry.1 {
+                *entry = (p, d);
+            }
+        }
+    }
+    anchors
+        .into_iter()
+        .map(|(cell, (p, _))| (cell, p))
+        .collect()
+}
 
 impl NavGrid {
-    /// Cells of `resolution` metres whose centre has at least `radius + margin` clearance from every wall.
+    /// Cells of `resolution` metres whose centre has at least `radius + margin` clearance from every wall,
+    /// plus the bridge cells that join parts of them a body can pass between (module doc).
     pub fn new(map: &Map, resolution: f32, radius: f32, margin: f32) -> NavGrid {
         let raster = &map.raster;
         let max = Vec2::new(
@@ -38,23 +104,201 @@ impl NavGrid {
             }
         }
         let len = grid.len();
-        NavGrid {
+        let mut nav = NavGrid {
             grid,
             free,
+            anchors: std::collections::HashMap::new(),
             parent: vec![NONE; len],
             stamp: vec![0; len],
             epoch: 0,
             queue: VecDeque::new(),
+        };
+        nav.add_bridges(map, radius + margin);
+        nav
+    }
+
+    /// Bridge cells: for each group of connected blocked-centre cells that hold an anchor and touch two or
+    /// more parts of the grid that are not connected, the shortest chain of its cells from one part to each
+    /// other, in side steps (the segments between consecutive positions clear for a disc of `clearance`).
+    fn add_bridges(&mut self, map: &Map, clearance: f32) {
+        let anchors = raster_anchors(map, &self.grid, &self.free, clearance);
+        if anchors.is_empty() {
+            return;
         }
+        let parts = self.parts();
+        let mut joined: Vec<u32> = (0..parts.count).collect();
+        fn root(joined: &mut [u32], mut a: u32) -> u32 {
+            while joined[a as usize] != a {
+                joined[a as usize] = joined[joined[a as usize] as usize];
+                a = joined[a as usize];
+            }
+            a
+        }
+        let clear = |a: Vec2, b: Vec2| {
+            let samples = (a.distance(b) / 0.05).ceil().max(1.0) as usize;
+            (0..=samples)
+                .all(|i| map.disc_is_free(a + (b - a) * (i as f32 / samples as f32), clearance))
+        };
+        let mut seen = std::collections::HashSet::new();
+        let mut keys: Vec<usize> = anchors.keys().copied().collect();
+        keys.sort_unstable();
+        for &start in &keys {
+            if !seen.insert(start) {
+                continue;
+            }
+            // The group of anchored cells connected to `start`.
+            let mut group = vec![start];
+            let mut k = 0;
+            while k < group.len() {
+                for n in self.neighbours(group[k]) {
+                    if anchors.contains_key(&n) && seen.insert(n) {
+                        group.push(n);
+                    }
+                }
+                k += 1;
+            }
+            // The parts it touches, with the group cells touching each (and clear to step onto).
+            let mut touching: Vec<(u32, usize)> = Vec::new();
+            for &cell in &group {
+                for n in self.side_neighbours(cell) {
+                    if self.free[n] && clear(self.centre_of(n), anchors[&cell]) {
+                        touching.push((parts.label[n], cell));
+                    }
+                }
+            }
+            let mut labels: Vec<u32> = touching.iter().map(|&(l, _)| l).collect();
+            labels.sort_unstable();
+            labels.dedup();
+            if labels.len() < 2 {
+                continue;
+            }
+            let in_group: std::collections::HashSet<usize> = group.iter().copied().collect();
+            for &other in &labels[1..] {
+                let first = labels[0];
+                if root(&mut joined, first) == root(&mut joined, other) {
+                    continue;
+                }
+                // Breadth-first over the group from the cells touching `first` to one touching `other`.
+                let sources: Vec<usize> = touching
+                    .iter()
+                    .filter(|&&(l, _)| l == first)
+                    .map(|&(_, c)| c)
+                    .collect();
+                let targets: std::collections::HashSet<usize> = touching
+                    .iter()
+                    .filter(|&&(l, _)| l == other)
+                    .map(|&(_, c)| c)
+                    .collect();
+                let mut parent: std::collections::HashMap<usize, usize> =
+                    sources.iter().map(|&c| (c, c)).collect();
+                let mut queue: VecDeque<usize> = sources.into_iter().collect();
+                let mut end = None;
+                while let Some(cell) = queue.pop_front() {
+                    if targets.contains(&cell) {
+                        end = Some(cell);
+                        break;
+                    }
+                    for n in self.side_neighbours(cell) {
+                        if in_group.contains(&n)
+                            && !parent.contains_key(&n)
+                            && clear(anchors[&cell], anchors[&n])
+                        {
+                            parent.insert(n, cell);
+                            queue.push_back(n);
+                        }
+                    }
+                }
+                let Some(mut cell) = end else {
+                    continue;
+                };
+                loop {
+                    self.free[cell] = true;
+                    self.anchors.insert(cell, anchors[&cell]);
+                    let up = parent[&cell];
+                    if up == cell {
+                        break;
+                    }
+                    cell = up;
+                }
+                let (a, b) = (root(&mut joined, first), root(&mut joined, other));
+                joined[b as usize] = a;
+            }
+        }
+    }
+
+    /// Connected parts of the free cells (the search's moves: 8-connected, no corner cutting).
+    fn parts(&self) -> Parts {
+        let mut label = vec![u32::MAX; self.free.len()];
+        let mut count = 0;
+        let mut stack = Vec::new();
+        for start in 0..self.free.len() {
+            if !self.free[start] || label[start] != u32::MAX {
+                continue;
+            }
+            label[start] = count;
+            stack.push(start);
+            while let Some(cell) = stack.pop() {
+                for n in self.moves(cell) {
+                    if label[n] == u32::MAX {
+                        label[n] = count;
+                        stack.push(n);
+                    }
+                }
+            }
+            count += 1;
+        }
+        Parts { label, count }
+    }
+
+    /// The 8 neighbours of `cell` inside the grid.
+    fn neighbours(&self, cell: usize) -> impl Iterator<Item = usize> + '_ {
+        let (cols, rows) = (self.grid.cols as i64, self.grid.rows as i64);
+        let (col, row) = ((cell as i64) % cols, (cell as i64) / cols);
+        EIGHT.iter().filter_map(move |&(dc, dr)| {
+            let (nc, nr) = (col + dc, row + dr);
+            (nc >= 0 && nr >= 0 && nc < cols && nr < rows).then_some((nr * cols + nc) as usize)
+        })
+    }
+
+    /// The 4 side neighbours of `cell` inside the grid: bridges are chains of side steps, so that a
+    /// 4-connected flood (mobile-BCD's) passes them as well as the 8-connected search.
+    fn side_neighbours(&self, cell: usize) -> impl Iterator<Item = usize> + '_ {
+        self.neighbours(cell).filter(move |&n| {
+            n % self.grid.cols == cell % self.grid.cols
+                || n / self.grid.cols == cell / self.grid.cols
+        })
+    }
+
+    /// The free cells the search moves to from `cell`: 8-connected, a diagonal only past two free sides.
+    fn moves(&self, cell: usize) -> impl Iterator<Item = usize> + '_ {
+        let cols = self.grid.cols;
+        let (col, row) = (cell % cols, cell / cols);
+        self.neighbours(cell).filter(move |&n| {
+            let (nc, nr) = (n % cols, n / cols);
+            self.free[n]
+                && (nc == col
+                    || nr == row
+                    || (self.free[row * cols + nc] && self.free[nr * cols + col]))
+        })
     }
 
     pub fn index(&self, col: usize, row: usize) -> usize {
         row * self.grid.cols + col
     }
 
+    /// Where a body stands in cell `index`: its centre, or a bridge cell's anchor.
     pub fn centre_of(&self, index: usize) -> Vec2 {
-        self.grid
-            .centre(index % self.grid.cols, index / self.grid.cols)
+        match self.anchors.get(&index) {
+            Some(&anchor) => anchor,
+            None => self
+                .grid
+                .centre(index % self.grid.cols, index / self.grid.cols),
+        }
+    }
+
+    /// Cells added as bridges (module doc).
+    pub fn bridge_count(&self) -> usize {
+        self.anchors.len()
     }
 
     /// The free cell nearest to `p` (searching outward a few rings), if any.
