@@ -436,8 +436,9 @@ impl Recorder {
         frame_every: u32,
         start: Option<&[u8]>,
     ) -> Result<Recorder> {
-        let options =
-            mcap::WriteOptions::new().library(format!("tender {}", env!("CARGO_PKG_VERSION")));
+        let options = mcap::WriteOptions::new()
+            .library(format!("tender {}", env!("CARGO_PKG_VERSION")))
+            .emit_message_indexes(false);
         let mut writer = options
             .create(BufWriter::new(file))
             .with_context(|| format!("{}: cannot start the MCAP file", path.display()))?;

@@ -196,6 +196,20 @@ fn channels_schemas_and_counts_match_the_episode() {
         .map(|m| m.name.as_str())
         .collect::<Vec<_>>();
     assert_eq!(metadata, ["tender.episode"]);
+    // Chunk indexes for seeking by chunk, no per-message indexes (README, "Recordings": the size target).
+    assert!(!summary.chunk_indexes.is_empty());
+    assert!(
+        summary
+            .chunk_indexes
+            .iter()
+            .all(|c| c.message_index_offsets.is_empty()),
+        "no message indexes are written"
+    );
+    assert!(
+        bytes.len() < 159_000,
+        "star / static-MSTC* seed 0 in under a third of the 477 KB of recording version 1: {} bytes",
+        bytes.len()
+    );
 
     // The official Python reader agrees, where it is installed (CI installs it).
     let python = Command::new("python3").args(["-c", "import mcap"]).status();
