@@ -30,6 +30,8 @@ struct Track {
 /// See the module documentation.
 #[derive(Default)]
 pub struct GreedyPlanner {
+    /// What the workers' grid can serve, computed at the first give-up check of an episode.
+    grid_reach: std::sync::OnceLock<crate::reach::GridReach>,
     worker_nav: Option<NavGrid>,
     station_nav: Option<NavGrid>,
     tracks: Vec<Track>,
@@ -319,6 +321,7 @@ impl Planner for GreedyPlanner {
     }
 
     fn reset(&mut self, world: &World) {
+        self.grid_reach = std::sync::OnceLock::new();
         let s = world.scenario();
         self.worker_nav = Some(NavGrid::new(
             world.map(),
@@ -339,6 +342,12 @@ impl Planner for GreedyPlanner {
             })
             .collect();
         self.last_plan_step = None;
+    }
+
+    fn give_up(&self, world: &World) -> Option<String> {
+        self.grid_reach
+            .get_or_init(|| crate::reach::GridReach::new(world))
+            .give_up(world)
     }
 
     fn act(&mut self, world: &World, actions: &mut [Action]) {

@@ -50,6 +50,8 @@ fn reachable(nav: &crate::nav::NavGrid, start: Vec2) -> Vec<bool> {
 /// to the nearest worker that needs a recharge.
 #[derive(Default)]
 pub struct MobileBcd {
+    /// What the workers' grid can serve, computed at the first give-up check of an episode.
+    grid_reach: std::sync::OnceLock<crate::reach::GridReach>,
     workers: Followers,
     station_mover: Option<Mover>,
     /// Number of boustrophedon cells, for reports.
@@ -98,6 +100,7 @@ impl Planner for MobileBcd {
     }
 
     fn reset(&mut self, world: &World) {
+        self.grid_reach = std::sync::OnceLock::new();
         let s = world.scenario();
         let mover = Mover::new(world, s.workers.body_radius);
         let lanes = self.lanes(world, &mover.nav);
@@ -124,6 +127,12 @@ impl Planner for MobileBcd {
             self.station_mover.as_mut().expect("reset first"),
             actions,
         );
+    }
+
+    fn give_up(&self, world: &World) -> Option<String> {
+        self.grid_reach
+            .get_or_init(|| crate::reach::GridReach::new(world))
+            .give_up(world)
     }
 
     fn waits(&self) -> u32 {

@@ -143,6 +143,8 @@ struct Group {
 /// over their adjacency, parks at each one's centre, and its workers cover it by static-MSTC* around it.
 #[derive(Default)]
 pub struct MobileMstc {
+    /// What the workers' grid can serve, computed at the first give-up check of an episode.
+    grid_reach: std::sync::OnceLock<crate::reach::GridReach>,
     groups: Vec<Group>,
     routes: Vec<WorkerRoute>,
     worker_mover: Option<Mover>,
@@ -295,6 +297,7 @@ impl Planner for MobileMstc {
     }
 
     fn reset(&mut self, world: &World) {
+        self.grid_reach = std::sync::OnceLock::new();
         let s = world.scenario();
         self.worker_mover = Some(Mover::new(world, s.workers.body_radius));
         self.station_mover = Some(Mover::new(world, s.stations.body_radius));
@@ -423,6 +426,12 @@ impl Planner for MobileMstc {
         if !free_stations.is_empty() && self.groups.iter().all(|g| g.phase == Phase::Done) {
             station_actions(world, &self.routes, station_mover, actions);
         }
+    }
+
+    fn give_up(&self, world: &World) -> Option<String> {
+        self.grid_reach
+            .get_or_init(|| crate::reach::GridReach::new(world))
+            .give_up(world)
     }
 
     fn waits(&self) -> u32 {

@@ -250,6 +250,24 @@ impl NavGrid {
         Parts { label, count }
     }
 
+    /// The free cells the search reaches from any of `starts` (its moves: 8-connected, no corner cutting).
+    pub fn connected_to(&self, starts: &[usize]) -> Vec<bool> {
+        let mut seen = vec![false; self.free.len()];
+        let mut stack: Vec<usize> = starts.iter().copied().filter(|&s| self.free[s]).collect();
+        for &s in &stack {
+            seen[s] = true;
+        }
+        while let Some(cell) = stack.pop() {
+            for n in self.moves(cell) {
+                if !seen[n] {
+                    seen[n] = true;
+                    stack.push(n);
+                }
+            }
+        }
+        seen
+    }
+
     /// The 8 neighbours of `cell` inside the grid.
     fn neighbours(&self, cell: usize) -> impl Iterator<Item = usize> + '_ {
         let (cols, rows) = (self.grid.cols as i64, self.grid.rows as i64);

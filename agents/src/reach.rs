@@ -188,11 +188,66 @@ impl StaticReach {
             ));
         }
         if self.off_grid > 0.0 {
-            parts.push(format!(
-                "{:.2}% of the area is covered only from places the {NAV_RESOLUTION} m navigation grid does not reach (passages too narrow for its cells)",
-                self.off_grid * 100.0
-            ));
+            parts.push(off_grid_reason(self.off_grid));
         }
         (!parts.is_empty()).then(|| parts.join("; "))
+    }
+}
+
+fn off_grid_reason(fraction: f64) -> String {
+    format!(
+        "{:.2}% of the area is covered only from places the {NAV_RESOLUTION} m navigation grid does not reach (passages too narrow for its cells)",
+        fraction * 100.0
+    )
+}
+
+/// What any planner that drives on the workers' navigation grid can cover, whatever its stations do: the
+/// coverable points within the cover radius (less [`COVER_MARGIN`]) of a cell connected to a worker's start.
+/// The mobile planners and greedy state the rest as out of reach once they have covered all of this.
+pub struct GridReach {
+    servable: RowBits,
+    /// Coverable points covered from no connected cell, as a fraction of the coverable area.
+    pub off_grid: f64,
+}
+
+impl GridReach {
+    pub fn new(world: &World) -> GridReach {
+        let s = world.scenario();
+        let map = world.map();
+        let nav = NavGrid::new(map, NAV_RESOLUTION, s.workers.body_radius, WALL_MARGIN);
+        let starts: Vec<usize> = (0..world.worker_count())
+            .filter_map(|i| nav.nearest_free(world.position(i)))
+            .collect();
+        let mut servable = RowBits::new(&map.raster);
+        for (cell, _) in nav
+            .connected_to(&starts)
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| **c)
+        {
+            stamp_disc(
+                &map.raster,
+                &mut servable,
+                nav.centre_of(cell),
+                (s.workers.cover_radius - COVER_MARGIN).max(0.0),
+            );
+        }
+        for (b, coverable) in servable.words.iter_mut().zip(&map.coverable.words) {
+            *b &= *coverable;
+        }
+        let off_grid = 1.0 - servable.count() as f64 / map.coverable_count.max(1) as f64;
+        GridReach { servable, off_grid }
+    }
+
+    /// The reason to end with, once every point the grid serves is covered and some are out of its reach.
+    pub fn give_up(&self, world: &World) -> Option<String> {
+        let done = self
+            .servable
+            .words
+            .iter()
+            .zip(&world.covered().words)
+            .all(|(s, c)| s & !c == 0);
+        (self.off_grid > 0.0 && done && world.coverage() < 1.0)
+            .then(|| off_grid_reason(self.off_grid))
     }
 }

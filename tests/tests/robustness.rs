@@ -143,3 +143,48 @@ fn the_test_cases_are_within_reach_of_their_static_stations() {
         assert_eq!(reach.reason(), None, "{name}");
     }
 }
+
+/// A building of rooms (gen-rooms-small-0) where 0.11% of the area is covered only from places the 0.5 m
+/// navigation grid does not reach: greedy and the mobile baselines used to stand still at 99.93-99.94% for
+/// good (stalled); each now covers everything the grid serves, then ends stating why the rest is beyond it.
+#[test]
+fn planners_state_what_the_navigation_grid_cannot_reach_instead_of_stalling() {
+    let scenario = generate(Kind::Rooms, Size::Small, 0).unwrap();
+    for name in ["greedy", "mobile-bcd", "mobile-mstc"] {
+        let mut world = World::new(scenario.clone(), EnergyMode::Hard);
+        world.reset(0);
+        let mut planner: Box<dyn Planner> = planner_by_name(name).unwrap();
+        planner.reset(&world);
+        let mut actions: Vec<Action> = vec![[0.0, 0.0]; world.agent_count()];
+        let mut reason = None;
+        while !world.terminated() && !world.truncated() {
+            planner.act(&world, &mut actions);
+            world.step(&actions);
+            if world
+                .steps()
+                .is_multiple_of(tender_agents::GIVE_UP_CHECK_STEPS)
+            {
+                reason = planner.give_up(&world);
+                if reason.is_some() {
+                    break;
+                }
+            }
+        }
+        let reason = reason.unwrap_or_else(|| {
+            panic!(
+                "{name}: no reason stated; ended at {:.3}% after {} steps",
+                world.coverage() * 100.0,
+                world.steps()
+            )
+        });
+        assert!(
+            reason.contains("navigation grid does not reach"),
+            "{name}: {reason}"
+        );
+        assert!(
+            world.coverage() > 0.998,
+            "{name}: {:.3}%",
+            world.coverage() * 100.0
+        );
+    }
+}
