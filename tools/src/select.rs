@@ -118,6 +118,16 @@ pub fn run(args: SelectArgs) -> Result<()> {
             score: eval_score(t_finish, finished, coverage),
         });
         bar.inc(1);
+        if bar.is_hidden() {
+            // No terminal (a log file): one line per policy instead of the bar.
+            println!(
+                "{}: {:.0}% finished, mean T_finish {}, {:.3}% covered",
+                path.display(),
+                finished * 100.0,
+                t_finish.map_or("-".into(), |t| format!("{t:.1} s")),
+                coverage * 100.0
+            );
+        }
         bar.set_message(format!(
             "| last: {:.0}% finished, {:.2}% covered",
             finished * 100.0,
