@@ -28,16 +28,7 @@ pub struct NavGrid {
 }
 
 const NONE: u32 = u32::MAX;
-const EIGHT: [(i64, i64); 8] = [
-    (1, 0),
-    (-1, 0),
-    (0, 1),
-    (0, -1),
-    (1, 1),
-    (1, -1),
-    (-1, 1),
-    (-1, -1),
-];
+const EIGHT: [(i64, i64); 8] = tender_world::map::NEIGHBOURS_8;
 
 /// Connected parts of a grid's free cells.
 struct Parts {
@@ -384,16 +375,7 @@ impl NavGrid {
                 (cell % self.grid.cols) as i64,
                 (cell / self.grid.cols) as i64,
             );
-            for (dc, dr) in [
-                (1, 0),
-                (-1, 0),
-                (0, 1),
-                (0, -1),
-                (1, 1),
-                (1, -1),
-                (-1, 1),
-                (-1, -1),
-            ] {
+            for (dc, dr) in EIGHT {
                 let (nc, nr) = (col + dc, row + dr);
                 if nc < 0 || nr < 0 || nc >= cols || nr >= rows {
                     continue;

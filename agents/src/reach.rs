@@ -79,16 +79,7 @@ impl StaticReach {
             // is the planners' inner loop, and a shared helper cost it 10-15% of a step
             // (`tender bench planners --sizes medium`, two builds alternated in one session).
             let (col, row) = ((cell % g.cols) as i64, (cell / g.cols) as i64);
-            for (dc, dr) in [
-                (1, 0),
-                (-1, 0),
-                (0, 1),
-                (0, -1),
-                (1, 1),
-                (1, -1),
-                (-1, 1),
-                (-1, -1),
-            ] {
+            for (dc, dr) in tender_world::map::NEIGHBOURS_8 {
                 let (nc, nr) = (col + dc, row + dr);
                 if nc < 0 || nr < 0 || nc >= g.cols as i64 || nr >= g.rows as i64 {
                     continue;

@@ -31,16 +31,7 @@ pub const FRONTIER_CELL: f32 = 1.0;
 const SIDE: u32 = 5;
 const DIAGONAL: u32 = 7;
 /// Neighbour offsets (column, row), sides first; bit `k` of a cell's edge mask is `NEIGHBOURS[k]`.
-const NEIGHBOURS: [(i32, i32); 8] = [
-    (1, 0),
-    (-1, 0),
-    (0, 1),
-    (0, -1),
-    (1, 1),
-    (1, -1),
-    (-1, 1),
-    (-1, -1),
-];
+const NEIGHBOURS: [(i64, i64); 8] = crate::map::NEIGHBOURS_8;
 const UNREACHED: u32 = u32::MAX;
 
 /// The static part: cells, which are free, and which are joined. Built once per map and shared.
@@ -141,8 +132,8 @@ impl FrontierGraph {
 
     fn neighbour(&self, cell: usize, k: usize) -> Option<usize> {
         let (c, r) = (
-            (cell % self.grid.cols) as i32,
-            (cell / self.grid.cols) as i32,
+            (cell % self.grid.cols) as i64,
+            (cell / self.grid.cols) as i64,
         );
         let (dc, dr) = NEIGHBOURS[k];
         let (nc, nr) = (c + dc, r + dr);

@@ -58,6 +58,19 @@ impl Grid {
     }
 }
 
+/// The 8 neighbour offsets of a grid cell as (column, row), the 4 sides first, then the diagonals. Every
+/// 8-connected grid search of the world and the planners walks them in this order.
+pub const NEIGHBOURS_8: [(i64, i64); 8] = [
+    (1, 0),
+    (-1, 0),
+    (0, 1),
+    (0, -1),
+    (1, 1),
+    (1, -1),
+    (-1, 1),
+    (-1, -1),
+];
+
 /// A bitset laid out in rows of whole 64-bit words, so that a row span is a few word operations.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RowBits {
