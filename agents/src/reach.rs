@@ -186,9 +186,13 @@ impl StaticReach {
 }
 
 fn off_grid_reason(fraction: f64) -> String {
+    let share = if fraction < 0.5e-4 {
+        "less than 0.01%".to_string()
+    } else {
+        format!("{:.2}%", fraction * 100.0)
+    };
     format!(
-        "{:.2}% of the area is covered only from places the {NAV_RESOLUTION} m navigation grid does not reach (passages too narrow for its cells)",
-        fraction * 100.0
+        "{share} of the area is covered only from places the {NAV_RESOLUTION} m navigation grid does not reach (passages too narrow for its cells)"
     )
 }
 

@@ -160,19 +160,26 @@ fn is_service_shm(name: &str) -> bool {
     name.starts_with("iox2_") && !name.ends_with(".global_mgmt")
 }
 
-/// Growth of the last sample over the first sample at or after `warm`, if the samples span `min_span`
-/// seconds after it: (index of that first sample, its KiB, the last KiB, the growth fraction).
+/// Growth of the last sample over the warm-up's high-water mark (the highest sample up to the first one at
+/// or after `warm`), if the samples span `min_span` seconds after that first one: (index of that first
+/// sample, the high-water KiB, the last KiB, the growth fraction).
+///
+/// The high-water mark, not the sample at the end of warm-up: an allocator hands freed pages back to the
+/// kernel and takes them again later, so a process can step back up to a size it had during warm-up without
+/// holding anything more (a 20-minute soak's world-server: 23.6 MB at 20 s, 18.4 MB from 240 s, 22.0 MB from
+/// 699 s to the end, all of it anonymous memory). A leak grows past the mark.
 fn growth_after(rss: &[(f64, u64)], warm: f64, min_span: f64) -> Option<(usize, u64, u64, f64)> {
     let index = rss.iter().position(|(t, _)| *t >= warm)?;
     let (first, last) = (rss[index], *rss.last()?);
     if last.0 - first.0 < min_span.max(f64::MIN_POSITIVE) {
         return None;
     }
+    let high_water = rss[..=index].iter().map(|s| s.1).max()?;
     Some((
         index,
-        first.1,
+        high_water,
         last.1,
-        last.1 as f64 / first.1.max(1) as f64 - 1.0,
+        last.1 as f64 / high_water.max(1) as f64 - 1.0,
     ))
 }
 
@@ -649,6 +656,31 @@ pub fn run(args: SoakArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn memory_back_at_the_warm_up_high_water_mark_is_no_growth_and_past_it_is() {
+        // The world-server of a 20-minute soak (KiB, from its samples CSV): a peak during warm-up, a dip,
+        // then back up near the peak for good.
+        let rss = [
+            (0.0, 9212),
+            (20.2, 23564),
+            (125.7, 18824),
+            (241.4, 18380),
+            (663.6, 18380),
+            (698.8, 22020),
+            (1146.0, 22028),
+        ];
+        let (index, high_water, last, growth) = growth_after(&rss, 240.0, 0.0).unwrap();
+        assert_eq!((index, high_water, last), (3, 23564, 22028));
+        assert!(growth < 0.0, "{growth}");
+        // 5% past the mark is growth.
+        let mut leaking = rss.to_vec();
+        leaking.push((1200.0, 24800));
+        let (_, _, _, growth) = growth_after(&leaking, 240.0, 0.0).unwrap();
+        assert!(growth > MEMORY_GROWTH_LIMIT, "{growth}");
+        // Too short a span after warm-up: not compared.
+        assert!(growth_after(&rss, 1146.0, 60.0).is_none());
+    }
 
     #[test]
     fn the_global_management_file_is_not_a_service_file() {
