@@ -4,7 +4,8 @@
 //! this close in quality are ranked differently by two episodes than by ten (`docs/learning.md`). With
 //! `tender train --keep-policies` every evaluated policy is kept; this command evaluates each on more
 //! episodes, on seeds apart from both the training evaluations and the test seeds 0-9 that `tender eval`
-//! reports, so that the pick and the reported result do not share episodes.
+//! reports, so that the pick and the reported result do not share episodes. The best policy finishes the
+//! most episodes, then has the earliest mean T_finish, then covers the most.
 
 use std::path::{Path, PathBuf};
 
@@ -14,7 +15,7 @@ use tender_trainer::checkpoint::Checkpoint;
 use tender_trainer::planner::{evaluate_actors, load_actors};
 use tender_world::Scenario;
 
-use crate::train::{eval_score, summarize};
+use crate::train::summarize;
 
 /// First world seed of the selection episodes: apart from the test seeds 0.. and training's 1000...
 pub const SELECTION_FIRST_SEED: u64 = 2000;
@@ -49,7 +50,6 @@ struct Ranked {
     t_finish: Option<f32>,
     finished: f32,
     coverage: f64,
-    score: f64,
 }
 
 /// The `*.tck` files of `paths` (folders listed, files kept), in name order per folder.
@@ -115,7 +115,6 @@ pub fn run(args: SelectArgs) -> Result<()> {
             t_finish,
             finished,
             coverage,
-            score: eval_score(t_finish, finished, coverage),
         });
         bar.inc(1);
         if bar.is_hidden() {
@@ -150,12 +149,23 @@ pub fn run(args: SelectArgs) -> Result<()> {
         }
         crate::write_atomically(csv, text.as_bytes())?;
     }
-    // The training's rule: every episode finished and early first, else more coverage; ties keep the
-    // earlier policy.
+    // More episodes finished first, then the earlier mean T_finish, then more coverage; ties keep the
+    // earlier policy. (Training's rule, `eval_score`, ranks runs that do not all finish by coverage alone:
+    // on two episodes that is all there is, on twenty the finished share says more.)
     let mut order: Vec<usize> = (0..ranked.len()).collect();
-    order.sort_by(|&a, &b| ranked[a].score.total_cmp(&ranked[b].score));
+    order.sort_by(|&a, &b| {
+        let (x, y) = (&ranked[a], &ranked[b]);
+        y.finished
+            .total_cmp(&x.finished)
+            .then(
+                x.t_finish
+                    .unwrap_or(f32::INFINITY)
+                    .total_cmp(&y.t_finish.unwrap_or(f32::INFINITY)),
+            )
+            .then(y.coverage.total_cmp(&x.coverage))
+    });
     println!(
-        "{} policies, world seeds {}..{} (lower is better: all finished, then mean T_finish; else coverage)",
+        "{} policies, world seeds {}..{} (best first: most episodes finished, then mean T_finish, then coverage)",
         ranked.len(),
         seeds[0],
         seeds[seeds.len() - 1]

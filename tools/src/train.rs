@@ -187,7 +187,7 @@ pub fn summarize(outcomes: &[EvalOutcome]) -> (Option<f32>, f32, f64) {
 }
 
 /// Lower is better: every episode finished and early, else more coverage.
-pub fn eval_score(t: Option<f32>, finished: f32, coverage: f64) -> f64 {
+fn eval_score(t: Option<f32>, finished: f32, coverage: f64) -> f64 {
     match t {
         Some(t) if finished >= 1.0 => t as f64,
         _ => 1e9 - coverage * 1e6,

@@ -338,19 +338,35 @@ fn eval_generated_prints_the_suite_summary_and_marks_stalls() {
         .lines()
         .find(|l| l.starts_with("| greedy | 2 |"))
         .unwrap_or_else(|| panic!("no summary row: {stdout}"));
-    // runs, finished, mean ratio, stalled, out of time: every run is one of the three outcomes.
+    // | planner | runs | finished | mean ratio | infeasible | stalled | out of time | ...: every run has
+    // one of the four outcomes, and the CSV's outcome column agrees with the counts.
     let cells: Vec<&str> = summary.split('|').map(str::trim).collect();
-    let finished: usize = cells[3].parse().unwrap();
-    let stalled: usize = cells[5].parse().unwrap();
-    let out_of_time: usize = cells[6].parse().unwrap();
-    assert_eq!(finished + stalled + out_of_time, 2, "{summary}");
+    let count = |i: usize| -> usize { cells[i].parse().unwrap() };
+    let (finished, infeasible, stalled, out_of_time) = (count(3), count(5), count(6), count(7));
+    assert_eq!(
+        finished + infeasible + stalled + out_of_time,
+        2,
+        "{summary}"
+    );
     let text = std::fs::read_to_string(&csv).unwrap();
-    let stalled_in_csv = text
-        .lines()
-        .skip(1)
-        .filter(|l| l.ends_with(",true"))
-        .count();
-    assert_eq!(stalled_in_csv, stalled, "{text}");
+    let in_csv = |outcome: &str| {
+        text.lines()
+            .skip(1)
+            .filter(|l| l.ends_with(&format!(",{outcome}")))
+            .count()
+    };
+    assert_eq!(in_csv("finished"), finished, "{text}");
+    assert_eq!(in_csv("infeasible"), infeasible, "{text}");
+    assert_eq!(in_csv("stalled"), stalled, "{text}");
+    assert_eq!(in_csv("out_of_time"), out_of_time, "{text}");
+    // Every run that ended as infeasible has its stated reason under the table.
+    if infeasible > 0 {
+        assert!(
+            stdout.contains("Infeasible, as the planners stated:")
+                && stdout.contains("- greedy on "),
+            "{stdout}"
+        );
+    }
     // A generated suite and named scenarios do not mix.
     let (ok, _, stderr) = tender(&["eval", "--generated", "2", "--scenarios", "star"]);
     assert!(!ok);
