@@ -9,6 +9,14 @@ const TINY: &str = concat!(
 );
 
 fn small_run(out: &str, steps: &str, from: Option<&str>) -> (bool, String, String) {
+    match from {
+        Some(f) => small_run_with(out, steps, &["--from", f]),
+        None => small_run_with(out, steps, &[]),
+    }
+}
+
+/// A stage-1 run on the tiny square, small enough for a test, with `extra` flags.
+fn small_run_with(out: &str, steps: &str, extra: &[&str]) -> (bool, String, String) {
     let mut args = vec![
         "train",
         "--scenario",
@@ -32,9 +40,7 @@ fn small_run(out: &str, steps: &str, from: Option<&str>) -> (bool, String, Strin
         "--out",
         out,
     ];
-    if let Some(f) = from {
-        args.extend(["--from", f]);
-    }
+    args.extend_from_slice(extra);
     tender(&args)
 }
 
@@ -615,28 +621,7 @@ fn kept_policies_are_ranked_by_select_and_the_best_is_copied() {
     let dir = temp_dir("select");
     let out = dir.join("run");
     let out_s = out.to_str().unwrap();
-    let (ok, stdout, stderr) = tender(&[
-        "train",
-        "--scenario",
-        TINY,
-        "--steps",
-        "1200",
-        "--envs",
-        "2",
-        "--time-horizon",
-        "16",
-        "--buffer-size",
-        "400",
-        "--batch-size",
-        "128",
-        "--eval-every",
-        "1",
-        "--eval-seeds",
-        "1",
-        "--keep-policies",
-        "--out",
-        out_s,
-    ]);
+    let (ok, stdout, stderr) = small_run_with(out_s, "1200", &["--keep-policies"]);
     assert!(ok, "{stdout}{stderr}");
     let metrics = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
     let evaluations = metrics.lines().skip(1).count();
