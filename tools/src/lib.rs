@@ -15,6 +15,7 @@ pub mod recording;
 pub mod render;
 pub mod replay;
 pub mod run;
+pub mod scene;
 pub mod select;
 pub mod soak;
 pub mod train;

@@ -41,6 +41,8 @@ enum Command {
     },
     /// Record a running cluster's episode to MCAP, as an observer that never slows the world.
     Record(cluster::record::RecordArgs),
+    /// Serve a running cluster live to Foxglove over its WebSocket protocol (the recording's channels).
+    View(cluster::view::ViewArgs),
     /// Re-simulate a recording: picture, animation, bit-for-bit check.
     Replay(replay::ReplayArgs),
     /// Plan directly on a grid map.
@@ -120,6 +122,7 @@ fn main() {
         Command::WorldServer(_)
             | Command::Agent(_)
             | Command::Record(_)
+            | Command::View(_)
             | Command::Cluster { .. }
             | Command::Soak(_)
             | Command::Rollout(_)
@@ -139,6 +142,7 @@ fn main() {
         Command::WorldServer(args) => cluster::world_server::run(args),
         Command::Agent(args) => cluster::agent::run(args),
         Command::Record(args) => cluster::record::run(args),
+        Command::View(args) => cluster::view::run(args),
         Command::Cluster { what } => match what {
             ClusterWhat::Up(args) => cluster::supervise::up(args),
             ClusterWhat::Status(args) => cluster::supervise::status(args),

@@ -1,6 +1,6 @@
-//! MCAP recordings of an episode, laid out for Foxglove's 3D and Plot panels (JSON messages with JSON
-//! Schemas named after the Foxglove types), plus what `tender replay` needs to re-simulate: the scenario
-//! text, seed, energy mode and every step's actions.
+//! MCAP recordings of an episode, laid out for Foxglove's 3D and Plot panels (Foxglove's own schemas in
+//! protobuf, built by [`crate::scene`], the same messages `tender view` serves live), plus what `tender
+//! replay` needs to re-simulate, in JSON: the scenario text, seed, energy mode and every step's actions.
 //!
 //! Channels (log time = simulation time):
 //! - `/episode` (`tender.Episode`, once): scenario name and TOML text, seed, planner, energy, version.
@@ -9,9 +9,11 @@
 //! - `/tf` (`foxglove.FrameTransforms`, every frame): `world` -> `worker_i` / `station_j` / `interferer_k`.
 //! - `/map` (`foxglove.SceneUpdate`, once): area outline and obstacles as line loops.
 //! - `/scene` (`foxglove.SceneUpdate`, every frame): robot bodies, heading arrows, labels; every
-//!   [`TRAIL_EVERY_FRAMES`] frames also each body's trail (entity `<frame>/trail`).
+//!   [`scene::TRAIL_EVERY_FRAMES`] frames also one trail segment per body (entity `<frame>/trail/<k>`, kept by
+//!   the viewer for its lifetime).
 //! - `/coverage` (`foxglove.Grid`, every 10 frames and at the end): covered percentage per cell.
-//! - `/paths` (`foxglove.PosesInFrame`, every 10 frames): planned paths of planners that have them.
+//! - `/paths` (`foxglove.SceneUpdate`, every 10 frames): planned paths of planners that have them, one line
+//!   entity `path/worker_<i>` each.
 //! - `/metrics` (`tender.Metrics`, every frame): coverage, charges, reward, collisions, recharges.
 //! - `/final` (`tender.FinalState`, once at the end): the exact final state as f32 bit patterns.
 //!
@@ -19,7 +21,7 @@
 //! complete chunks replay. Chunks are flushed every [`FLUSH_STEPS`] steps.
 
 use glam::Vec2;
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
@@ -29,165 +31,33 @@ use base64::Engine as _;
 use serde_json::{Value, json};
 
 use tender_world::files::WriteTarget;
-use tender_world::{Action, BodyKind, EnergyMode, World};
+use tender_world::{Action, EnergyMode, World};
 
-/// Format version of our own channels. Version 2 batches `/actions` (one message per frame, `first_step`
-/// and `steps`) and `/tf` (`foxglove.FrameTransforms`, one message per frame); replay reads versions
-/// [`OLDEST_READABLE_VERSION`] to this one and refuses others.
-pub const RECORDING_VERSION: u32 = 2;
+use crate::scene::{self, SceneFrames, time_nanos};
+use foxglove::schemas::{FrameTransforms, Grid, SceneUpdate};
+
+/// Format version of the file. Version 3 writes Foxglove's channels in protobuf (trails as segments,
+/// `/paths` as a scene update); version 2 batched `/actions` (one message per frame, `first_step` and
+/// `steps`) and `/tf` (one message per frame). Replay reads only our JSON channels, unchanged since version
+/// 2, and reads versions [`OLDEST_READABLE_VERSION`] to this one and refuses others.
+pub const RECORDING_VERSION: u32 = 3;
 /// Version 1 wrote one `/actions` message per step (`step`, `actions`).
 pub const OLDEST_READABLE_VERSION: u32 = 1;
 /// Steps between chunk flushes: a killed run loses at most this much.
 pub const FLUSH_STEPS: u32 = 500;
-/// Trail points kept per body in `/scene`, one every [`TRAIL_POINT_FRAMES`] frames (100 s of trail at the
-/// default 0.5 s between frames).
-const TRAIL_POINTS: usize = 100;
-const TRAIL_POINT_FRAMES: u32 = 2;
-/// Frames between two updates of the trails (entities `<body>/trail` of `/scene`, kept by the viewer in
-/// between): a trail is most of a frame's bytes, and a 2 s lag at the default frame rate is invisible.
-const TRAIL_EVERY_FRAMES: u32 = 4;
-/// Largest coverage grid sent, in cells (coarser cells beyond that).
-const GRID_CELLS: usize = 60_000;
-
-/// A message's log time, simulated time in nanoseconds: whole steps of `dt` rounded to the microsecond (`dt = 0.1` read as an `f32` is
-/// 0.100000001 s; the viewer's clock needs no nanoseconds of it, and short numbers compress better).
-fn time_nanos(world: &World) -> u64 {
-    let step_micros = (f64::from(world.scenario().sim.dt) * 1e6).round() as u64;
-    u64::from(world.steps()) * step_micros * 1000
-}
-
-/// The messages written every step or frame, as plain structs in the Foxglove types' JSON layout: serialized
-/// straight into a reused buffer, with no `serde_json::Value` tree in between (building those trees, a map per
-/// point of every trail, was most of a recording's cost: `tender run --record` took 8x the CPU of the
-/// episode itself on cuhksz-2).
-mod messages {
+/// Our own JSON messages written every frame: plain structs serialized straight into a reused buffer.
+pub(crate) mod messages {
     use serde::Serialize;
 
-    #[derive(Serialize, Clone, Copy)]
-    pub struct Time {
-        pub sec: u64,
-        pub nsec: u64,
-    }
-    impl Time {
-        /// The world's simulated time.
-        pub fn of(world: &tender_world::World) -> Time {
-            let nanos = super::time_nanos(world);
-            Time {
-                sec: nanos / 1_000_000_000,
-                nsec: nanos % 1_000_000_000,
-            }
-        }
-        /// A lifetime that never ends.
-        pub const FOREVER: Time = Time { sec: 0, nsec: 0 };
-    }
-    #[derive(Serialize, Clone, Copy)]
-    pub struct Vec3 {
-        pub x: f32,
-        pub y: f32,
-        pub z: f32,
-    }
-    #[derive(Serialize, Clone, Copy)]
-    pub struct Quaternion {
-        pub x: f32,
-        pub y: f32,
-        pub z: f32,
-        pub w: f32,
-    }
-    #[derive(Serialize, Clone, Copy)]
-    pub struct Pose {
-        pub position: Vec3,
-        pub orientation: Quaternion,
-    }
-    #[derive(Serialize, Clone, Copy)]
-    pub struct Color {
-        pub r: f32,
-        pub g: f32,
-        pub b: f32,
-        pub a: f32,
-    }
-    /// Kinds of primitive we never send: always an empty array.
-    pub type None_ = [(); 0];
-
-    #[derive(Serialize)]
-    pub struct FrameTransform<'a> {
-        pub timestamp: Time,
-        pub parent_frame_id: &'a str,
-        pub child_frame_id: &'a str,
-        pub translation: Vec3,
-        pub rotation: Quaternion,
-    }
-    #[derive(Serialize)]
-    pub struct KeyValue<'a> {
-        pub key: &'a str,
-        pub value: &'a str,
-    }
-    #[derive(Serialize)]
-    pub struct Arrow {
-        pub pose: Pose,
-        pub shaft_length: f32,
-        pub shaft_diameter: f32,
-        pub head_length: f32,
-        pub head_diameter: f32,
-        pub color: Color,
-    }
-    #[derive(Serialize)]
-    pub struct Cylinder {
-        pub pose: Pose,
-        pub size: Vec3,
-        pub bottom_scale: f32,
-        pub top_scale: f32,
-        pub color: Color,
-    }
-    #[derive(Serialize)]
-    pub struct Line {
-        #[serde(rename = "type")]
-        pub kind: u8,
-        pub pose: Pose,
-        pub thickness: f32,
-        pub scale_invariant: bool,
-        pub points: Vec<Vec3>,
-        pub color: Color,
-        pub colors: None_,
-        pub indices: None_,
-    }
-    #[derive(Serialize)]
-    pub struct Text {
-        pub pose: Pose,
-        pub billboard: bool,
-        pub font_size: f32,
-        pub scale_invariant: bool,
-        pub color: Color,
-        pub text: String,
-    }
-    #[derive(Serialize)]
-    pub struct Entity<'a> {
-        pub timestamp: Time,
-        pub frame_id: &'a str,
-        pub id: String,
-        pub lifetime: Time,
-        pub frame_locked: bool,
-        pub metadata: Vec<KeyValue<'a>>,
-        pub arrows: Vec<Arrow>,
-        pub cubes: None_,
-        pub spheres: None_,
-        pub cylinders: Vec<Cylinder>,
-        pub lines: Vec<Line>,
-        pub triangles: None_,
-        pub texts: Vec<Text>,
-        pub models: None_,
-    }
-    #[derive(Serialize)]
-    pub struct SceneUpdate<'a> {
-        pub deletions: None_,
-        pub entities: Vec<Entity<'a>>,
-    }
+    /// `/metrics`, for Foxglove's Plot panel.
     #[derive(Serialize)]
     pub struct Metrics {
         pub step: u32,
         pub time: f32,
         pub coverage_percent: f64,
         pub charges: Vec<f32>,
-        pub reward: f32,
+        /// The team's reward in the last step (`null` in the live view, which sees states, not rewards).
+        pub reward: Option<f32>,
         pub collisions: u64,
         pub recharges: u32,
     }
@@ -222,137 +92,11 @@ mod messages {
             }
         }
     }
-    #[derive(Serialize)]
-    pub struct FrameTransforms<'a> {
-        pub transforms: Vec<FrameTransform<'a>>,
-    }
-    #[derive(Serialize)]
-    pub struct CellSize {
-        pub x: f32,
-        pub y: f32,
-    }
-    #[derive(Serialize)]
-    pub struct PackedElementField {
-        pub name: &'static str,
-        pub offset: u32,
-        #[serde(rename = "type")]
-        pub kind: u8,
-    }
-    /// `foxglove.Grid`, its bytes in base64 (the JSON encoding of a `bytes` field).
-    #[derive(Serialize)]
-    pub struct Grid {
-        pub timestamp: Time,
-        pub frame_id: &'static str,
-        pub pose: Pose,
-        pub column_count: usize,
-        pub cell_size: CellSize,
-        pub row_stride: usize,
-        pub cell_stride: usize,
-        pub fields: [PackedElementField; 1],
-        pub data: String,
-    }
-    #[derive(Serialize)]
-    pub struct PosesInFrame {
-        pub timestamp: Time,
-        pub frame_id: &'static str,
-        pub worker: usize,
-        pub poses: Vec<Pose>,
-    }
-
-    /// `v` to `step` (a power of ten): what the viewer shows needs no more, and the shortest text of the
-    /// rounded f32 is a few digits instead of nine. (Replay reads only `/actions` and `/final`, exact.)
-    fn rounded(v: f32, step: f64) -> f32 {
-        ((f64::from(v) / step).round() * step) as f32
-    }
-    /// A point, to the millimetre.
-    pub fn vec3(x: f32, y: f32, z: f32) -> Vec3 {
-        Vec3 {
-            x: rounded(x, 1e-3),
-            y: rounded(y, 1e-3),
-            z: rounded(z, 1e-3),
-        }
-    }
-    /// A rotation about the vertical, components to 1e-4 (under 0.02 degrees).
-    pub fn yaw(h: f32) -> Quaternion {
-        Quaternion {
-            x: 0.0,
-            y: 0.0,
-            z: rounded((h * 0.5).sin(), 1e-4),
-            w: rounded((h * 0.5).cos(), 1e-4),
-        }
-    }
-    pub fn pose(x: f32, y: f32, z: f32, h: f32) -> Pose {
-        Pose {
-            position: vec3(x, y, z),
-            orientation: yaw(h),
-        }
-    }
-    pub fn colour(r: f32, g: f32, b: f32, a: f32) -> Color {
-        Color { r, g, b, a }
-    }
 }
 
-/// A body's frame name.
-pub fn frame_name(world: &World, body: usize) -> String {
-    let m = world.worker_count();
-    let n = world.station_count();
-    match world.kind(body) {
-        BodyKind::Worker => format!("worker_{body}"),
-        BodyKind::Station => format!("station_{}", body - m),
-        BodyKind::Interferer => format!("interferer_{}", body - m - n),
-    }
-}
-
-/// JSON Schemas: enough structure for Foxglove to recognise each type by name and decode base64 bytes.
-fn schema(name: &str) -> Value {
-    let num = json!({"type": "number"});
-    let time = json!({"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}});
-    let v3 = json!({"type": "object", "properties": {"x": num, "y": num, "z": num}});
-    let quat = json!({"type": "object", "properties": {"x": num, "y": num, "z": num, "w": num}});
-    let pose = json!({"type": "object", "properties": {"position": v3, "orientation": quat}});
-    let colour = json!({"type": "object", "properties": {"r": num, "g": num, "b": num, "a": num}});
-    let array = |items: Value| json!({"type": "array", "items": items});
-    let string = json!({"type": "string"});
-    let body = match name {
-        "foxglove.FrameTransforms" => {
-            let transform = json!({"type": "object", "properties": {"timestamp": time,
-                "parent_frame_id": string, "child_frame_id": string, "translation": v3, "rotation": quat}});
-            json!({"transforms": array(transform)})
-        }
-        "foxglove.SceneUpdate" => {
-            let line = json!({"type": "object", "properties": {"type": {"type": "integer"}, "pose": pose,
-                "thickness": num, "scale_invariant": {"type": "boolean"}, "points": array(v3.clone()),
-                "color": colour, "colors": array(colour.clone()), "indices": array(json!({"type": "integer"}))}});
-            let cylinder = json!({"type": "object", "properties": {"pose": pose, "size": v3, "bottom_scale": num,
-                "top_scale": num, "color": colour}});
-            let arrow = json!({"type": "object", "properties": {"pose": pose, "shaft_length": num,
-                "shaft_diameter": num, "head_length": num, "head_diameter": num, "color": colour}});
-            let text = json!({"type": "object", "properties": {"pose": pose, "billboard": {"type": "boolean"},
-                "font_size": num, "scale_invariant": {"type": "boolean"}, "color": colour, "text": string}});
-            let kv = json!({"type": "object", "properties": {"key": string, "value": string}});
-            let entity = json!({"type": "object", "properties": {"timestamp": time, "frame_id": string, "id": string,
-                "lifetime": time, "frame_locked": {"type": "boolean"}, "metadata": array(kv),
-                "arrows": array(arrow), "cubes": array(json!({})), "spheres": array(json!({})),
-                "cylinders": array(cylinder), "lines": array(line), "triangles": array(json!({})),
-                "texts": array(text), "models": array(json!({}))}});
-            let deletion = json!({"type": "object", "properties": {"timestamp": time, "type": {"type": "integer"},
-                "id": string}});
-            json!({"deletions": array(deletion), "entities": array(entity)})
-        }
-        "foxglove.Grid" => {
-            let field = json!({"type": "object", "properties": {"name": string, "offset": {"type": "integer"},
-                "type": {"type": "integer"}}});
-            json!({"timestamp": time, "frame_id": string, "pose": pose, "column_count": {"type": "integer"},
-                "cell_size": {"type": "object", "properties": {"x": num, "y": num}},
-                "row_stride": {"type": "integer"}, "cell_stride": {"type": "integer"}, "fields": array(field),
-                "data": {"type": "string", "contentEncoding": "base64"}})
-        }
-        "foxglove.PosesInFrame" => {
-            json!({"timestamp": time, "frame_id": string, "poses": array(pose)})
-        }
-        _ => json!({}),
-    };
-    json!({"title": name, "type": "object", "properties": body})
+/// The JSON Schema of one of our own channels: its name, for the viewer's message list.
+fn json_schema(name: &str) -> Value {
+    json!({"title": name, "type": "object"})
 }
 
 struct Channels {
@@ -367,6 +111,34 @@ struct Channels {
     final_state: u16,
 }
 
+/// The `/metrics` message of the world's state.
+pub(crate) fn metrics(world: &World, reward: Option<f32>) -> messages::Metrics {
+    messages::Metrics {
+        step: world.steps(),
+        time: world.time(),
+        coverage_percent: world.coverage() * 100.0,
+        charges: (0..world.worker_count()).map(|w| world.charge(w)).collect(),
+        reward,
+        collisions: world.total_collisions(),
+        recharges: world.total_recharges(),
+    }
+}
+
+/// A protobuf channel of one of Foxglove's schemas, its schema the `foxglove` crate's file descriptor set.
+fn proto_channel<T: foxglove::Encode>(
+    writer: &mut mcap::Writer<BufWriter<File>>,
+    topic: &str,
+) -> Result<u16> {
+    let schema = T::get_schema().context("a Foxglove schema without a descriptor")?;
+    let schema_id = writer.add_schema(&schema.name, &schema.encoding, &schema.data)?;
+    Ok(writer.add_channel(
+        schema_id,
+        topic,
+        &T::get_message_encoding(),
+        &BTreeMap::new(),
+    )?)
+}
+
 /// Writes one episode to an MCAP file.
 pub struct Recorder {
     /// Open until [`Recorder::finish`].
@@ -378,10 +150,9 @@ pub struct Recorder {
     channels: Channels,
     sequence: u32,
     frame_every: u32,
-    frames: u32,
-    trails: Vec<VecDeque<Vec2>>,
+    scene: SceneFrames,
     last_reward: f32,
-    /// The last message's JSON, its allocation kept for the next.
+    /// The last message's bytes, its allocation kept for the next.
     buffer: Vec<u8>,
     /// Actions of the steps not written yet (from step `pending_from` on).
     pending_actions: Vec<Vec<[messages::ExactF32; 2]>>,
@@ -442,24 +213,24 @@ impl Recorder {
         let mut writer = options
             .create(BufWriter::new(file))
             .with_context(|| format!("{}: cannot start the MCAP file", path.display()))?;
-        let channel = |writer: &mut mcap::Writer<BufWriter<File>>,
-                       topic: &str,
-                       schema_name: &str|
+        let json_channel = |writer: &mut mcap::Writer<BufWriter<File>>,
+                            topic: &str,
+                            schema_name: &str|
          -> Result<u16> {
-            let data = serde_json::to_vec(&schema(schema_name))?;
+            let data = serde_json::to_vec(&json_schema(schema_name))?;
             let schema_id = writer.add_schema(schema_name, "jsonschema", &data)?;
             Ok(writer.add_channel(schema_id, topic, "json", &BTreeMap::new())?)
         };
         let channels = Channels {
-            episode: channel(&mut writer, "/episode", "tender.Episode")?,
-            actions: channel(&mut writer, "/actions", "tender.Actions")?,
-            tf: channel(&mut writer, "/tf", "foxglove.FrameTransforms")?,
-            map: channel(&mut writer, "/map", "foxglove.SceneUpdate")?,
-            scene: channel(&mut writer, "/scene", "foxglove.SceneUpdate")?,
-            coverage: channel(&mut writer, "/coverage", "foxglove.Grid")?,
-            paths: channel(&mut writer, "/paths", "foxglove.PosesInFrame")?,
-            metrics: channel(&mut writer, "/metrics", "tender.Metrics")?,
-            final_state: channel(&mut writer, "/final", "tender.FinalState")?,
+            episode: json_channel(&mut writer, "/episode", "tender.Episode")?,
+            actions: json_channel(&mut writer, "/actions", "tender.Actions")?,
+            tf: proto_channel::<FrameTransforms>(&mut writer, "/tf")?,
+            map: proto_channel::<SceneUpdate>(&mut writer, "/map")?,
+            scene: proto_channel::<SceneUpdate>(&mut writer, "/scene")?,
+            coverage: proto_channel::<Grid>(&mut writer, "/coverage")?,
+            paths: proto_channel::<SceneUpdate>(&mut writer, "/paths")?,
+            metrics: json_channel(&mut writer, "/metrics", "tender.Metrics")?,
+            final_state: json_channel(&mut writer, "/final", "tender.FinalState")?,
         };
         let scenario = world.scenario();
         let energy = match world.energy_mode() {
@@ -489,8 +260,7 @@ impl Recorder {
             channels,
             sequence: 0,
             frame_every: frame_every.max(1),
-            frames: 0,
-            trails: vec![VecDeque::new(); world.body_count()],
+            scene: SceneFrames::new(world, frame_every),
             last_reward: 0.0,
             buffer: Vec::new(),
             pending_actions: Vec::new(),
@@ -510,8 +280,7 @@ impl Recorder {
             "start_snapshot": start.map(|b| base64::engine::general_purpose::STANDARD.encode(b)),
         });
         recorder.write(world, recorder.channels.episode, &episode)?;
-        let map = recorder.map_message(world);
-        recorder.write(world, recorder.channels.map, &map)?;
+        recorder.write_proto(world, recorder.channels.map, &scene::map(world))?;
         recorder.frame(world, &[])?;
         Ok(recorder)
     }
@@ -522,10 +291,33 @@ impl Recorder {
         channel: u16,
         message: &impl serde::Serialize,
     ) -> Result<()> {
-        let nanos = time_nanos(world);
         let mut data = std::mem::take(&mut self.buffer);
         data.clear();
-        serde_json::to_writer(&mut data, message)?;
+        let encoded = serde_json::to_writer(&mut data, message);
+        self.buffer = data;
+        encoded?;
+        self.write_bytes(world, channel)
+    }
+
+    /// Writes one message of Foxglove's schemas, protobuf-encoded.
+    fn write_proto(
+        &mut self,
+        world: &World,
+        channel: u16,
+        message: &impl foxglove::Encode,
+    ) -> Result<()> {
+        let mut data = std::mem::take(&mut self.buffer);
+        data.clear();
+        let encoded = message.encode(&mut data);
+        self.buffer = data;
+        encoded.map_err(|e| anyhow::anyhow!("cannot encode a message: {e}"))?;
+        self.write_bytes(world, channel)
+    }
+
+    /// Writes the message in `self.buffer` to `channel` at the world's time.
+    fn write_bytes(&mut self, world: &World, channel: u16) -> Result<()> {
+        let nanos = time_nanos(world);
+        let data = std::mem::take(&mut self.buffer);
         let sequence = self.sequence;
         let written = self.writer().write_to_known_channel(
             &mcap::records::MessageHeader {
@@ -542,261 +334,23 @@ impl Recorder {
         Ok(())
     }
 
-    fn map_message(&self, world: &World) -> messages::SceneUpdate<'static> {
-        use messages::{Entity, Line, Time, colour, pose, vec3};
-        let walls = &world.map().walls;
-        let lines = std::iter::once(walls.outer())
-            .chain(walls.obstacles().iter().map(|o| o.as_slice()))
-            .map(|ring| Line {
-                kind: 1,
-                pose: pose(0.0, 0.0, 0.0, 0.0),
-                thickness: 0.15,
-                scale_invariant: false,
-                points: ring.iter().map(|p| vec3(p[0], p[1], 0.0)).collect(),
-                color: colour(0.15, 0.15, 0.15, 1.0),
-                colors: [],
-                indices: [],
-            })
-            .collect();
-        messages::SceneUpdate {
-            deletions: [],
-            entities: vec![Entity {
-                timestamp: Time::of(world),
-                frame_id: "world",
-                id: "map".into(),
-                lifetime: Time::FOREVER,
-                frame_locked: true,
-                metadata: Vec::new(),
-                arrows: Vec::new(),
-                cubes: [],
-                spheres: [],
-                cylinders: Vec::new(),
-                lines,
-                triangles: [],
-                texts: Vec::new(),
-                models: [],
-            }],
-        }
-    }
-
-    fn coverage_message(&self, world: &World) -> messages::Grid {
-        let map = world.map();
-        let raster = &map.raster;
-        let factor = ((raster.len() as f64 / GRID_CELLS as f64).sqrt().ceil() as usize).max(1);
-        let (cols, rows) = (raster.cols.div_ceil(factor), raster.rows.div_ceil(factor));
-        let mut data = vec![0u8; cols * rows];
-        for (cell, value) in data.iter_mut().enumerate() {
-            let (gc, gr) = (cell % cols, cell / cols);
-            let (mut coverable, mut covered) = (0u32, 0u32);
-            for r in gr * factor..((gr + 1) * factor).min(raster.rows) {
-                for c in gc * factor..((gc + 1) * factor).min(raster.cols) {
-                    if map.coverable.get(c, r) {
-                        coverable += 1;
-                        covered += world.covered().get(c, r) as u32;
-                    }
-                }
-            }
-            // 0-100: covered percentage; 255: nothing to cover here.
-            *value = (covered * 100)
-                .checked_div(coverable)
-                .map_or(255, |p| p as u8);
-        }
-        let size = raster.resolution * factor as f32;
-        messages::Grid {
-            timestamp: messages::Time::of(world),
-            frame_id: "world",
-            pose: messages::pose(raster.origin[0], raster.origin[1], -0.05, 0.0),
-            column_count: cols,
-            cell_size: messages::CellSize { x: size, y: size },
-            row_stride: cols,
-            cell_stride: 1,
-            // 1: UINT8.
-            fields: [messages::PackedElementField {
-                name: "covered_percent",
-                offset: 0,
-                kind: 1,
-            }],
-            data: base64::engine::general_purpose::STANDARD.encode(&data),
-        }
-    }
-
     fn frame(&mut self, world: &World, paths: &[(usize, Vec<Vec2>)]) -> Result<()> {
-        use messages::{
-            Arrow, Cylinder, Entity, FrameTransform, KeyValue, Line, Metrics, PosesInFrame,
-            SceneUpdate, Text, colour, pose, vec3, yaw,
-        };
         self.write_actions(world)?;
-        let stamp = messages::Time::of(world);
-        let forever = messages::Time::FOREVER;
-        let mut entities = Vec::with_capacity(world.body_count());
-        let names: Vec<String> = (0..world.body_count())
-            .map(|body| frame_name(world, body))
-            .collect();
-        let transforms = messages::FrameTransforms {
-            transforms: names
-                .iter()
-                .enumerate()
-                .map(|(body, name)| {
-                    let p = world.position(body);
-                    FrameTransform {
-                        timestamp: stamp,
-                        parent_frame_id: "world",
-                        child_frame_id: name,
-                        translation: vec3(p[0], p[1], 0.0),
-                        rotation: yaw(world.heading(body)),
-                    }
-                })
-                .collect(),
-        };
-        self.write(world, self.channels.tf, &transforms)?;
-        for (body, name) in names.into_iter().enumerate() {
-            let p = world.position(body);
-            let h = world.heading(body);
-            let trail = &mut self.trails[body];
-            if self.frames.is_multiple_of(TRAIL_POINT_FRAMES) {
-                trail.push_back(p);
-                if trail.len() > TRAIL_POINTS {
-                    trail.pop_front();
-                }
-            }
-            let r = world.body_radius(body);
-            let (state, fill, label) = match world.kind(body) {
-                BodyKind::Worker => {
-                    let state = if world.docked_on(body).is_some() {
-                        "docked"
-                    } else if world.is_exhausted(body) {
-                        "exhausted"
-                    } else {
-                        "normal"
-                    };
-                    let fill = match state {
-                        "docked" => colour(0.5, 0.3, 0.9, 1.0),
-                        "exhausted" => colour(0.9, 0.5, 0.1, 1.0),
-                        _ => colour(0.12, 0.35, 0.8, 1.0),
-                    };
-                    (
-                        state,
-                        fill,
-                        format!("W{body} {:.0}%", world.charge(body) * 100.0),
-                    )
-                }
-                BodyKind::Station => (
-                    "station",
-                    colour(0.9, 0.6, 0.1, 1.0),
-                    format!("S{}", body - world.worker_count()),
-                ),
-                BodyKind::Interferer => {
-                    ("interferer", colour(0.85, 0.15, 0.15, 0.9), String::new())
-                }
-            };
-            let texts = if label.is_empty() {
-                Vec::new()
-            } else {
-                vec![Text {
-                    pose: pose(p[0], p[1], 0.8, 0.0),
-                    billboard: true,
-                    font_size: 14.0,
-                    scale_invariant: true,
-                    color: colour(0.0, 0.0, 0.0, 1.0),
-                    text: label,
-                }]
-            };
-            if self.frames.is_multiple_of(TRAIL_EVERY_FRAMES) {
-                entities.push(Entity {
-                    timestamp: stamp,
-                    frame_id: "world",
-                    id: format!("{name}/trail"),
-                    lifetime: forever,
-                    frame_locked: false,
-                    metadata: Vec::new(),
-                    arrows: Vec::new(),
-                    cubes: [],
-                    spheres: [],
-                    cylinders: Vec::new(),
-                    lines: vec![Line {
-                        kind: 0,
-                        pose: pose(0.0, 0.0, 0.0, 0.0),
-                        thickness: 0.06,
-                        scale_invariant: false,
-                        // The trail ends at the body, wherever the last kept point is.
-                        points: self.trails[body]
-                            .iter()
-                            .chain(std::iter::once(&p))
-                            .map(|q| vec3(q[0], q[1], 0.02))
-                            .collect(),
-                        color: colour(0.2, 0.2, 0.2, 0.6),
-                        colors: [],
-                        indices: [],
-                    }],
-                    triangles: [],
-                    texts: Vec::new(),
-                    models: [],
-                });
-            }
-            entities.push(Entity {
-                timestamp: stamp,
-                frame_id: "world",
-                id: name,
-                lifetime: forever,
-                frame_locked: false,
-                metadata: vec![KeyValue {
-                    key: "state",
-                    value: state,
-                }],
-                arrows: vec![Arrow {
-                    pose: pose(p[0], p[1], 0.35, h),
-                    shaft_length: 2.0 * r,
-                    shaft_diameter: 0.08,
-                    head_length: 0.3,
-                    head_diameter: 0.25,
-                    color: colour(0.0, 0.0, 0.0, 1.0),
-                }],
-                cubes: [],
-                spheres: [],
-                cylinders: vec![Cylinder {
-                    pose: pose(p[0], p[1], 0.15, h),
-                    size: vec3(2.0 * r, 2.0 * r, 0.3),
-                    bottom_scale: 1.0,
-                    top_scale: 1.0,
-                    color: fill,
-                }],
-                lines: Vec::new(),
-                triangles: [],
-                texts,
-                models: [],
-            });
-        }
-        let scene = SceneUpdate {
-            deletions: [],
-            entities,
-        };
-        self.write(world, self.channels.scene, &scene)?;
-        let m = world.worker_count();
-        let metrics = Metrics {
-            step: world.steps(),
-            time: world.time(),
-            coverage_percent: world.coverage() * 100.0,
-            charges: (0..m).map(|w| world.charge(w)).collect(),
-            reward: self.last_reward,
-            collisions: world.total_collisions(),
-            recharges: world.total_recharges(),
-        };
+        let every_tenth = self
+            .scene
+            .frames()
+            .is_multiple_of(scene::COVERAGE_EVERY_FRAMES);
+        self.write_proto(world, self.channels.tf, &scene::transforms(world))?;
+        let frame = self.scene.frame(world);
+        self.write_proto(world, self.channels.scene, &frame)?;
+        let metrics = metrics(world, Some(self.last_reward));
         self.write(world, self.channels.metrics, &metrics)?;
-        if self.frames.is_multiple_of(10) {
-            let coverage = self.coverage_message(world);
-            self.write(world, self.channels.coverage, &coverage)?;
-            // One message per worker, tagged with an extra `worker` field.
-            for (worker, points) in paths {
-                let message = PosesInFrame {
-                    timestamp: stamp,
-                    frame_id: "world",
-                    worker: *worker,
-                    poses: points.iter().map(|q| pose(q[0], q[1], 0.05, 0.0)).collect(),
-                };
-                self.write(world, self.channels.paths, &message)?;
+        if every_tenth {
+            self.write_proto(world, self.channels.coverage, &scene::coverage(world))?;
+            if !paths.is_empty() {
+                self.write_proto(world, self.channels.paths, &scene::paths(world, paths))?;
             }
         }
-        self.frames += 1;
         Ok(())
     }
 
@@ -819,7 +373,11 @@ impl Recorder {
                 .collect(),
         );
         if world.steps().is_multiple_of(self.frame_every) {
-            let paths = if self.frames.is_multiple_of(10) {
+            let paths = if self
+                .scene
+                .frames()
+                .is_multiple_of(scene::COVERAGE_EVERY_FRAMES)
+            {
                 paths()
             } else {
                 Vec::new()
@@ -839,8 +397,7 @@ impl Recorder {
     /// Writes the final state, closes the file and moves it into place.
     pub fn finish(mut self, world: &World) -> Result<PathBuf> {
         self.write_actions(world)?;
-        let coverage = self.coverage_message(world);
-        self.write(world, self.channels.coverage, &coverage)?;
+        self.write_proto(world, self.channels.coverage, &scene::coverage(world))?;
         let state = final_state(world);
         self.write(world, self.channels.final_state, &state)?;
         let file = self.path.display().to_string();

@@ -2,25 +2,36 @@
 
 Reads the file twice: linearly with chunk CRC validation, and through its summary; checks that the summary's
 statistics match the messages actually present, that log times never go backwards, and that every channel
-has a schema with the expected encoding. Exits non-zero with a message on the first problem.
+has a schema with the expected encoding: our own channels JSON with a JSON Schema, Foxglove's (`foxglove.*`)
+protobuf, each message decoded with the schema's own file descriptor set by the official protobuf support
+(`mcap-protobuf-support`). Exits non-zero with a message on the first problem.
 """
 import json
 import sys
 
 from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
 
 
 def main(path):
     with open(path, "rb") as f:
         reader = make_reader(f, validate_crcs=True)
+        protobuf = DecoderFactory()
         counts = {}
         last = -1
         for schema, channel, message in reader.iter_messages(log_time_order=False):
-            if schema is None or schema.encoding != "jsonschema":
-                sys.exit(f"{path}: channel {channel.topic} has no jsonschema schema")
-            if channel.message_encoding != "json":
-                sys.exit(f"{path}: channel {channel.topic} is not json")
-            json.loads(message.data)
+            if schema is None:
+                sys.exit(f"{path}: channel {channel.topic} has no schema")
+            if schema.name.startswith("foxglove."):
+                if schema.encoding != "protobuf" or channel.message_encoding != "protobuf":
+                    sys.exit(f"{path}: channel {channel.topic} ({schema.name}) is not protobuf")
+                decoded = protobuf.decoder_for("protobuf", schema)(message.data)
+                if type(decoded).DESCRIPTOR.full_name != schema.name:
+                    sys.exit(f"{path}: channel {channel.topic} decodes as {type(decoded).DESCRIPTOR.full_name}")
+            else:
+                if schema.encoding != "jsonschema" or channel.message_encoding != "json":
+                    sys.exit(f"{path}: channel {channel.topic} ({schema.name}) is not json")
+                json.loads(message.data)
             if message.log_time < last:
                 sys.exit(f"{path}: log_time goes backwards on {channel.topic}")
             last = message.log_time

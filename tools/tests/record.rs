@@ -6,6 +6,8 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use foxglove::schemas::SceneUpdate;
+
 mod common;
 use common::{temp_dir, tender};
 
@@ -165,8 +167,19 @@ fn channels_schemas_and_counts_match_the_episode() {
     let mut by_topic: BTreeMap<String, (String, u64)> = BTreeMap::new();
     for (id, channel) in &summary.channels {
         let schema = channel.schema.as_ref().expect("every channel has a schema");
-        assert_eq!(schema.encoding, "jsonschema");
-        assert_eq!(channel.message_encoding, "json");
+        // Foxglove's schemas in protobuf (with the descriptor set), our own in JSON.
+        let encoding = if schema.name.starts_with("foxglove.") {
+            assert!(
+                !schema.data.is_empty(),
+                "{}: a descriptor set",
+                channel.topic
+            );
+            "protobuf"
+        } else {
+            "json"
+        };
+        assert_eq!(schema.encoding, encoding.replace("json", "jsonschema"));
+        assert_eq!(channel.message_encoding, encoding);
         let count = stats.channel_message_counts.get(id).copied().unwrap_or(0);
         by_topic.insert(channel.topic.clone(), (schema.name.clone(), count));
     }
@@ -176,7 +189,7 @@ fn channels_schemas_and_counts_match_the_episode() {
     assert_eq!(schema_of("/scene"), "foxglove.SceneUpdate");
     assert_eq!(schema_of("/map"), "foxglove.SceneUpdate");
     assert_eq!(schema_of("/coverage"), "foxglove.Grid");
-    assert_eq!(schema_of("/paths"), "foxglove.PosesInFrame");
+    assert_eq!(schema_of("/paths"), "foxglove.SceneUpdate");
     assert_eq!(schema_of("/metrics"), "tender.Metrics");
     // Star: a frame at reset and every 5 steps, all bodies' transforms in one message; the actions of the
     // steps since the last frame with each frame, and the rest at the end.
@@ -190,6 +203,29 @@ fn channels_schemas_and_counts_match_the_episode() {
     assert_eq!(count_of("/metrics"), frames);
     assert_eq!(count_of("/coverage"), frames.div_ceil(10) + 1);
     assert!(count_of("/paths") > 0, "static-MSTC* has planned paths");
+    // The scene decodes with Foxglove's schemas: every frame each body's marker; every 4th frame after the
+    // first, one trail segment per body (the positions since the last one), kept for 50 segments' time.
+    let (mut bodies, mut segments) = (0, 0);
+    for message in mcap::MessageStream::new(&bytes).unwrap() {
+        let message = message.unwrap();
+        if message.channel.topic != "/scene" {
+            continue;
+        }
+        let update = <SceneUpdate as foxglove::Decode>::decode(&message.data[..]).unwrap();
+        for entity in &update.entities {
+            if entity.id.contains("/trail/") {
+                assert_eq!(entity.lines[0].points.len(), 5, "{entity:?}");
+                assert_eq!(entity.lifetime.unwrap().sec(), 100);
+                segments += 1;
+            } else {
+                assert_eq!(entity.cylinders.len(), 1, "{entity:?}");
+                bodies += 1;
+            }
+        }
+    }
+    let body_count = bodies / frames;
+    assert_eq!(bodies, body_count * frames);
+    assert_eq!(segments, body_count * ((frames - 1) / 4));
     let metadata = summary
         .metadata_indexes
         .iter()
@@ -207,7 +243,7 @@ fn channels_schemas_and_counts_match_the_episode() {
     );
     assert!(
         bytes.len() < 159_000,
-        "star / static-MSTC* seed 0 in under a third of the 477 KB of recording version 1: {} bytes",
+        "star / static-MSTC* seed 0 in under a third of the 477 KB of recording version 1 (127 KB since version 3): {} bytes",
         bytes.len()
     );
 

@@ -1,0 +1,383 @@
+//! What a viewer shows of a world, as messages of Foxglove's own schemas (the `foxglove` crate's
+//! `schemas`, encoded as protobuf): the map, each body's transform and marker, the bodies' trails, the
+//! coverage grid and the planners' paths. One builder serves both the MCAP recordings
+//! ([`crate::recording`]) and the live view of a cluster ([`crate::view`]), so a file and a live session
+//! show the same channels.
+//!
+//! Schemas: <https://docs.foxglove.dev/docs/visualization/message-schemas/introduction>.
+
+use std::collections::VecDeque;
+
+use foxglove::schemas::{
+    ArrowPrimitive, Color, CylinderPrimitive, Duration, FrameTransform, FrameTransforms, Grid,
+    KeyValuePair, LinePrimitive, PackedElementField, Point3, Pose, Quaternion, SceneEntity,
+    SceneEntityDeletion, SceneUpdate, TextPrimitive, Timestamp, Vector2, Vector3, line_primitive,
+    packed_element_field, scene_entity_deletion,
+};
+use glam::Vec2;
+
+use tender_world::{BodyKind, World};
+
+/// Frames between two trail segments (entities `<body>/trail/<k>` of `/scene`): a trail is sent as short
+/// pieces that the viewer keeps for their lifetime, never resent whole.
+pub const TRAIL_EVERY_FRAMES: u32 = 4;
+/// Trail segments kept per body: at the default 0.5 s between frames, 50 segments of 2 s are 100 s of trail.
+/// Segment ids cycle through this many, so a new segment replaces the one that has just expired.
+pub const TRAIL_SEGMENTS: u32 = 50;
+/// Frames between two coverage grids (and, in a recording, planned paths).
+pub const COVERAGE_EVERY_FRAMES: u32 = 10;
+/// Largest coverage grid sent, in cells (coarser cells beyond that).
+const GRID_CELLS: usize = 60_000;
+
+/// A message's log time, simulated time in nanoseconds: whole steps of `dt` rounded to the microsecond
+/// (`dt = 0.1` read as an `f32` is 0.100000001 s; the viewer's clock needs no nanoseconds of it).
+pub fn time_nanos(world: &World) -> u64 {
+    let step_micros = (f64::from(world.scenario().sim.dt) * 1e6).round() as u64;
+    u64::from(world.steps()) * step_micros * 1000
+}
+
+fn timestamp(nanos: u64) -> Timestamp {
+    // Simulated time: u32 seconds are 136 years of it.
+    Timestamp::new(
+        (nanos / 1_000_000_000) as u32,
+        (nanos % 1_000_000_000) as u32,
+    )
+}
+
+fn point(x: f32, y: f32, z: f32) -> Point3 {
+    Point3 {
+        x: f64::from(x),
+        y: f64::from(y),
+        z: f64::from(z),
+    }
+}
+
+fn vector(x: f32, y: f32, z: f32) -> Vector3 {
+    Vector3 {
+        x: f64::from(x),
+        y: f64::from(y),
+        z: f64::from(z),
+    }
+}
+
+/// A rotation by `h` about the vertical.
+fn yaw(h: f32) -> Quaternion {
+    let h = f64::from(h);
+    Quaternion {
+        x: 0.0,
+        y: 0.0,
+        z: (h * 0.5).sin(),
+        w: (h * 0.5).cos(),
+    }
+}
+
+fn pose(x: f32, y: f32, z: f32, h: f32) -> Option<Pose> {
+    Some(Pose {
+        position: Some(vector(x, y, z)),
+        orientation: Some(yaw(h)),
+    })
+}
+
+fn colour(r: f64, g: f64, b: f64, a: f64) -> Option<Color> {
+    Some(Color { r, g, b, a })
+}
+
+fn line(
+    kind: line_primitive::Type,
+    points: Vec<Point3>,
+    thickness: f64,
+    colour: Option<Color>,
+) -> LinePrimitive {
+    LinePrimitive {
+        r#type: kind as i32,
+        pose: pose(0.0, 0.0, 0.0, 0.0),
+        thickness,
+        scale_invariant: false,
+        points,
+        color: colour,
+        colors: Vec::new(),
+        indices: Vec::new(),
+    }
+}
+
+/// An entity in the `world` frame.
+fn entity(nanos: u64, id: String) -> SceneEntity {
+    SceneEntity {
+        timestamp: Some(timestamp(nanos)),
+        frame_id: "world".into(),
+        id,
+        ..SceneEntity::default()
+    }
+}
+
+/// A body's frame name.
+pub fn frame_name(world: &World, body: usize) -> String {
+    let m = world.worker_count();
+    let n = world.station_count();
+    match world.kind(body) {
+        BodyKind::Worker => format!("worker_{body}"),
+        BodyKind::Station => format!("station_{}", body - m),
+        BodyKind::Interferer => format!("interferer_{}", body - m - n),
+    }
+}
+
+/// The area's outline and obstacles as closed lines (`/map`).
+pub fn map(world: &World) -> SceneUpdate {
+    let walls = &world.map().walls;
+    let lines = std::iter::once(walls.outer())
+        .chain(walls.obstacles().iter().map(|o| o.as_slice()))
+        .map(|ring| {
+            line(
+                line_primitive::Type::LineLoop,
+                ring.iter().map(|p| point(p[0], p[1], 0.0)).collect(),
+                0.15,
+                colour(0.15, 0.15, 0.15, 1.0),
+            )
+        })
+        .collect();
+    SceneUpdate {
+        deletions: Vec::new(),
+        entities: vec![SceneEntity {
+            frame_locked: true,
+            lines,
+            ..entity(time_nanos(world), "map".into())
+        }],
+    }
+}
+
+/// Every body's transform from `world` (`/tf`).
+pub fn transforms(world: &World) -> FrameTransforms {
+    let stamp = timestamp(time_nanos(world));
+    FrameTransforms {
+        transforms: (0..world.body_count())
+            .map(|body| {
+                let p = world.position(body);
+                FrameTransform {
+                    timestamp: Some(stamp),
+                    parent_frame_id: "world".into(),
+                    child_frame_id: frame_name(world, body),
+                    translation: Some(vector(p[0], p[1], 0.0)),
+                    rotation: Some(yaw(world.heading(body))),
+                }
+            })
+            .collect(),
+    }
+}
+
+/// The covered percentage per cell (`/coverage`): 0-100, or 255 where there is nothing to cover.
+pub fn coverage(world: &World) -> Grid {
+    let map = world.map();
+    let raster = &map.raster;
+    let factor = ((raster.len() as f64 / GRID_CELLS as f64).sqrt().ceil() as usize).max(1);
+    let (cols, rows) = (raster.cols.div_ceil(factor), raster.rows.div_ceil(factor));
+    let mut data = vec![0u8; cols * rows];
+    for (cell, value) in data.iter_mut().enumerate() {
+        let (gc, gr) = (cell % cols, cell / cols);
+        let (mut coverable, mut covered) = (0u32, 0u32);
+        for r in gr * factor..((gr + 1) * factor).min(raster.rows) {
+            for c in gc * factor..((gc + 1) * factor).min(raster.cols) {
+                if map.coverable.get(c, r) {
+                    coverable += 1;
+                    covered += world.covered().get(c, r) as u32;
+                }
+            }
+        }
+        *value = (covered * 100)
+            .checked_div(coverable)
+            .map_or(255, |p| p as u8);
+    }
+    let size = f64::from(raster.resolution) * factor as f64;
+    Grid {
+        timestamp: Some(timestamp(time_nanos(world))),
+        frame_id: "world".into(),
+        pose: pose(raster.origin[0], raster.origin[1], -0.05, 0.0),
+        // The grid's sides are bounded by the raster's (a few thousand cells); `u32` holds them.
+        column_count: cols as u32,
+        cell_size: Some(Vector2 { x: size, y: size }),
+        row_stride: cols as u32,
+        cell_stride: 1,
+        fields: vec![PackedElementField {
+            name: "covered_percent".into(),
+            offset: 0,
+            r#type: packed_element_field::NumericType::Uint8 as i32,
+        }],
+        data: data.into(),
+    }
+}
+
+/// The planners' paths (`/paths`): one line entity `path/worker_<i>` per worker that has one.
+pub fn paths(world: &World, paths: &[(usize, Vec<Vec2>)]) -> SceneUpdate {
+    let nanos = time_nanos(world);
+    SceneUpdate {
+        deletions: Vec::new(),
+        entities: paths
+            .iter()
+            .map(|(worker, points)| SceneEntity {
+                lines: vec![line(
+                    line_primitive::Type::LineStrip,
+                    points.iter().map(|q| point(q[0], q[1], 0.05)).collect(),
+                    0.1,
+                    colour(0.1, 0.6, 0.2, 0.8),
+                )],
+                ..entity(nanos, format!("path/worker_{worker}"))
+            })
+            .collect(),
+    }
+}
+
+/// The `/scene` channel frame by frame: bodies (cylinder, heading arrow, label) every frame, and every
+/// [`TRAIL_EVERY_FRAMES`] frames one trail segment per body, kept by the viewer for
+/// [`TRAIL_SEGMENTS`] segments.
+pub struct SceneFrames {
+    frames: u32,
+    /// Each body's positions since its last trail segment, starting with that segment's last point.
+    pending: Vec<VecDeque<Vec2>>,
+    /// Segments published so far (their ids cycle through [`TRAIL_SEGMENTS`]).
+    segments: u32,
+    /// A segment's lifetime: [`TRAIL_SEGMENTS`] segments' worth of simulated time.
+    trail_lifetime: Duration,
+}
+
+impl SceneFrames {
+    /// Frames are `frame_every` world steps apart.
+    pub fn new(world: &World, frame_every: u32) -> SceneFrames {
+        let segment_seconds = f64::from(world.scenario().sim.dt)
+            * f64::from(frame_every.max(1))
+            * f64::from(TRAIL_EVERY_FRAMES);
+        let lifetime = segment_seconds * f64::from(TRAIL_SEGMENTS);
+        SceneFrames {
+            frames: 0,
+            pending: vec![VecDeque::new(); world.body_count()],
+            segments: 0,
+            trail_lifetime: Duration::new(
+                lifetime.floor().min(f64::from(i32::MAX)) as i32,
+                (lifetime.fract() * 1e9) as u32,
+            ),
+        }
+    }
+
+    /// Frames built so far.
+    pub fn frames(&self) -> u32 {
+        self.frames
+    }
+
+    /// Forgets the trails (a new episode) and returns the update that removes every entity shown.
+    pub fn reset(&mut self, world: &World) -> SceneUpdate {
+        self.pending.iter_mut().for_each(VecDeque::clear);
+        self.frames = 0;
+        SceneUpdate {
+            deletions: vec![SceneEntityDeletion {
+                timestamp: Some(timestamp(time_nanos(world))),
+                r#type: scene_entity_deletion::Type::All as i32,
+                id: String::new(),
+            }],
+            entities: Vec::new(),
+        }
+    }
+
+    /// The next frame of `/scene`.
+    pub fn frame(&mut self, world: &World) -> SceneUpdate {
+        let nanos = time_nanos(world);
+        let with_trails = self.frames.is_multiple_of(TRAIL_EVERY_FRAMES);
+        let mut entities = Vec::with_capacity(world.body_count() * 2);
+        for body in 0..world.body_count() {
+            let name = frame_name(world, body);
+            let p = world.position(body);
+            self.pending[body].push_back(p);
+            if with_trails && self.pending[body].len() > 1 {
+                let points = self.pending[body]
+                    .iter()
+                    .map(|q| point(q[0], q[1], 0.02))
+                    .collect();
+                entities.push(SceneEntity {
+                    lifetime: Some(self.trail_lifetime),
+                    lines: vec![line(
+                        line_primitive::Type::LineStrip,
+                        points,
+                        0.06,
+                        colour(0.2, 0.2, 0.2, 0.6),
+                    )],
+                    ..entity(
+                        nanos,
+                        format!("{name}/trail/{}", self.segments % TRAIL_SEGMENTS),
+                    )
+                });
+            }
+            if with_trails {
+                // The next segment starts where this one ended.
+                self.pending[body].clear();
+                self.pending[body].push_back(p);
+            }
+            entities.push(body_entity(world, body, name, nanos));
+        }
+        if with_trails {
+            self.segments += 1;
+        }
+        self.frames += 1;
+        SceneUpdate {
+            deletions: Vec::new(),
+            entities,
+        }
+    }
+}
+
+/// A body's marker: a cylinder coloured by its state, an arrow for its heading, a label with its charge.
+fn body_entity(world: &World, body: usize, name: String, nanos: u64) -> SceneEntity {
+    let p = world.position(body);
+    let h = world.heading(body);
+    let r = world.body_radius(body);
+    let (state, fill, label) = match world.kind(body) {
+        BodyKind::Worker => {
+            let (state, fill) = if world.docked_on(body).is_some() {
+                ("docked", colour(0.5, 0.3, 0.9, 1.0))
+            } else if world.is_exhausted(body) {
+                ("exhausted", colour(0.9, 0.5, 0.1, 1.0))
+            } else {
+                ("normal", colour(0.12, 0.35, 0.8, 1.0))
+            };
+            let label = format!("W{body} {:.0}%", world.charge(body) * 100.0);
+            (state, fill, label)
+        }
+        BodyKind::Station => (
+            "station",
+            colour(0.9, 0.6, 0.1, 1.0),
+            format!("S{}", body - world.worker_count()),
+        ),
+        BodyKind::Interferer => ("interferer", colour(0.85, 0.15, 0.15, 0.9), String::new()),
+    };
+    let texts = if label.is_empty() {
+        Vec::new()
+    } else {
+        vec![TextPrimitive {
+            pose: pose(p[0], p[1], 0.8, 0.0),
+            billboard: true,
+            font_size: 14.0,
+            scale_invariant: true,
+            color: colour(0.0, 0.0, 0.0, 1.0),
+            text: label,
+        }]
+    };
+    SceneEntity {
+        metadata: vec![KeyValuePair {
+            key: "state".into(),
+            value: state.into(),
+        }],
+        arrows: vec![ArrowPrimitive {
+            pose: pose(p[0], p[1], 0.35, h),
+            shaft_length: f64::from(2.0 * r),
+            shaft_diameter: 0.08,
+            head_length: 0.3,
+            head_diameter: 0.25,
+            color: colour(0.0, 0.0, 0.0, 1.0),
+        }],
+        cylinders: vec![CylinderPrimitive {
+            pose: pose(p[0], p[1], 0.15, h),
+            size: Some(vector(2.0 * r, 2.0 * r, 0.3)),
+            bottom_scale: 1.0,
+            top_scale: 1.0,
+            color: fill,
+        }],
+        texts,
+        ..entity(nanos, name)
+    }
+}
