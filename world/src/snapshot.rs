@@ -44,6 +44,22 @@ impl Writer<'_> {
     fn f32(&mut self, v: f32) {
         self.put(&v.to_le_bytes());
     }
+    /// A whole array in one pass over one slice (a plain copy on little-endian machines): the coverage
+    /// bits are most of a snapshot's bytes.
+    fn u64s(&mut self, values: &[u64]) {
+        let out = &mut self.out[self.at..self.at + values.len() * 8];
+        for (chunk, v) in out.chunks_exact_mut(8).zip(values) {
+            chunk.copy_from_slice(&v.to_le_bytes());
+        }
+        self.at += values.len() * 8;
+    }
+    fn u32s(&mut self, values: &[u32]) {
+        let out = &mut self.out[self.at..self.at + values.len() * 4];
+        for (chunk, v) in out.chunks_exact_mut(4).zip(values) {
+            chunk.copy_from_slice(&v.to_le_bytes());
+        }
+        self.at += values.len() * 4;
+    }
 }
 
 struct Reader<'a> {
@@ -66,6 +82,21 @@ impl Reader<'_> {
     }
     fn f32(&mut self) -> f32 {
         f32::from_le_bytes(self.take())
+    }
+    /// The next `n` little-endian `u64`s, read in one pass (see [`Writer::u64s`]).
+    fn u64s(&mut self, n: usize) -> impl Iterator<Item = u64> + use<'_> {
+        let bytes = &self.bytes[self.at..self.at + n * 8];
+        self.at += n * 8;
+        bytes
+            .chunks_exact(8)
+            .map(|c| u64::from_le_bytes(c.try_into().expect("8 bytes")))
+    }
+    fn u32s(&mut self, n: usize) -> impl Iterator<Item = u32> + use<'_> {
+        let bytes = &self.bytes[self.at..self.at + n * 4];
+        self.at += n * 4;
+        bytes
+            .chunks_exact(4)
+            .map(|c| u32::from_le_bytes(c.try_into().expect("4 bytes")))
     }
 }
 
@@ -115,16 +146,10 @@ impl World {
         for &t in &self.turn_timer {
             w.f32(t);
         }
-        for &word in &self.covered.words {
-            w.u64(word);
-        }
+        w.u64s(&self.covered.words);
         w.u64(self.covered_count);
-        for &c in &self.comm_uncovered {
-            w.u32(c);
-        }
-        for &c in &self.collisions {
-            w.u32(c);
-        }
+        w.u32s(&self.comm_uncovered);
+        w.u32s(&self.collisions);
         w.u64(self.total_collisions);
         w.u32(self.steps);
         w.put(&[self.terminated as u8, self.truncated as u8]);
@@ -183,30 +208,31 @@ impl World {
             finite(r.f32(), "an interferer's turn timer is not finite")?;
         }
         let map = self.map();
-        let mut covered = 0u64;
-        for &coverable in &map.coverable.words {
-            let word = r.u64();
-            if word & !coverable != 0 {
-                return Err(SnapshotError::Value(
-                    "a point outside the coverable area is covered",
-                ));
-            }
-            covered += word.count_ones() as u64;
+        // One branch-free pass over the coverage bits, checked once at the end.
+        let (mut covered, mut outside) = (0u64, 0u64);
+        for (word, &coverable) in r.u64s(map.coverable.words.len()).zip(&map.coverable.words) {
+            outside |= word & !coverable;
+            covered += u64::from(word.count_ones());
+        }
+        if outside != 0 {
+            return Err(SnapshotError::Value(
+                "a point outside the coverable area is covered",
+            ));
         }
         if r.u64() != covered {
             return Err(SnapshotError::Value(
                 "the covered count disagrees with the coverage bits",
             ));
         }
-        let mut uncovered = 0u64;
-        for &coverable in &map.comm_coverable {
-            let c = r.u32();
-            if c > coverable {
-                return Err(SnapshotError::Value(
-                    "a coarse cell has more uncovered points than points",
-                ));
-            }
-            uncovered += c as u64;
+        let (mut uncovered, mut too_many) = (0u64, false);
+        for (c, &coverable) in r.u32s(map.comm_coverable.len()).zip(&map.comm_coverable) {
+            too_many |= c > coverable;
+            uncovered += u64::from(c);
+        }
+        if too_many {
+            return Err(SnapshotError::Value(
+                "a coarse cell has more uncovered points than points",
+            ));
         }
         if uncovered != map.coverable_count - covered {
             return Err(SnapshotError::Value(
@@ -255,22 +281,30 @@ impl World {
         for t in self.turn_timer.iter_mut() {
             *t = r.f32();
         }
-        for word in self.covered.words.iter_mut() {
-            *word = r.u64();
+        let words = self.covered.words.len();
+        for (word, value) in self.covered.words.iter_mut().zip(r.u64s(words)) {
+            *word = value;
         }
         self.covered_count = r.u64();
         let map = std::sync::Arc::clone(self.map_arc());
-        for (cell, c) in self.comm_uncovered.iter_mut().enumerate() {
-            *c = r.u32();
-            let total = map.comm_coverable[cell];
-            self.comm_uncovered_fraction[cell] = if total > 0 {
-                *c as f32 / total as f32
+        let cells = self.comm_uncovered.len();
+        for (((c, fraction), value), &total) in self
+            .comm_uncovered
+            .iter_mut()
+            .zip(self.comm_uncovered_fraction.iter_mut())
+            .zip(r.u32s(cells))
+            .zip(&map.comm_coverable)
+        {
+            *c = value;
+            *fraction = if total > 0 {
+                value as f32 / total as f32
             } else {
                 0.0
             };
         }
-        for c in self.collisions.iter_mut() {
-            *c = r.u32();
+        let agents = self.collisions.len();
+        for (c, value) in self.collisions.iter_mut().zip(r.u32s(agents)) {
+            *c = value;
         }
         self.total_collisions = r.u64();
         self.steps = r.u32();

@@ -190,7 +190,22 @@ fn an_impossible_snapshot_is_refused_and_changes_nothing() {
     let header = 5 * 4;
     let bodies = mirror.body_count();
     let worker_block = header + bodies * 5 * 4;
-    let cases: [(&str, usize, Vec<u8>); 4] = [
+    // The coverage words follow the workers' blocks and the interferers' timers; the coarse cells' uncovered
+    // counts follow the words and the covered count.
+    let words_at = worker_block + mirror.worker_count() * 21 + mirror.interferer_count() * 4;
+    let map = source.map();
+    let (word, outside_bit) = map
+        .coverable
+        .words
+        .iter()
+        .enumerate()
+        .find_map(|(i, &w)| (w != u64::MAX).then(|| (i, (!w).trailing_zeros())))
+        .expect("a raster word with a point outside the area");
+    let mut covered_word = [0u8; 8];
+    covered_word.copy_from_slice(&good[words_at + word * 8..words_at + word * 8 + 8]);
+    let covered_word = u64::from_le_bytes(covered_word) | (1u64 << outside_bit);
+    let cells_at = words_at + map.coverable.words.len() * 8 + 8;
+    let cases: [(&str, usize, Vec<u8>); 6] = [
         ("not finite", header, f32::NAN.to_le_bytes().to_vec()),
         // Once an overflow: a body a billion metres away.
         ("bounding box", header, 1e9f32.to_le_bytes().to_vec()),
@@ -198,6 +213,18 @@ fn an_impossible_snapshot_is_refused_and_changes_nothing() {
         ("does not exist", worker_block + 4, vec![200]),
         // The covered count (after the coverage words): one more than the bits say.
         ("covered count", 0, Vec::new()),
+        // A covered bit where there is nothing to cover.
+        (
+            "outside the coverable area",
+            words_at + word * 8,
+            covered_word.to_le_bytes().to_vec(),
+        ),
+        // The first coarse cell: more uncovered points than it has.
+        (
+            "more uncovered points than points",
+            cells_at,
+            (map.comm_coverable[0] + 1).to_le_bytes().to_vec(),
+        ),
     ];
     for (expected, at, patch) in cases {
         let mut bad = good.clone();

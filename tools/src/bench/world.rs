@@ -1,5 +1,6 @@
 //! `tender bench world`: environment steps and agent steps per second, per test case, with and without
-//! observations, on one thread and on all cores. Actions are uniform random from a fixed seed.
+//! observations, on one thread and on all cores (actions uniform random from a fixed seed); and what a
+//! snapshot costs to write and to restore (checked), which every agent process pays per world and step.
 
 use std::time::{Duration, Instant};
 
@@ -9,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use serde_json::json;
 
 use tender_world::scenario::builtin_names;
-use tender_world::{Action, EnergyMode, Scenario, StepResult, WorldBatch};
+use tender_world::{Action, EnergyMode, Scenario, StepResult, World, WorldBatch};
 
 use super::{Column, Report, column};
 
@@ -92,6 +93,30 @@ fn measure(batch: &mut WorldBatch, parallel: bool, observe: bool, seconds: f64) 
     }
 }
 
+/// Microseconds per snapshot write and per checked restore of `world`'s state, over about `seconds`.
+fn measure_snapshots(world: &mut World, seconds: f64) -> (f64, f64) {
+    let mut bytes = vec![0u8; world.snapshot_len()];
+    let budget = Duration::from_secs_f64(seconds / 2.0);
+    let time = |f: &mut dyn FnMut()| {
+        let start = Instant::now();
+        let mut n = 0u64;
+        while start.elapsed() < budget {
+            for _ in 0..16 {
+                f();
+            }
+            n += 16;
+        }
+        start.elapsed().as_secs_f64() * 1e6 / n as f64
+    };
+    let write = time(&mut || world.write_snapshot(std::hint::black_box(&mut bytes)));
+    let mut copy = world.clone();
+    let restore = time(&mut || {
+        copy.restore_snapshot(std::hint::black_box(&bytes))
+            .expect("a world's own snapshot restores")
+    });
+    (write, restore)
+}
+
 pub fn run(args: WorldBenchArgs) -> Result<()> {
     let names: Vec<String> = if args.scenarios.is_empty() {
         builtin_names().map(str::to_string).collect()
@@ -125,7 +150,7 @@ pub fn run(args: WorldBenchArgs) -> Result<()> {
         column("agent_steps_per_second", "agent-steps/s", 0),
     ];
     report.table("rates", None, COLUMNS);
-    for (name, scenario) in names.iter().zip(scenarios) {
+    for (name, scenario) in names.iter().zip(scenarios.iter().cloned()) {
         let mut batch = WorldBatch::new(scenario, EnergyMode::Soft, args.worlds, 0);
         let agents = batch.agents_per_world();
         for observe in [false, true] {
@@ -141,6 +166,34 @@ pub fn run(args: WorldBenchArgs) -> Result<()> {
                 ]);
             }
         }
+    }
+    const SNAPSHOT_COLUMNS: &[Column] = &[
+        column("scenario", "scenario", 0),
+        column("snapshot_bytes", "bytes", 0),
+        column("write_us", "write (us)", 2),
+        column("restore_us", "checked restore (us)", 2),
+    ];
+    report.table(
+        "snapshots",
+        Some("snapshots, one thread (a world after 200 random steps)"),
+        SNAPSHOT_COLUMNS,
+    );
+    for (name, scenario) in names.iter().zip(scenarios) {
+        let mut world = World::new(scenario, EnergyMode::Soft);
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        for _ in 0..200 {
+            let actions: Vec<Action> = (0..world.agent_count())
+                .map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)])
+                .collect();
+            world.step(&actions);
+        }
+        let (write, restore) = measure_snapshots(&mut world, args.seconds);
+        report.row(&[
+            json!(name),
+            json!(world.snapshot_len()),
+            json!(write),
+            json!(restore),
+        ]);
     }
     report.finish()
 }
