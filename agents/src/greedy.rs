@@ -5,7 +5,7 @@
 use glam::Vec2;
 
 use tender_world::map::RowBits;
-use tender_world::{Action, World};
+use tender_world::{Action, Role, World};
 
 use crate::Planner;
 use crate::control::steer_to;
@@ -46,6 +46,9 @@ pub struct GreedyPlanner {
     near_target_fresh: bool,
     /// Only these targets (a planner that mops up with greedy within what it can serve).
     allowed: Option<Allowed>,
+    /// Plan only this role ([`Planner::plan_only`]): workers' and stations' plans are independent (a station
+    /// heads for the world's neediest worker, a worker for uncovered ground or a station's position).
+    only: Option<Role>,
 }
 
 /// What a restricted greedy planner may target: raster points to cover, and navigation cells (of the worker
@@ -320,6 +323,10 @@ impl Planner for GreedyPlanner {
         "greedy"
     }
 
+    fn plan_only(&mut self, role: Role) {
+        self.only = Some(role);
+    }
+
     fn reset(&mut self, world: &World) {
         self.grid_reach = std::sync::OnceLock::new();
         let s = world.scenario();
@@ -357,11 +364,17 @@ impl Planner for GreedyPlanner {
             .last_plan_step
             .is_none_or(|last| step >= last + REPLAN_INTERVAL);
         let assignments = GreedyPlanner::station_targets(world);
+        let (workers, stations) = (
+            self.only != Some(Role::Station),
+            self.only != Some(Role::Worker),
+        );
         if due {
             self.last_plan_step = Some(step);
-            self.refresh_targets(world);
+            if workers {
+                self.refresh_targets(world);
+            }
             let mut claimed: Vec<Vec2> = Vec::new();
-            for w in 0..m {
+            for w in (0..m).filter(|_| workers) {
                 if world.docked_on(w).is_some() {
                     continue;
                 }
@@ -372,12 +385,16 @@ impl Planner for GreedyPlanner {
                     claimed.push(self.worker_nav.as_ref().expect("reset").centre_of(goal));
                 }
             }
-            for (s, &(target, _)) in assignments.iter().enumerate() {
+            for (s, &(target, _)) in assignments.iter().enumerate().filter(|_| stations) {
                 self.plan_station(world, s, target);
             }
         }
         let eps = world.scenario().workers.rendezvous_radius;
-        for (w, action) in actions.iter_mut().enumerate().take(m) {
+        for (w, action) in actions
+            .iter_mut()
+            .enumerate()
+            .take(if workers { m } else { 0 })
+        {
             *action = if world.docked_on(w).is_some() {
                 [0.0, 0.0]
             } else {
@@ -402,7 +419,7 @@ impl Planner for GreedyPlanner {
                 }
             };
         }
-        for (s, &(target, serving)) in assignments.iter().enumerate() {
+        for (s, &(target, serving)) in assignments.iter().enumerate().filter(|_| stations) {
             let body = m + s;
             let nav = self.station_nav.as_ref().expect("reset first");
             actions[body] = match (target, self.waypoint(world, body, nav)) {

@@ -22,7 +22,7 @@ pub use greedy::GreedyPlanner;
 pub use mobile_bcd::MobileBcd;
 pub use mobile_mstc::MobileMstc;
 pub use static_mstc::StaticMstc;
-use tender_world::{Action, World};
+use tender_world::{Action, Role, World};
 
 /// Drives every agent of a world (workers, then stations), one step at a time.
 pub trait Planner: Send {
@@ -32,6 +32,11 @@ pub trait Planner: Send {
     fn reset(&mut self, world: &World);
     /// Writes one action per agent into `actions` (length `world.agent_count()`).
     fn act(&mut self, world: &World, actions: &mut [Action]);
+    /// From now on, plan only `role`'s agents: `act` writes their actions (exactly the ones it writes for
+    /// them when planning the whole team) and may leave the other role's entries as they were. An agent
+    /// process of one role calls it, so the team's planning is not done twice. Planners whose roles cannot
+    /// be planned apart keep planning the whole team (the default).
+    fn plan_only(&mut self, _role: Role) {}
     /// Wait events so far (wait-and-move planners), for reports.
     fn waits(&self) -> u32 {
         0

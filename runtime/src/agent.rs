@@ -154,7 +154,10 @@ pub fn run(
                 base.map_arc().clone(),
                 EnergyMode::Hard,
             ));
-            planners.push(make_planner(base.scenario()).map_err(RuntimeError::Planner)?);
+            let mut planner = make_planner(base.scenario()).map_err(RuntimeError::Planner)?;
+            // This process answers for one role: the other role's agent process plans the rest.
+            planner.plan_only(config.role);
+            planners.push(planner);
             last_steps.push(u32::MAX);
         }
         if publisher.is_none() {

@@ -42,6 +42,8 @@ pub struct LearnedPlanner {
     actions: [Vec<Action>; 2],
     /// The actions of the last decision, held until the next one.
     held: Vec<Action>,
+    /// Plan only this role ([`Planner::plan_only`]): each role has its own actor, on its own observations.
+    only: Option<Role>,
     /// Scenario the checkpoint was trained on (for reports).
     pub trained_on: String,
 }
@@ -55,6 +57,7 @@ impl LearnedPlanner {
             obs: Default::default(),
             actions: Default::default(),
             held: Vec::new(),
+            only: None,
             trained_on,
         }
     }
@@ -83,6 +86,10 @@ impl Planner for LearnedPlanner {
     fn name(&self) -> &'static str {
         "learned"
     }
+    fn plan_only(&mut self, role: Role) {
+        self.only = Some(role);
+    }
+
     fn reset(&mut self, _world: &World) {
         self.held.clear();
     }
@@ -103,8 +110,12 @@ impl Planner for LearnedPlanner {
             self.obs[r].resize(count * len, 0.0);
             self.actions[r].resize(count, [0.0; 2]);
         }
+        let planned = |role: Role| self.only.is_none_or(|only| only == role);
         for agent in 0..world.agent_count() {
             let (role, k) = team.slot_role(agent);
+            if !planned(role) {
+                continue;
+            }
             let len = Team::obs_len(role);
             world.observe_with(
                 agent,
@@ -115,7 +126,7 @@ impl Planner for LearnedPlanner {
         for role in Role::ALL {
             let r = role.index();
             let count = team.count(role);
-            if count > 0 {
+            if count > 0 && planned(role) {
                 self.actors[r].act_deterministic(
                     &self.obs[r],
                     count,
@@ -127,7 +138,9 @@ impl Planner for LearnedPlanner {
         }
         for (agent, action) in actions.iter_mut().enumerate() {
             let (role, k) = team.slot_role(agent);
-            *action = self.actions[role.index()][k];
+            if planned(role) {
+                *action = self.actions[role.index()][k];
+            }
         }
         self.held.clear();
         self.held.extend_from_slice(actions);
