@@ -64,6 +64,12 @@ pub(crate) struct WorkerRoute {
     next_at_departure: Option<usize>,
     /// Waypoints skipped that way.
     pub(crate) skipped: u32,
+    /// The station (body index) at the end of the shortest trip, as last measured.
+    trip_station: Option<usize>,
+    /// The station a returning worker heads for, chosen when it turned back and kept until it docks: the
+    /// nearest station by straight-line distance can flip between two as the worker moves (a wall between),
+    /// and a worker that follows the flips turns back and forth for good.
+    return_to: Option<usize>,
 }
 
 impl WorkerRoute {
@@ -101,6 +107,7 @@ pub(crate) fn worker_action(
 ) -> Action {
     if world.docked_on(w).is_some() {
         route.returning = false;
+        route.return_to = None;
         route.next_at_departure = Some(route.next);
         return [0.0, 0.0];
     }
@@ -110,9 +117,11 @@ pub(crate) fn worker_action(
         .is_none_or(|at| world.steps() >= at + route.trip_wait)
     {
         let m = world.worker_count();
-        route.trip = (m..m + world.station_count())
-            .filter_map(|st| mover.path_length(p, world.position(st)))
-            .fold(f32::INFINITY, f32::min);
+        let shortest = (m..m + world.station_count())
+            .filter_map(|st| Some((st, mover.path_length(p, world.position(st))?)))
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        route.trip = shortest.map_or(f32::INFINITY, |(_, length)| length);
+        route.trip_station = shortest.map(|(st, _)| st);
         route.trip_checked_at = Some(world.steps());
         route.trip_wait = steps_before_return_possible(world, w, route.trip);
     }
@@ -122,9 +131,14 @@ pub(crate) fn worker_action(
             route.skipped += 1;
         }
         route.returning = true;
-        let Some(station) = nearest_station(world, w) else {
+        let Some(station) = route
+            .return_to
+            .or(route.trip_station)
+            .or_else(|| nearest_station(world, w))
+        else {
             return [0.0, 0.0];
         };
+        route.return_to = Some(station);
         return mover.drive(
             world,
             w,

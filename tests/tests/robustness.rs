@@ -188,3 +188,36 @@ fn planners_state_what_the_navigation_grid_cannot_reach_instead_of_stalling() {
         );
     }
 }
+
+/// A hall of lanes with two static stations about as far from a door in the wall as each other: a returning
+/// worker headed for the nearest station by straight-line distance, which flipped between the two as it
+/// moved, so both workers turned back and forth at the door until their batteries died (static-MSTC*
+/// covered 37.1% and stalled). Now a returning worker keeps the station it chose by path length until it
+/// docks, and the run ends stating the part out of the static stations' reach.
+#[test]
+fn static_mstc_workers_return_to_one_station_through_a_door() {
+    let scenario = generate(Kind::Lanes, Size::Small, 3).unwrap();
+    let mut world = World::new(scenario, EnergyMode::Hard);
+    world.reset(0);
+    let mut planner = planner_by_name("static-mstc").unwrap();
+    planner.reset(&world);
+    let mut actions: Vec<Action> = vec![[0.0, 0.0]; world.agent_count()];
+    let reason = loop {
+        planner.act(&world, &mut actions);
+        world.step(&actions);
+        if world.terminated() || world.truncated() {
+            break None;
+        }
+        if world
+            .steps()
+            .is_multiple_of(tender_agents::GIVE_UP_CHECK_STEPS)
+            && let Some(reason) = planner.give_up(&world)
+        {
+            break Some(reason);
+        }
+    };
+    let reason = reason.expect("ends stating what the static stations cannot serve");
+    assert!(reason.contains("cannot serve"), "{reason}");
+    assert!(world.coverage() > 0.97, "covered {}", world.coverage());
+    assert!(world.total_recharges() > 5, "the workers recharge");
+}
