@@ -18,6 +18,12 @@ use crate::route::{
 };
 use crate::{GreedyPlanner, Planner};
 
+/// A returning worker changes the station it heads for only when another's path is shorter than this
+/// fraction of the one it heads for, less [`RETURN_SWITCH_SLACK`] metres (mobile stations move, so the
+/// choice is measured again as the trip is).
+const RETURN_SWITCH_FACTOR: f32 = 0.9;
+const RETURN_SWITCH_SLACK: f32 = 1.0;
+
 /// Steps between refreshes of each worker's trip length to the nearest station, at the least...
 const TRIP_REFRESH_STEPS: u32 = 10;
 /// ... and at the most.
@@ -64,12 +70,16 @@ pub(crate) struct WorkerRoute {
     next_at_departure: Option<usize>,
     /// Waypoints skipped that way.
     pub(crate) skipped: u32,
-    /// The station (body index) at the end of the shortest trip, as last measured.
+    /// The station (body index) at the end of the shortest path, as last measured, kept while its path is
+    /// not clearly longer than the shortest ([`RETURN_SWITCH_FACTOR`], [`RETURN_SWITCH_SLACK`]).
     trip_station: Option<usize>,
-    /// The station a returning worker heads for, chosen when it turned back and kept until it docks: the
+    /// Stations never move (static-MSTC*): a returning worker heads for [`WorkerRoute::trip_station`]. The
     /// nearest station by straight-line distance can flip between two as the worker moves (a wall between),
-    /// and a worker that follows the flips turns back and forth for good.
-    return_to: Option<usize>,
+    /// and two workers that followed the flips turned back and forth at a door until their batteries died.
+    /// With mobile stations a returning worker heads for the straight-line nearest, which is the one the
+    /// station rule ([`station_actions`]: each station takes the nearest needy worker) sends to it: heading
+    /// for another, measured by path, left workers and stations apart (the robustness suite lost runs).
+    stations_stay: bool,
 }
 
 impl WorkerRoute {
@@ -78,6 +88,14 @@ impl WorkerRoute {
         WorkerRoute {
             waypoints,
             ..WorkerRoute::default()
+        }
+    }
+
+    /// The same route, for a team whose stations never move.
+    pub(crate) fn with_static_stations(self) -> WorkerRoute {
+        WorkerRoute {
+            stations_stay: true,
+            ..self
         }
     }
 
@@ -107,7 +125,7 @@ pub(crate) fn worker_action(
 ) -> Action {
     if world.docked_on(w).is_some() {
         route.returning = false;
-        route.return_to = None;
+        route.trip_station = None;
         route.next_at_departure = Some(route.next);
         return [0.0, 0.0];
     }
@@ -117,11 +135,17 @@ pub(crate) fn worker_action(
         .is_none_or(|at| world.steps() >= at + route.trip_wait)
     {
         let m = world.worker_count();
-        let shortest = (m..m + world.station_count())
+        let lengths: Vec<(usize, f32)> = (m..m + world.station_count())
             .filter_map(|st| Some((st, mover.path_length(p, world.position(st))?)))
-            .min_by(|a, b| a.1.total_cmp(&b.1));
+            .collect();
+        let shortest = lengths.iter().copied().min_by(|a, b| a.1.total_cmp(&b.1));
         route.trip = shortest.map_or(f32::INFINITY, |(_, length)| length);
-        route.trip_station = shortest.map(|(st, _)| st);
+        let kept = route.trip_station.filter(|&kept| {
+            lengths.iter().any(|&(st, length)| {
+                st == kept && RETURN_SWITCH_FACTOR * length - RETURN_SWITCH_SLACK <= route.trip
+            })
+        });
+        route.trip_station = kept.or(shortest.map(|(st, _)| st));
         route.trip_checked_at = Some(world.steps());
         route.trip_wait = steps_before_return_possible(world, w, route.trip);
     }
@@ -131,14 +155,10 @@ pub(crate) fn worker_action(
             route.skipped += 1;
         }
         route.returning = true;
-        let Some(station) = route
-            .return_to
-            .or(route.trip_station)
-            .or_else(|| nearest_station(world, w))
-        else {
+        let chosen = route.trip_station.filter(|_| route.stations_stay);
+        let Some(station) = chosen.or_else(|| nearest_station(world, w)) else {
             return [0.0, 0.0];
         };
-        route.return_to = Some(station);
         return mover.drive(
             world,
             w,

@@ -105,6 +105,7 @@ impl Planner for StaticMstc {
                         .filter(|&p| reach.out_of_reach == 0.0 || reach.servable_at(p))
                         .collect(),
                 )
+                .with_static_stations()
             })
             .collect();
         let mover = Mover::new(world, world.scenario().workers.body_radius);
