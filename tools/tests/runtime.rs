@@ -6,7 +6,7 @@ use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 mod common;
-use common::{finish, json, spawn, tender};
+use common::{agent, agents, finish, json, spawn, tender};
 
 fn cluster(name: &str) -> String {
     format!("test-{name}-{}", std::process::id())
@@ -44,28 +44,6 @@ const CORRIDOR_EPISODES: &str = "4";
 /// The first episode of a world-server's `--json` summary.
 fn first_episode(summary: &str) -> serde_json::Value {
     json(summary)["episodes"][0].clone()
-}
-
-/// One agent process of `role` with `extra` arguments.
-fn agent(cluster: &str, role: &str, planner: &str, extra: &[&str]) -> Child {
-    let mut args = vec![
-        "agent",
-        "--role",
-        role,
-        "--planner",
-        planner,
-        "--cluster",
-        cluster,
-    ];
-    args.extend_from_slice(extra);
-    spawn(&args)
-}
-
-fn agents(cluster: &str, planner: &str) -> Vec<Child> {
-    ["worker", "station"]
-        .iter()
-        .map(|role| agent(cluster, role, planner, &["--idle-exit", "20"]))
-        .collect()
 }
 
 #[test]

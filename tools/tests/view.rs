@@ -12,7 +12,7 @@ use tungstenite::client::IntoClientRequest;
 use tungstenite::{Message, stream::MaybeTlsStream};
 
 mod common;
-use common::{finish, json, spawn};
+use common::{agents, finish, json, spawn};
 
 #[test]
 fn a_live_view_serves_the_cluster_to_a_foxglove_client() {
@@ -116,22 +116,7 @@ fn a_live_view_serves_the_cluster_to_a_foxglove_client() {
         .unwrap();
     // Only now do the agents start: the episode is all in front of the client.
     std::thread::sleep(Duration::from_millis(300));
-    let agents: Vec<_> = ["worker", "station"]
-        .iter()
-        .map(|role| {
-            spawn(&[
-                "agent",
-                "--role",
-                role,
-                "--planner",
-                "greedy",
-                "--cluster",
-                &name,
-                "--idle-exit",
-                "20",
-            ])
-        })
-        .collect();
+    let agents = agents(&name, "greedy");
 
     let mut scene_times = Vec::new();
     let mut worker_positions = Vec::new();

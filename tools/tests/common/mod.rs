@@ -61,3 +61,26 @@ pub fn finish(child: Child, limit: Duration) -> (bool, String, String) {
 pub fn json(text: &str) -> serde_json::Value {
     serde_json::from_str(text).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
 }
+
+/// One agent process of `role` with `extra` arguments.
+pub fn agent(cluster: &str, role: &str, planner: &str, extra: &[&str]) -> Child {
+    let mut args = vec![
+        "agent",
+        "--role",
+        role,
+        "--planner",
+        planner,
+        "--cluster",
+        cluster,
+    ];
+    args.extend_from_slice(extra);
+    spawn(&args)
+}
+
+/// A worker agent and a station agent running `planner`, each giving up after 20 s without a state.
+pub fn agents(cluster: &str, planner: &str) -> Vec<Child> {
+    ["worker", "station"]
+        .iter()
+        .map(|role| agent(cluster, role, planner, &["--idle-exit", "20"]))
+        .collect()
+}
