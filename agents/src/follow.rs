@@ -18,9 +18,9 @@ use crate::route::{
 };
 use crate::{GreedyPlanner, Planner};
 
-/// A returning worker changes the station it heads for only when another's path is shorter than this
-/// fraction of the one it heads for, less [`RETURN_SWITCH_SLACK`] metres (mobile stations move, so the
-/// choice is measured again as the trip is).
+/// A returning worker of a team whose stations never move changes the station it heads for only when
+/// another's path is shorter than this fraction of the one it heads for, less [`RETURN_SWITCH_SLACK`]
+/// metres (the choice is measured again whenever the trip is).
 const RETURN_SWITCH_FACTOR: f32 = 0.9;
 const RETURN_SWITCH_SLACK: f32 = 1.0;
 
