@@ -95,7 +95,7 @@ pub(crate) mod messages {
 }
 
 /// The JSON Schema of one of our own channels: its name, for the viewer's message list.
-fn json_schema(name: &str) -> Value {
+pub(crate) fn json_schema(name: &str) -> Value {
     json!({"title": name, "type": "object"})
 }
 

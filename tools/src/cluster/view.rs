@@ -57,9 +57,7 @@ struct LiveChannels {
 
 impl LiveChannels {
     fn new(context: &Arc<Context>) -> Result<LiveChannels> {
-        let metrics_schema = serde_json::to_vec(&serde_json::json!({
-            "title": "tender.Metrics", "type": "object"
-        }))?;
+        let metrics_schema = serde_json::to_vec(&crate::recording::json_schema("tender.Metrics"))?;
         Ok(LiveChannels {
             map: ChannelBuilder::new("/map").context(context).build(),
             tf: ChannelBuilder::new("/tf").context(context).build(),
