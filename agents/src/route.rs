@@ -20,6 +20,15 @@ const MAX_WAIT_STEPS: u32 = 30;
 /// How far (metres) and for how many steps a long-blocked robot steps aside.
 const DODGE: f32 = 1.2;
 const DODGE_STEPS: u32 = 25;
+/// Robots that wait for each other in a cycle (two head-on in a door, or three round a corner) do not all
+/// step aside: that is symmetric, and they meet again when they resume (seen in generated rooms: two
+/// workers swapped sides of a door for 100 s until both batteries died). The member with the lowest body
+/// index keeps its way and waits up to this many times [`MAX_WAIT_STEPS`] before it dodges too; the others
+/// yield: each steps to the free point (of [`YIELD_DIRECTIONS`] directions at [`DODGE`] and twice that)
+/// farthest from the keeper's way and stays there [`YIELD_STEPS`] steps, so that the keeper passes.
+const KEEPER_PATIENCE: u32 = 4;
+const YIELD_DIRECTIONS: usize = 8;
+const YIELD_STEPS: u32 = 40;
 /// Steps between re-plans of a cached path.
 const REPLAN_STEPS: u32 = 20;
 /// A waypoint counts as reached within this distance, metres.
@@ -69,6 +78,14 @@ pub fn make_way(world: &World, body: usize, leader: usize) -> Option<Vec2> {
     Some(p + facing * SHADOW_DISTANCE)
 }
 
+#[derive(Clone, Copy)]
+struct Dodge {
+    aside: Vec2,
+    until: u32,
+    /// Stay at `aside` until `until` (a robot yielding in a waiting cycle), rather than resume on arrival.
+    hold: bool,
+}
+
 struct CachedPath {
     goal: usize,
     cells: Vec<usize>,
@@ -81,7 +98,9 @@ pub struct Mover {
     paths: Vec<Option<CachedPath>>,
     waiting: Vec<u32>,
     /// A sideways point a long-blocked robot steps to, and until which step.
-    dodge: Vec<Option<(Vec2, u32)>>,
+    dodge: Vec<Option<Dodge>>,
+    /// The body that blocked each robot's way at its last drive, if any (to find waiting cycles).
+    blocked_by: Vec<Option<usize>>,
     /// Wait events: a robot stopped because another body blocked its way.
     pub waits: u32,
 }
@@ -103,6 +122,7 @@ impl Mover {
             paths: (0..world.body_count()).map(|_| None).collect(),
             waiting: vec![0; world.body_count()],
             dodge: vec![None; world.body_count()],
+            blocked_by: vec![None; world.body_count()],
             waits: 0,
         }
     }
@@ -189,11 +209,17 @@ impl Mover {
         let p = world.position(body);
         if p.distance(target) <= stop {
             self.waiting[body] = 0;
+            self.blocked_by[body] = None;
             return [0.0, 0.0];
         }
-        if let Some((aside, until)) = self.dodge[body] {
-            if world.steps() < until && p.distance(aside) > 0.2 {
-                return steer_to(world, body, aside, 0.0, ignore);
+        if let Some(d) = self.dodge[body] {
+            if world.steps() < d.until {
+                if p.distance(d.aside) > 0.2 {
+                    return steer_to(world, body, d.aside, 0.0, ignore);
+                }
+                if d.hold {
+                    return [0.0, 0.0];
+                }
             }
             self.dodge[body] = None;
         }
@@ -216,11 +242,19 @@ impl Mover {
             let gap = d - world.body_radius(body) - world.body_radius(o);
             gap < WAIT_GAP && (rel[0] * to[0] + rel[1] * to[1]) / (d * len) > 0.5
         });
+        self.blocked_by[body] = blocker;
         let Some(blocker) = blocker else {
             self.waiting[body] = 0;
             return steer_to(world, body, point, 0.0, ignore);
         };
-        if self.waiting[body] < MAX_WAIT_STEPS {
+        let cycle = self.waiting_cycle(body);
+        let keeper = cycle.as_ref().and_then(|c| c.iter().min().copied());
+        let patience = if keeper == Some(body) {
+            MAX_WAIT_STEPS * KEEPER_PATIENCE
+        } else {
+            MAX_WAIT_STEPS
+        };
+        if self.waiting[body] < patience {
             if self.waiting[body] == 0 {
                 self.waits += 1;
             }
@@ -228,9 +262,19 @@ impl Mover {
             let [_, turn] = steer_to(world, body, point, 0.0, ignore);
             return [0.0, turn];
         }
-        // Waited long enough (two robots may be waiting for each other): step aside, away from the blocker,
-        // to whichever side is free, then resume.
         self.waiting[body] = 0;
+        if let Some(keeper) = keeper.filter(|&k| k != body)
+            && let Some(aside) = self.yield_point(world, body, keeper)
+        {
+            self.dodge[body] = Some(Dodge {
+                aside,
+                until: world.steps() + YIELD_STEPS,
+                hold: true,
+            });
+            return steer_to(world, body, aside, 0.0, ignore);
+        }
+        // Waited long enough (blocked by a body that does not move, or a keeper that found no way): step
+        // aside, away from the blocker, to whichever side is free, then resume.
         let q = world.position(blocker);
         let away = [p[0] - q[0], p[1] - q[1]];
         let norm = (away[0] * away[0] + away[1] * away[1]).sqrt().max(1e-6);
@@ -246,10 +290,63 @@ impl Mover {
             .filter(|c| straight_line_clear(world, p, **c, radius))
             .max_by(|a, b| (**a).distance(q).total_cmp(&(**b).distance(q)));
         if let Some(&aside) = best {
-            self.dodge[body] = Some((aside, world.steps() + DODGE_STEPS));
+            self.dodge[body] = Some(Dodge {
+                aside,
+                until: world.steps() + DODGE_STEPS,
+                hold: false,
+            });
             return steer_to(world, body, aside, 0.0, ignore);
         }
         steer_to(world, body, point, 0.0, ignore)
+    }
+
+    /// The bodies of a waiting cycle through `body` (each blocked by the next, the last by `body`), if the
+    /// chain of blockers from `body` comes back to it.
+    fn waiting_cycle(&self, body: usize) -> Option<Vec<usize>> {
+        let mut cycle = vec![body];
+        let mut at = self.blocked_by[body]?;
+        while at != body {
+            if cycle.contains(&at) || cycle.len() > self.blocked_by.len() {
+                return None; // a chain into a cycle that does not hold `body`
+            }
+            cycle.push(at);
+            at = self.blocked_by[at]?;
+        }
+        Some(cycle)
+    }
+
+    /// Where `body` steps to let `keeper` pass: of the free points around it (reachable in a straight
+    /// line), the one farthest from the keeper's way (the segment from the keeper to where it heads).
+    fn yield_point(&mut self, world: &World, body: usize, keeper: usize) -> Option<Vec2> {
+        let p = world.position(body);
+        let k = world.position(keeper);
+        // Where the keeper heads: its cached path's next cells when this mover drives it, else through us.
+        let ahead = self.paths[keeper]
+            .as_ref()
+            .and_then(|c| {
+                let near = c
+                    .cells
+                    .iter()
+                    .position(|&cell| self.nav.centre_of(cell).distance(k) < 1.0)?;
+                c.cells.get(near + 6).or(c.cells.last()).copied()
+            })
+            .map_or(p + (p - k), |cell| self.nav.centre_of(cell));
+        let radius = world.body_radius(body) + WALL_MARGIN;
+        let clearance = |q: Vec2| {
+            let (a, b) = (k, ahead);
+            let ab = b - a;
+            let t = ((q - a).dot(ab) / ab.length_squared().max(1e-6)).clamp(0.0, 1.0);
+            q.distance(a + ab * t)
+        };
+        (0..YIELD_DIRECTIONS)
+            .flat_map(|i| {
+                let dir =
+                    Vec2::from_angle(i as f32 * std::f32::consts::TAU / YIELD_DIRECTIONS as f32);
+                [p + dir * DODGE, p + dir * 2.0 * DODGE]
+            })
+            .filter(|&q| straight_line_clear(world, p, q, radius))
+            .max_by(|&a, &b| clearance(a).total_cmp(&clearance(b)))
+            .filter(|&q| clearance(q) > clearance(p))
     }
 }
 

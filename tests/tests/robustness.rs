@@ -221,3 +221,14 @@ fn static_mstc_workers_return_to_one_station_through_a_door() {
     assert!(world.coverage() > 0.97, "covered {}", world.coverage());
     assert!(world.total_recharges() > 5, "the workers recharge");
 }
+
+/// Rooms joined by doors one body wide: two static-MSTC* workers met head-on in a door, both stepped back
+/// (the deadlock breaker is symmetric), met again, and swapped sides for 100 s until both batteries died
+/// in the door; two more wedged themselves behind them (98.5% covered when the episode ran out). Robots
+/// waiting for each other in a cycle now let the lowest-indexed one keep its way.
+#[test]
+fn static_mstc_workers_meeting_head_on_in_a_door_let_one_pass() {
+    let (t_finish, coverage, longest) = episode(Kind::Rooms, 4, "static-mstc");
+    assert_eq!(coverage, 1.0, "longest stall {longest} steps");
+    assert!(t_finish.is_some());
+}
