@@ -23,6 +23,8 @@ pub struct AgentConfig {
     /// The protocol version this agent speaks: [`crate::PROTOCOL_VERSION`] (another value only in tests of
     /// the refusal).
     pub protocol_version: u32,
+    /// How the agent sleeps while it waits for the next state.
+    pub wake_up: crate::WakeUp,
 }
 
 /// Totals of an agent run.
@@ -52,6 +54,8 @@ pub fn run(
     )?;
     let listener = ipc(services.step.listener_builder().create(), "step listener")?;
     let notifier = ipc(services.acted.notifier_builder().create(), "acted notifier")?;
+    let peer_wait = crate::PeerWait::new(config.wake_up)?;
+    let _attached = peer_wait.attach(&listener)?;
     let role = config.role.index();
     let mut last_state = Instant::now();
     let idle = |since: Instant| {
@@ -119,8 +123,10 @@ pub fn run(
                     ));
                 }
             }
-            ipc(
-                listener.timed_wait(|_| {}, Duration::from_millis(50)),
+            peer_wait.wait(
+                &listener,
+                Duration::from_millis(50),
+                || ipc(state_subscriber.has_samples(), "poll state"),
                 "wait for a step",
             )?;
             continue;

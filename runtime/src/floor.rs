@@ -11,7 +11,9 @@ use iceoryx2::port::update_connections::UpdateConnections;
 
 use tender_world::{EnergyMode, Role};
 
-use crate::{ActionHeader, RuntimeError, StateHeader, create_node, ipc, open_services};
+use crate::{
+    ActionHeader, PeerWait, RuntimeError, StateHeader, WakeUp, create_node, ipc, open_services,
+};
 
 /// How long the ping side waits for the echoes to attach (their first answer).
 const STARTUP_TIMEOUT: Duration = Duration::from_secs(30);
@@ -42,7 +44,7 @@ impl FloorStats {
 
 /// The world-server's side: `rounds` steps of an empty state sample, a step event, and waiting for an
 /// empty action sample of each role; then a shutdown state, which ends the echoes.
-pub fn ping(cluster: &str, rounds: u64) -> Result<FloorStats, RuntimeError> {
+pub fn ping(cluster: &str, rounds: u64, wake_up: WakeUp) -> Result<FloorStats, RuntimeError> {
     let node = create_node(&format!("tender-floor-ping-{cluster}"))?;
     let services = open_services(&node, cluster)?;
     let state = ipc(
@@ -54,6 +56,16 @@ pub fn ping(cluster: &str, rounds: u64) -> Result<FloorStats, RuntimeError> {
         "state publisher",
     )?;
     let (subscribers, notifier, listener) = services.server_step_ports()?;
+    let peer_wait = PeerWait::new(wake_up)?;
+    let _attached = peer_wait.attach(&listener)?;
+    let answers_waiting = || -> Result<bool, RuntimeError> {
+        for subscriber in &subscribers {
+            if ipc(subscriber.has_samples(), "poll actions")? {
+                return Ok(true);
+            }
+        }
+        Ok(false)
+    };
     let publish = |step: u64, shutdown: bool| -> Result<(), RuntimeError> {
         let mut sample = ipc(state.loan_slice(0), "loan state")?;
         *sample.user_header_mut() = StateHeader::new(0, 0, 0, step, shutdown, EnergyMode::Hard);
@@ -88,8 +100,10 @@ pub fn ping(cluster: &str, rounds: u64) -> Result<FloorStats, RuntimeError> {
             if now >= deadline {
                 break;
             }
-            ipc(
-                listener.timed_wait(|_| {}, (deadline - now).min(CONNECT_POLL)),
+            peer_wait.wait(
+                &listener,
+                (deadline - now).min(CONNECT_POLL),
+                answers_waiting,
                 "wait for actions",
             )?;
             ipc(state.update_connections(), "state connections")?;
@@ -115,7 +129,12 @@ pub fn ping(cluster: &str, rounds: u64) -> Result<FloorStats, RuntimeError> {
 
 /// An agent's side: answers every new state with an empty action sample of `role` and an `acted` event,
 /// until a shutdown state or `idle_exit` without state. Returns the steps answered.
-pub fn echo(cluster: &str, role: Role, idle_exit: Duration) -> Result<u64, RuntimeError> {
+pub fn echo(
+    cluster: &str,
+    role: Role,
+    idle_exit: Duration,
+    wake_up: WakeUp,
+) -> Result<u64, RuntimeError> {
     let node = create_node(&format!("tender-floor-echo-{cluster}-{role:?}").to_lowercase())?;
     let services = open_services(&node, cluster)?;
     let subscriber = ipc(
@@ -131,6 +150,8 @@ pub fn echo(cluster: &str, role: Role, idle_exit: Duration) -> Result<u64, Runti
     )?;
     let listener = ipc(services.step.listener_builder().create(), "step listener")?;
     let notifier = ipc(services.acted.notifier_builder().create(), "acted notifier")?;
+    let peer_wait = PeerWait::new(wake_up)?;
+    let _attached = peer_wait.attach(&listener)?;
     let (mut answered, mut last_step, mut last_state) = (0u64, 0u64, Instant::now());
     loop {
         let mut newest = None;
@@ -141,8 +162,10 @@ pub fn echo(cluster: &str, role: Role, idle_exit: Duration) -> Result<u64, Runti
             if last_state.elapsed() > idle_exit {
                 return Ok(answered);
             }
-            ipc(
-                listener.timed_wait(|_| {}, Duration::from_millis(50)),
+            peer_wait.wait(
+                &listener,
+                Duration::from_millis(50),
+                || ipc(subscriber.has_samples(), "poll state"),
                 "wait for a step",
             )?;
             continue;

@@ -949,6 +949,147 @@ pub fn create_node(label: &str) -> Result<Node<ipc::Service>, RuntimeError> {
     Ok(node)
 }
 
+/// How a process sleeps until the other side of a step has sent (`--wake-up`; measured by `tender bench
+/// ipc`'s wake-up table, `docs/runtime.md`). The default is a [`DEFAULT_SPIN`] spin.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WakeUp {
+    /// Sleep on the iceoryx2 event (`Listener::timed_wait`): the kernel wakes the process when the peer
+    /// notifies.
+    Event,
+    /// Sleep in an iceoryx2 `WaitSet` with the event attached (the reactor iceoryx2 recommends for a process
+    /// waiting on several things; here there is one).
+    WaitSet,
+    /// Poll for the peer's sample for up to this long, giving up the core between two polls
+    /// (`sched_yield`), then sleep on the event. A sleeping process is woken through the scheduler, which
+    /// on a busy two-core machine can take longer than the work it waited for; a spin costs the core.
+    Spin(std::time::Duration),
+}
+
+/// The default wake-up's spin: in `tender bench ipc`'s wake-up table (three runs, `docs/runtime.md`) a spin
+/// of 20-200 us before sleeping stepped one star world 1.3-3x faster than sleeping on the event at once, and
+/// cuhksz-2 1.2x (median), with no more CPU per step; 50 us is inside that range and short next to the
+/// agents' planning, so a spin that finds nothing costs little.
+pub const DEFAULT_SPIN: std::time::Duration = std::time::Duration::from_micros(50);
+
+impl Default for WakeUp {
+    fn default() -> WakeUp {
+        WakeUp::Spin(DEFAULT_SPIN)
+    }
+}
+
+impl std::str::FromStr for WakeUp {
+    type Err = String;
+    fn from_str(text: &str) -> Result<WakeUp, String> {
+        let bad = || {
+            format!(
+                "wake-up {text:?}: expected \"event\", \"waitset\" or \"spin:US\" (microseconds, 1-100000)"
+            )
+        };
+        match text {
+            "event" => Ok(WakeUp::Event),
+            "waitset" => Ok(WakeUp::WaitSet),
+            _ => {
+                let us: u64 = text
+                    .strip_prefix("spin:")
+                    .and_then(|n| n.parse().ok())
+                    .ok_or_else(bad)?;
+                if !(1..=100_000).contains(&us) {
+                    return Err(bad());
+                }
+                Ok(WakeUp::Spin(std::time::Duration::from_micros(us)))
+            }
+        }
+    }
+}
+
+impl std::fmt::Display for WakeUp {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            WakeUp::Event => f.write_str("event"),
+            WakeUp::WaitSet => f.write_str("waitset"),
+            WakeUp::Spin(d) => write!(f, "spin:{}", d.as_micros()),
+        }
+    }
+}
+
+/// The waiting side of a [`WakeUp`]: one per process, used with that process's one listener.
+pub struct PeerWait {
+    mode: WakeUp,
+    waitset: Option<WaitSet<ipc::Service>>,
+}
+
+/// Keeps a listener attached to a [`PeerWait`]'s waitset (dropping it detaches).
+pub type PeerWaitGuard<'w, 'l> = Option<WaitSetGuard<'w, 'l, ipc::Service>>;
+
+impl PeerWait {
+    pub fn new(mode: WakeUp) -> Result<PeerWait, RuntimeError> {
+        let waitset = match mode {
+            // No signal handler: the processes keep their own SIGTERM/SIGINT behaviour.
+            WakeUp::WaitSet => Some(ipc(
+                WaitSetBuilder::new()
+                    .signal_handling_mode(SignalHandlingMode::Disabled)
+                    .create::<ipc::Service>(),
+                "waitset",
+            )?),
+            _ => None,
+        };
+        Ok(PeerWait { mode, waitset })
+    }
+
+    /// Attaches `listener` (the one later passed to [`PeerWait::wait`]) when this waits in a waitset.
+    pub fn attach<'w, 'l>(
+        &'w self,
+        listener: &'l iceoryx2::port::listener::Listener<ipc::Service>,
+    ) -> Result<PeerWaitGuard<'w, 'l>, RuntimeError> {
+        self.waitset
+            .as_ref()
+            .map(|w| ipc(w.attach_notification(listener), "waitset attachment"))
+            .transpose()
+    }
+
+    /// Returns once `ready` holds (polled only while spinning), the `listener` fires, or `timeout` passes.
+    /// Events that came with a sample already taken are drained, so the next wait does not return at once.
+    pub fn wait(
+        &self,
+        listener: &iceoryx2::port::listener::Listener<ipc::Service>,
+        timeout: std::time::Duration,
+        mut ready: impl FnMut() -> Result<bool, RuntimeError>,
+        what: &str,
+    ) -> Result<(), RuntimeError> {
+        match (self.mode, &self.waitset) {
+            (WakeUp::WaitSet, Some(waitset)) => {
+                ipc(
+                    waitset.wait_and_process_once_with_timeout(
+                        |_| CallbackProgression::Continue,
+                        timeout,
+                    ),
+                    what,
+                )?;
+                ipc(listener.try_wait(|_| {}), what)?;
+            }
+            (WakeUp::Spin(spin), _) => {
+                let start = std::time::Instant::now();
+                let spin = spin.min(timeout);
+                loop {
+                    if ready()? {
+                        ipc(listener.try_wait(|_| {}), what)?;
+                        return Ok(());
+                    }
+                    if start.elapsed() >= spin {
+                        break;
+                    }
+                    std::thread::yield_now();
+                }
+                ipc(listener.timed_wait(|_| {}, timeout), what)?;
+            }
+            _ => {
+                ipc(listener.timed_wait(|_| {}, timeout), what)?;
+            }
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -35,6 +35,8 @@ pub struct ServerConfig {
     /// Publish every agent's observation each step (learned policies need them; planners that read the
     /// mirrored worlds do not).
     pub publish_observations: bool,
+    /// How the server sleeps while it waits for actions.
+    pub wake_up: crate::WakeUp,
 }
 
 /// One finished episode.
@@ -255,6 +257,16 @@ pub fn run(
         worlds_n * (snapshot_len + agents * crate::APPLIED_ACTION_BYTES),
         worlds_n * obs_len,
     )?;
+    let peer_wait = crate::PeerWait::new(config.wake_up)?;
+    let _attached = peer_wait.attach(&listener)?;
+    let actions_waiting = || -> Result<bool, RuntimeError> {
+        for subscriber in &action_subscribers {
+            if ipc(subscriber.has_samples(), "poll actions")? {
+                return Ok(true);
+            }
+        }
+        Ok(false)
+    };
 
     let mut stats = ServerStats::default();
     let mut warned_version = false;
@@ -329,8 +341,10 @@ pub fn run(
             if now >= deadline {
                 break;
             }
-            ipc(
-                listener.timed_wait(|_| {}, (deadline - now).min(CONNECT_POLL)),
+            peer_wait.wait(
+                &listener,
+                (deadline - now).min(CONNECT_POLL),
+                actions_waiting,
                 "wait for actions",
             )?;
             // Agents that attach now get the scenario and the latest state from the publishers' history.

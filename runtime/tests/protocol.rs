@@ -22,6 +22,7 @@ fn wrong_version_and_wrong_shape_actions_are_rejected_and_counted() {
         startup_timeout: Duration::from_millis(3),
         max_steps: None,
         publish_observations: true,
+        wake_up: Default::default(),
     };
     let node = create_node("tender-protocol-test").unwrap();
     let services = open_services(&node, &cluster).unwrap();

@@ -2,18 +2,18 @@
 //! single-process run; an agent killed with SIGKILL mid-episode is replaced and the misses are counted; a
 //! second cluster name sees nothing of the first; a killed world-server's leftovers do not stop a new one.
 
-use std::process::{Child, Command};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 mod common;
-use common::{agent, agents, finish, json, spawn, tender};
+use common::{Process, agent, agents, finish, json, spawn, tender};
 
 fn cluster(name: &str) -> String {
     format!("test-{name}-{}", std::process::id())
 }
 
 /// A world-server that prints its episodes and totals as JSON (`--json`) when it ends.
-fn world_server(cluster: &str, scenario: &str, action_timeout_ms: &str) -> Child {
+fn world_server(cluster: &str, scenario: &str, action_timeout_ms: &str) -> Process {
     world_server_with(cluster, scenario, action_timeout_ms, &[])
 }
 
@@ -22,7 +22,7 @@ fn world_server_with(
     scenario: &str,
     action_timeout_ms: &str,
     extra: &[&str],
-) -> Child {
+) -> Process {
     let mut args = vec![
         "world-server",
         "--cluster",
@@ -329,7 +329,7 @@ fn cluster_up_ends_by_itself_after_its_episodes() {
 fn agents_of_a_killed_world_server_exit_with_a_clear_message() {
     let name = cluster("server-killed");
     let mut server = world_server(&name, "cuhksz-1", "5000");
-    let agents: Vec<Child> = ["worker", "station"]
+    let agents: Vec<Process> = ["worker", "station"]
         .iter()
         .map(|role| agent(&name, role, "greedy", &[]))
         .collect();

@@ -6,6 +6,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use serde_json::json;
 
+use tender_runtime::WakeUp;
 use tender_world::{Action, EnergyMode, Scenario, WorldBatch};
 
 use super::{Column, Report, column};
@@ -24,6 +25,10 @@ pub struct IpcBenchArgs {
     /// Planner the agents run.
     #[arg(long, default_value = "greedy")]
     planner: String,
+    /// Ways of waiting compared in the wake-up table (no observations), comma separated: `event`,
+    /// `waitset`, `spin:US`. The other tables use the default (`spin:50`).
+    #[arg(long, value_delimiter = ',', default_values_t = [WakeUp::Event, WakeUp::WaitSet, "spin:5".parse().expect("valid"), WakeUp::default(), "spin:200".parse().expect("valid")])]
+    wake_ups: Vec<WakeUp>,
     /// Print one JSON object (the tables as arrays of rows) instead of markdown.
     #[arg(long)]
     json: bool,
@@ -36,6 +41,8 @@ pub struct FloorEchoArgs {
     cluster: String,
     #[arg(long, value_parser = ["worker", "station"])]
     role: String,
+    #[arg(long, default_value_t = WakeUp::default())]
+    wake_up: WakeUp,
 }
 
 pub fn floor_echo(args: FloorEchoArgs) -> Result<()> {
@@ -44,13 +51,18 @@ pub fn floor_echo(args: FloorEchoArgs) -> Result<()> {
     } else {
         tender_world::Role::Station
     };
-    tender_runtime::floor::echo(&args.cluster, role, std::time::Duration::from_secs(30))?;
+    tender_runtime::floor::echo(
+        &args.cluster,
+        role,
+        std::time::Duration::from_secs(30),
+        args.wake_up,
+    )?;
     Ok(())
 }
 
 /// Round trips of the cluster's services with empty payloads (`tender_runtime::floor`): two echo processes
-/// and this one, `rounds` steps; (p50 us, p99 us).
-fn transport_floor(rounds: u64) -> Result<(f64, f64)> {
+/// and this one, `rounds` steps, all three waiting as `wake_up` says; (p50 us, p99 us).
+fn transport_floor(rounds: u64, wake_up: WakeUp) -> Result<(f64, f64)> {
     use std::process::{Command, Stdio};
     let exe = std::env::current_exe()?;
     let cluster = format!("bench-floor-{}", std::process::id());
@@ -59,12 +71,13 @@ fn transport_floor(rounds: u64) -> Result<(f64, f64)> {
         .map(|role| {
             Command::new(&exe)
                 .args(["bench", "floor-echo", "--cluster", &cluster, "--role", role])
+                .args(["--wake-up", &wake_up.to_string()])
                 .stdout(Stdio::null())
                 .stderr(Stdio::piped())
                 .spawn()
         })
         .collect::<Result<_, _>>()?;
-    let stats = tender_runtime::floor::ping(&cluster, rounds);
+    let stats = tender_runtime::floor::ping(&cluster, rounds, wake_up);
     for echo in echoes {
         let out = echo.wait_with_output()?;
         if !out.status.success() {
@@ -104,17 +117,67 @@ fn in_process_rate(scenario: &Scenario, planner: &str, worlds: usize, steps: u64
     Ok((steps * worlds as u64) as f64 / start.elapsed().as_secs_f64())
 }
 
-/// Runs a world-server and two agent processes; returns (env-steps/s, round-trip p50 us, p99 us).
-fn cross_process_rate(
-    scenario: &str,
-    planner: &str,
+/// One cross-process measurement: what runs.
+#[derive(Clone, Copy)]
+struct Cluster<'a> {
+    scenario: &'a str,
+    planner: &'a str,
     worlds: usize,
     steps: u64,
     observations: bool,
     recorder: bool,
-) -> Result<(f64, f64, f64)> {
+    wake_up: WakeUp,
+}
+
+/// The plain measurement that the rows vary: the default wake-up, no observations, no recorder.
+fn plain_cluster<'a>(args: &'a IpcBenchArgs, scenario: &'a str, worlds: usize) -> Cluster<'a> {
+    Cluster {
+        scenario,
+        planner: &args.planner,
+        worlds,
+        steps: args.steps,
+        observations: false,
+        recorder: false,
+        wake_up: WakeUp::default(),
+    }
+}
+
+/// What one cross-process measurement gave.
+struct Measured {
+    rate: f64,
+    p50_us: f64,
+    p99_us: f64,
+    /// CPU time (user + system) of all the cluster's processes per step of the batch, microseconds.
+    cpu_per_step_us: f64,
+}
+
+/// CPU time (user + system) of this process's waited-for children so far, in seconds.
+fn children_cpu_seconds() -> f64 {
+    // SAFETY: `getrusage` writes one `rusage` struct into the zeroed one we own; no other memory is touched.
+    let usage = unsafe {
+        let mut usage: libc::rusage = std::mem::zeroed();
+        libc::getrusage(libc::RUSAGE_CHILDREN, &mut usage);
+        usage
+    };
+    let seconds = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    seconds(usage.ru_utime) + seconds(usage.ru_stime)
+}
+
+/// Runs a world-server and two agent processes (and a recorder if asked), waits for all of them.
+fn cross_process_rate(c: Cluster) -> Result<Measured> {
     use std::process::{Command, Stdio};
+    let Cluster {
+        scenario,
+        planner,
+        worlds,
+        steps,
+        observations,
+        recorder,
+        wake_up,
+    } = c;
     let exe = std::env::current_exe()?;
+    let cpu_before = children_cpu_seconds();
+    let wake_up = wake_up.to_string();
     let cluster = format!("bench-{}-{scenario}-{worlds}", std::process::id());
     let server = Command::new(&exe)
         .args([
@@ -134,6 +197,8 @@ fn cross_process_rate(
             "--action-timeout",
             "1000",
             "--json",
+            "--wake-up",
+            &wake_up,
         ])
         .args(if observations {
             &[][..]
@@ -173,6 +238,8 @@ fn cross_process_rate(
                     &cluster,
                     "--idle-exit",
                     "30",
+                    "--wake-up",
+                    &wake_up,
                 ])
                 .stdout(Stdio::null())
                 .stderr(Stdio::null())
@@ -195,11 +262,12 @@ fn cross_process_rate(
         serde_json::from_str(&text).context("the world-server's --json summary does not parse")?;
     let number = |key: &str| summary[key].as_f64();
     let rate = number("world_steps_per_second").context("no rate in the world-server's summary")?;
-    Ok((
+    Ok(Measured {
         rate,
-        number("round_trip_p50_us").unwrap_or(f64::NAN),
-        number("round_trip_p99_us").unwrap_or(f64::NAN),
-    ))
+        p50_us: number("round_trip_p50_us").unwrap_or(f64::NAN),
+        p99_us: number("round_trip_p99_us").unwrap_or(f64::NAN),
+        cpu_per_step_us: (children_cpu_seconds() - cpu_before) * 1e6 / steps as f64,
+    })
 }
 
 pub fn run(args: IpcBenchArgs) -> Result<()> {
@@ -234,20 +302,22 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
         column("p99_over_floor", "p99 / floor", 2),
     ];
     report.table("cross_process", None, RATES);
+    let cluster = |scenario, worlds| plain_cluster(&args, scenario, worlds);
     for (name, scenario) in args.scenarios.iter().zip(&scenarios) {
         for &worlds in &args.worlds {
             let inside = in_process_rate(scenario, &args.planner, worlds, args.steps)?;
             for observations in [false, true] {
-                let (across, p50, p99) = cross_process_rate(
-                    name,
-                    &args.planner,
-                    worlds,
-                    args.steps,
+                let Measured {
+                    rate: across,
+                    p50_us: p50,
+                    p99_us: p99,
+                    ..
+                } = cross_process_rate(Cluster {
                     observations,
-                    false,
-                )?;
+                    ..cluster(name, worlds)
+                })?;
                 // The floor right after the row, on the same machine state.
-                let (floor50, floor99) = transport_floor(args.steps)?;
+                let (floor50, floor99) = transport_floor(args.steps, WakeUp::default())?;
                 report.row(&[
                     json!(name),
                     json!(worlds),
@@ -281,16 +351,65 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
     );
     for name in &args.scenarios {
         for &worlds in &args.worlds {
-            let (without, _, _) =
-                cross_process_rate(name, &args.planner, worlds, args.steps, false, false)?;
-            let (with, _, _) =
-                cross_process_rate(name, &args.planner, worlds, args.steps, false, true)?;
+            let without = cross_process_rate(cluster(name, worlds))?.rate;
+            let with = cross_process_rate(Cluster {
+                recorder: true,
+                ..cluster(name, worlds)
+            })?
+            .rate;
             report.row(&[
                 json!(name),
                 json!(worlds),
                 json!(without),
                 json!(with),
                 json!(with / without),
+            ]);
+        }
+    }
+    const WAKE_UPS: &[Column] = &[
+        column("scenario", "scenario", 0),
+        column("worlds", "worlds per message", 0),
+        column("wake_up", "wake-up", 0),
+        column("cross_process", "cross-process env-steps/s", 0),
+        column("round_trip_p50_us", "round trip p50 (us)", 0),
+        column("round_trip_p99_us", "p99 (us)", 0),
+        column("cpu_per_step_us", "CPU per step, all processes (us)", 1),
+        column("floor_p50_us", "floor p50 (us)", 0),
+        column("floor_p99_us", "floor p99 (us)", 0),
+        column("p50_over_floor", "p50 / floor", 2),
+        column("p50_over_event_floor", "p50 / event floor", 2),
+    ];
+    report.table(
+        "wake_up",
+        Some(
+            "Wake-ups: no observations; server, agents and floor all wait the same way (`--wake-up`); the event floor is the floor measured with `event` for the same scenario and batch:",
+        ),
+        WAKE_UPS,
+    );
+    for (name, &worlds) in args
+        .scenarios
+        .iter()
+        .flat_map(|n| args.worlds.iter().map(move |w| (n, w)))
+    {
+        let event_floor = transport_floor(args.steps, WakeUp::Event)?.0;
+        for &wake_up in &args.wake_ups {
+            let m = cross_process_rate(Cluster {
+                wake_up,
+                ..cluster(name, worlds)
+            })?;
+            let (floor50, floor99) = transport_floor(args.steps, wake_up)?;
+            report.row(&[
+                json!(name),
+                json!(worlds),
+                json!(wake_up.to_string()),
+                json!(m.rate),
+                json!(m.p50_us),
+                json!(m.p99_us),
+                json!(m.cpu_per_step_us),
+                json!(floor50),
+                json!(floor99),
+                json!(m.p50_us / floor50),
+                json!(m.p50_us / event_floor),
             ]);
         }
     }

@@ -32,6 +32,10 @@ pub struct AgentArgs {
     /// agent of different builds refuse each other.
     #[arg(long, hide = true)]
     protocol_version: Option<u32>,
+    /// How the agent sleeps while it waits for the next state: `event`, `waitset` or `spin:US` (poll for
+    /// up to US microseconds, then sleep on the event). `tender bench ipc` measures them (docs/runtime.md).
+    #[arg(long, default_value_t = tender_runtime::WakeUp::default())]
+    wake_up: tender_runtime::WakeUp,
 }
 
 pub fn run(args: AgentArgs) -> Result<()> {
@@ -48,6 +52,7 @@ pub fn run(args: AgentArgs) -> Result<()> {
         protocol_version: args
             .protocol_version
             .unwrap_or(tender_runtime::PROTOCOL_VERSION),
+        wake_up: args.wake_up,
     };
     let stats = agent::run(&config, |scenario| {
         args.planner.make(scenario).map_err(|e| format!("{e:#}"))

@@ -43,6 +43,10 @@ pub struct WorldServerArgs {
     /// Energy model.
     #[arg(long, value_enum, default_value_t = crate::EnergyArg::Hard)]
     energy: crate::EnergyArg,
+    /// How the server sleeps while it waits for actions: `event`, `waitset` or `spin:US` (poll for up to
+    /// US microseconds, then sleep on the event). `tender bench ipc` measures them.
+    #[arg(long, default_value_t = tender_runtime::WakeUp::default())]
+    wake_up: tender_runtime::WakeUp,
 }
 
 /// One finished episode, as `--json` prints it.
@@ -93,6 +97,7 @@ pub fn run(args: WorldServerArgs) -> Result<()> {
         startup_timeout: Duration::from_secs_f64(args.startup_timeout.max(0.0)),
         max_steps: args.steps,
         publish_observations: !args.no_observations,
+        wake_up: args.wake_up,
     };
     if !args.json {
         println!(

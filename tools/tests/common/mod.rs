@@ -25,20 +25,57 @@ pub fn temp_dir(name: &str) -> PathBuf {
     dir
 }
 
+/// A `tender` process started by a test. It is killed when dropped, so that a test that fails (panics)
+/// halfway does not leave cluster processes running behind it; `finish` takes the child out first.
+pub struct Process(Option<Child>);
+
+impl Process {
+    /// The child, no longer killed on drop.
+    pub fn into_child(mut self) -> Child {
+        self.0.take().expect("a process is taken out once")
+    }
+}
+
+impl std::ops::Deref for Process {
+    type Target = Child;
+    fn deref(&self) -> &Child {
+        self.0.as_ref().expect("a process is taken out once")
+    }
+}
+
+impl std::ops::DerefMut for Process {
+    fn deref_mut(&mut self) -> &mut Child {
+        self.0.as_mut().expect("a process is taken out once")
+    }
+}
+
+impl Drop for Process {
+    fn drop(&mut self) {
+        if let Some(child) = self.0.as_mut()
+            && child.try_wait().ok().flatten().is_none()
+        {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
 /// Starts `tender` with `args` in the background, its output captured (cluster processes).
-pub fn spawn(args: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_tender"))
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn tender")
+pub fn spawn(args: &[&str]) -> Process {
+    Process(Some(
+        Command::new(env!("CARGO_BIN_EXE_tender"))
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn tender"),
+    ))
 }
 
 /// Waits for a spawned process (killing it after `limit`): (success, stdout, stderr).
-pub fn finish(child: Child, limit: Duration) -> (bool, String, String) {
+pub fn finish(process: Process, limit: Duration) -> (bool, String, String) {
     let start = Instant::now();
-    let mut child = child;
+    let mut child = process.into_child();
     loop {
         if let Some(_status) = child.try_wait().unwrap() {
             break;
@@ -63,7 +100,7 @@ pub fn json(text: &str) -> serde_json::Value {
 }
 
 /// One agent process of `role` with `extra` arguments.
-pub fn agent(cluster: &str, role: &str, planner: &str, extra: &[&str]) -> Child {
+pub fn agent(cluster: &str, role: &str, planner: &str, extra: &[&str]) -> Process {
     let mut args = vec![
         "agent",
         "--role",
@@ -78,7 +115,7 @@ pub fn agent(cluster: &str, role: &str, planner: &str, extra: &[&str]) -> Child 
 }
 
 /// A worker agent and a station agent running `planner`, each giving up after 20 s without a state.
-pub fn agents(cluster: &str, planner: &str) -> Vec<Child> {
+pub fn agents(cluster: &str, planner: &str) -> Vec<Process> {
     ["worker", "station"]
         .iter()
         .map(|role| agent(cluster, role, planner, &["--idle-exit", "20"]))
