@@ -950,11 +950,14 @@ pub fn create_node(label: &str) -> Result<Node<ipc::Service>, RuntimeError> {
 }
 
 /// How a process sleeps until the other side of a step has sent (`--wake-up`; measured by `tender bench
-/// ipc`'s wake-up table, `docs/runtime.md`). The default is a [`DEFAULT_SPIN`] spin.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// ipc`'s wake-up table, `docs/runtime.md`). The default is the event: a spin is faster with one world per
+/// message, but in the two-minute soak with training its world-server's memory grew past the soak's limit
+/// (twice in two runs, the event's did not), which is not explained yet.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum WakeUp {
     /// Sleep on the iceoryx2 event (`Listener::timed_wait`): the kernel wakes the process when the peer
     /// notifies.
+    #[default]
     Event,
     /// Sleep in an iceoryx2 `WaitSet` with the event attached (the reactor iceoryx2 recommends for a process
     /// waiting on several things; here there is one).
@@ -963,18 +966,6 @@ pub enum WakeUp {
     /// (`sched_yield`), then sleep on the event. A sleeping process is woken through the scheduler, which
     /// on a busy two-core machine can take longer than the work it waited for; a spin costs the core.
     Spin(std::time::Duration),
-}
-
-/// The default wake-up's spin: in `tender bench ipc`'s wake-up table (three runs, `docs/runtime.md`) a spin
-/// of 20-200 us before sleeping stepped one star world 1.3-3x faster than sleeping on the event at once, and
-/// cuhksz-2 1.2x (median), with no more CPU per step; 50 us is inside that range and short next to the
-/// agents' planning, so a spin that finds nothing costs little.
-pub const DEFAULT_SPIN: std::time::Duration = std::time::Duration::from_micros(50);
-
-impl Default for WakeUp {
-    fn default() -> WakeUp {
-        WakeUp::Spin(DEFAULT_SPIN)
-    }
 }
 
 impl std::str::FromStr for WakeUp {

@@ -26,9 +26,12 @@ pub struct IpcBenchArgs {
     #[arg(long, default_value = "greedy")]
     planner: String,
     /// Ways of waiting compared in the wake-up table (no observations), comma separated: `event`,
-    /// `waitset`, `spin:US`. The other tables use the default (`spin:50`).
-    #[arg(long, value_delimiter = ',', default_values_t = [WakeUp::Event, WakeUp::WaitSet, "spin:5".parse().expect("valid"), WakeUp::default(), "spin:200".parse().expect("valid")])]
+    /// `waitset`, `spin:US`. The other tables use `--wake-up`.
+    #[arg(long, value_delimiter = ',', default_values_t = [WakeUp::Event, WakeUp::WaitSet, "spin:5".parse().expect("valid"), "spin:50".parse().expect("valid"), "spin:200".parse().expect("valid")])]
     wake_ups: Vec<WakeUp>,
+    /// How the processes of the other tables wait (`event`, `waitset` or `spin:US`).
+    #[arg(long, default_value_t = WakeUp::default())]
+    wake_up: WakeUp,
     /// Print one JSON object (the tables as arrays of rows) instead of markdown.
     #[arg(long)]
     json: bool,
@@ -129,7 +132,7 @@ struct Cluster<'a> {
     wake_up: WakeUp,
 }
 
-/// The plain measurement that the rows vary: the default wake-up, no observations, no recorder.
+/// The plain measurement that the rows vary: `--wake-up`, no observations, no recorder.
 fn plain_cluster<'a>(args: &'a IpcBenchArgs, scenario: &'a str, worlds: usize) -> Cluster<'a> {
     Cluster {
         scenario,
@@ -138,7 +141,7 @@ fn plain_cluster<'a>(args: &'a IpcBenchArgs, scenario: &'a str, worlds: usize) -
         steps: args.steps,
         observations: false,
         recorder: false,
-        wake_up: WakeUp::default(),
+        wake_up: args.wake_up,
     }
 }
 
@@ -317,7 +320,7 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                     ..cluster(name, worlds)
                 })?;
                 // The floor right after the row, on the same machine state.
-                let (floor50, floor99) = transport_floor(args.steps, WakeUp::default())?;
+                let (floor50, floor99) = transport_floor(args.steps, args.wake_up)?;
                 report.row(&[
                     json!(name),
                     json!(worlds),
