@@ -58,14 +58,7 @@ pub fn ping(cluster: &str, rounds: u64, wake_up: WakeUp) -> Result<FloorStats, R
     let (subscribers, notifier, listener) = services.server_step_ports()?;
     let peer_wait = PeerWait::new(wake_up)?;
     let _attached = peer_wait.attach(&listener)?;
-    let answers_waiting = || -> Result<bool, RuntimeError> {
-        for subscriber in &subscribers {
-            if ipc(subscriber.has_samples(), "poll actions")? {
-                return Ok(true);
-            }
-        }
-        Ok(false)
-    };
+    let answers_waiting = || crate::actions_waiting(&subscribers);
     let publish = |step: u64, shutdown: bool| -> Result<(), RuntimeError> {
         let mut sample = ipc(state.loan_slice(0), "loan state")?;
         *sample.user_header_mut() = StateHeader::new(0, 0, 0, step, shutdown, EnergyMode::Hard);

@@ -949,6 +949,16 @@ pub fn create_node(label: &str) -> Result<Node<ipc::Service>, RuntimeError> {
     Ok(node)
 }
 
+/// Whether either role's action subscriber holds a sample (what a spinning world-server polls).
+pub fn actions_waiting(subscribers: &[ActionSubscriber; 2]) -> Result<bool, RuntimeError> {
+    for subscriber in subscribers {
+        if ipc(subscriber.has_samples(), "poll actions")? {
+            return Ok(true);
+        }
+    }
+    Ok(false)
+}
+
 /// How a process sleeps until the other side of a step has sent (`--wake-up`; measured by `tender bench
 /// ipc`'s wake-up table, `docs/runtime.md`). The default is the event: a spin is faster with one world per
 /// message, but in the two-minute soak with training its world-server's memory grew past the soak's limit

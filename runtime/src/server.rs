@@ -259,14 +259,7 @@ pub fn run(
     )?;
     let peer_wait = crate::PeerWait::new(config.wake_up)?;
     let _attached = peer_wait.attach(&listener)?;
-    let actions_waiting = || -> Result<bool, RuntimeError> {
-        for subscriber in &action_subscribers {
-            if ipc(subscriber.has_samples(), "poll actions")? {
-                return Ok(true);
-            }
-        }
-        Ok(false)
-    };
+    let actions_waiting = || crate::actions_waiting(&action_subscribers);
 
     let mut stats = ServerStats::default();
     let mut warned_version = false;
