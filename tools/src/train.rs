@@ -615,6 +615,13 @@ fn run_stage(
             stage.index
         );
     }
+    if stage.centralized && hyper.endgame_starts > 0.0 {
+        bail!(
+            "stage {}: endgame_starts = {} is for the decentralized trainer; the centralized ablation starts every episode from the scenario's start (set it to 0)",
+            stage.index,
+            hyper.endgame_starts
+        );
+    }
     if let (true, Some(from)) = (stage.centralized, from) {
         bail!(
             "{}: the centralized ablation trains from scratch (it neither starts from nor resumes a checkpoint); give it a new folder",

@@ -92,6 +92,15 @@ pub struct Hyperparameters {
     /// distance to the nearest uncovered point; ours, 0 (off) by default.
     #[serde(default)]
     pub frontier_shaping: f32,
+    /// Fraction of training episodes that start in the end game ([`crate::rollout::begin_episode`]): all
+    /// of the area covered but a few holes, so that finishing (and its bonus) is seen; ours, 0 (off) by
+    /// default. A reverse curriculum in the sense of Florensa et al., "Reverse curriculum generation for
+    /// reinforcement learning", CoRL 2017: start where the goal is near.
+    #[serde(default)]
+    pub endgame_starts: f32,
+    /// Most holes left uncovered in an end-game start (each start draws 1 to this many).
+    #[serde(default = "default_endgame_holes")]
+    pub endgame_holes: u32,
 }
 
 fn legacy_decision_period() -> u32 {
@@ -102,6 +111,9 @@ fn legacy_action_mapping() -> ActionMapping {
 }
 fn default_goal_promotion() -> f32 {
     0.8
+}
+fn default_endgame_holes() -> u32 {
+    8
 }
 
 impl Default for Hyperparameters {
@@ -131,6 +143,8 @@ impl Default for Hyperparameters {
             hard_energy: false,
             mark_uncovered: false,
             frontier_shaping: 0.0,
+            endgame_starts: 0.0,
+            endgame_holes: default_endgame_holes(),
         }
     }
 }
@@ -257,6 +271,18 @@ impl Hyperparameters {
             "frontier_shaping",
             self.frontier_shaping,
             "must be 0 (off) to 10 per metre",
+        )?;
+        check(
+            self.endgame_starts.is_finite() && (0.0..=1.0).contains(&self.endgame_starts),
+            "endgame_starts",
+            self.endgame_starts,
+            "must be a fraction of the episodes, 0 (off) to 1",
+        )?;
+        check(
+            (1..=1000).contains(&self.endgame_holes),
+            "endgame_holes",
+            self.endgame_holes,
+            "must be 1 to 1000",
         )?;
         Ok(())
     }
@@ -965,7 +991,7 @@ pub fn collect_chunk(
             chunk.episodes.extend_from_slice(&end.to_floats());
             rollout.goals.record(success);
             rollout.episode_returns[e] = 0.0;
-            world.reset(rollout.next_seed);
+            crate::rollout::begin_episode(world, rollout.next_seed, rollout.endgame);
             rollout.next_seed += 1;
             // Only the reset world needs new observations.
             let (w_len, s_len) = (

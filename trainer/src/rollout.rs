@@ -30,6 +30,84 @@ pub struct Rollout {
     pub goals: GoalCurriculum,
     /// What the agents see beyond the paper's observation (`Hyperparameters::observation_options`).
     pub observation: ObservationOptions,
+    /// How often a training episode starts in the end game.
+    pub endgame: EndgameStarts,
+}
+
+/// End-game starts ([`Hyperparameters::endgame_starts`], [`Hyperparameters::endgame_holes`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EndgameStarts {
+    /// Fraction of episodes that start in the end game.
+    pub fraction: f32,
+    /// Most holes per end-game start.
+    pub holes: u32,
+}
+
+/// Least and most radius of a hole, in cover radii: from a sliver a worker clips in passing to a patch
+/// it must sweep (the leftovers seen at the end of corridor and campus episodes are slivers along walls
+/// and corners of up to about one cover disc; `docs/learning.md`).
+const HOLE_RADIUS: (f32, f32) = (0.25, 1.0);
+/// Tries to draw an uncovered coverable point for a hole's centre.
+const HOLE_DRAWS: usize = 10_000;
+/// Salt of the end-game draws' generator, so that they do not share a stream with the world's.
+const ENDGAME_SALT: u64 = 0xE17D_6A3E_5EED_0001;
+
+/// Resets `world` to episode `seed`; with `endgame` on, a drawn share of episodes then starts late: the
+/// workers and stations at drawn free spots, each worker's charge drawn from empty to full, and the area
+/// covered except 1 to `endgame.holes` discs around uncovered coverable points
+/// ([`World::precover_except`]). Every draw flows from `seed`, so an episode is the same whenever it
+/// is played.
+pub fn begin_episode(world: &mut World, seed: u64, endgame: EndgameStarts) {
+    use rand::RngExt;
+    world.reset(seed);
+    if endgame.fraction <= 0.0 {
+        return;
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ ENDGAME_SALT);
+    if rng.random::<f32>() >= endgame.fraction {
+        return;
+    }
+    // Bodies anywhere, batteries anywhere from empty to full: the end game of a real episode finds the
+    // team spread out and spent.
+    let raster = world.map().raster;
+    for agent in 0..world.agent_count() {
+        let spot = (0..HOLE_DRAWS).find_map(|_| {
+            let (col, row) = (
+                rng.random_range(0..raster.cols),
+                rng.random_range(0..raster.rows),
+            );
+            let p = raster.centre(col, row);
+            world.spot_is_free(agent, p).then_some(p)
+        });
+        let heading = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
+        if let Some(p) = spot {
+            world.place_agent(agent, p, heading);
+        }
+    }
+    for worker in 0..world.worker_count() {
+        let charge = rng.random_range(0.0..=1.0f32);
+        world.set_charge(worker, charge);
+    }
+    let count = rng.random_range(1..=endgame.holes.max(1));
+    let cover = world.scenario().workers.cover_radius;
+    let mut holes = Vec::with_capacity(count as usize);
+    for _ in 0..count {
+        let centre = (0..HOLE_DRAWS).find_map(|_| {
+            let (col, row) = (
+                rng.random_range(0..raster.cols),
+                rng.random_range(0..raster.rows),
+            );
+            world
+                .is_uncovered(col, row)
+                .then(|| raster.centre(col, row))
+        });
+        let Some(centre) = centre else { break };
+        let radius = cover * rng.random_range(HOLE_RADIUS.0..HOLE_RADIUS.1);
+        holes.push((centre, radius));
+    }
+    if !holes.is_empty() {
+        world.precover_except(&holes);
+    }
 }
 
 /// How one training episode ended.
@@ -78,8 +156,16 @@ impl Rollout {
         let base = World::new(scenario.clone(), hyper.energy_mode());
         let worlds_map = std::sync::Arc::clone(base.map_arc());
         let mut worlds = vec![base; envs];
+        let endgame = EndgameStarts {
+            fraction: hyper.endgame_starts,
+            holes: hyper.endgame_holes,
+        };
         for (i, w) in worlds.iter_mut().enumerate() {
-            w.reset(seed.wrapping_mul(1_000_003).wrapping_add(i as u64));
+            begin_episode(
+                w,
+                seed.wrapping_mul(1_000_003).wrapping_add(i as u64),
+                endgame,
+            );
         }
         let mut rollout = Rollout {
             team,
@@ -93,6 +179,7 @@ impl Rollout {
             rules: hyper.episode_rules(),
             goals: GoalCurriculum::new(&hyper.coverage_goals, hyper.goal_promotion, 0),
             observation: hyper.observation_options(),
+            endgame,
         };
         rollout.observe();
         rollout

@@ -592,6 +592,78 @@ impl World {
         newly
     }
 
+    /// Whether agent `agent`'s body fits at `pos`: clear of walls and apart from every other body (for
+    /// choosing start states with [`World::place_agent`]).
+    pub fn spot_is_free(&self, agent: usize, pos: Vec2) -> bool {
+        let radius = self.radius[agent];
+        self.map.disc_is_free(pos, radius)
+            && (0..self.body_count())
+                .filter(|&b| b != agent)
+                .all(|b| self.pos[b].distance(pos) > self.radius[b] + radius)
+    }
+
+    /// Moves agent `agent` (a worker or a station) to `pos` facing `heading` (radians), at rest. For
+    /// training start states, right after [`World::reset`]; the caller chooses a free spot
+    /// ([`World::spot_is_free`]). A worker covers its new surroundings at the next step.
+    pub fn place_agent(&mut self, agent: usize, pos: Vec2, heading: f32) {
+        assert!(agent < self.agent_count(), "agent {agent} out of range");
+        self.pos[agent] = pos;
+        self.heading[agent] = wrap_angle(heading);
+        self.linear[agent] = 0.0;
+        self.angular[agent] = 0.0;
+    }
+
+    /// Sets worker `worker`'s charge to `fraction` of its capacity (clamped to [0, 1]). For training start
+    /// states, right after [`World::reset`].
+    pub fn set_charge(&mut self, worker: usize, fraction: f32) {
+        assert!(worker < self.workers, "worker {worker} out of range");
+        self.energy[worker] = self.scenario.workers.energy_capacity * fraction.clamp(0.0, 1.0);
+    }
+
+    /// Starts the episode late: every coverable point is marked covered except those within one of `holes`
+    /// (centre, radius), as if the team had done the rest. Call right after [`World::reset`]; the coarse
+    /// counts stay exact, rewards count only what is covered from here on, and the episode ends at once
+    /// when nothing is left. For training the end game (the trainer's `endgame_starts`); an evaluation
+    /// never calls it.
+    pub fn precover_except(&mut self, holes: &[(Vec2, f32)]) {
+        let map = Arc::clone(&self.map);
+        let grid = &map.raster;
+        let wpr = self.covered.words_per_row;
+        let mut keep = vec![0u64; self.covered.words.len()];
+        for &(centre, radius) in holes {
+            for row in disc_rows(grid, centre, radius) {
+                let Some((lo, hi)) = disc_row_span(grid, centre, radius, row) else {
+                    continue;
+                };
+                for word in lo / 64..=hi / 64 {
+                    let a = if word == lo / 64 { lo % 64 } else { 0 };
+                    let b = if word == hi / 64 { hi % 64 } else { 63 };
+                    keep[row * wpr + word] |= span_mask(a, b);
+                }
+            }
+        }
+        for row in 0..grid.rows {
+            let comm_row = map.comm_row_of[row] as usize * map.comm.cols;
+            for word in 0..wpr {
+                let idx = row * wpr + word;
+                let mut fresh = map.coverable.words[idx] & !self.covered.words[idx] & !keep[idx];
+                self.covered.words[idx] |= fresh;
+                self.covered_count += fresh.count_ones() as u64;
+                while fresh != 0 {
+                    let bit = fresh.trailing_zeros() as usize;
+                    fresh &= fresh - 1;
+                    let cell = comm_row + map.comm_col_of[word * 64 + bit] as usize;
+                    self.comm_uncovered[cell] -= 1;
+                    self.comm_uncovered_fraction[cell] =
+                        self.comm_uncovered[cell] as f32 / map.comm_coverable[cell] as f32;
+                }
+            }
+        }
+        if self.covered_count == map.coverable_count {
+            self.terminated = true;
+        }
+    }
+
     // ----- Read access -----
 
     pub fn scenario(&self) -> &Scenario {

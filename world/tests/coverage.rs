@@ -103,3 +103,83 @@ fn truncates_at_max_steps() {
     assert_eq!(flags, [false, false, false, false, true]);
     assert!(!world.terminated());
 }
+
+/// Uncovered points counted from the raster, and the coarse uncovered fractions recomputed from it.
+fn recount(world: &World) -> (u64, Vec<f32>) {
+    let map = world.map();
+    let (raster, comm) = (map.raster, map.comm);
+    let mut uncovered = 0;
+    let mut per_cell = vec![0u32; comm.len()];
+    for row in 0..raster.rows {
+        for col in 0..raster.cols {
+            if world.is_uncovered(col, row) {
+                uncovered += 1;
+                let (c, r) = comm
+                    .cell_of(raster.centre(col, row))
+                    .expect("inside the comm grid");
+                per_cell[r * comm.cols + c] += 1;
+            }
+        }
+    }
+    let fractions = per_cell
+        .iter()
+        .zip(&map.comm_coverable)
+        .map(|(&u, &c)| if c > 0 { u as f32 / c as f32 } else { 0.0 })
+        .collect();
+    (uncovered, fractions)
+}
+
+#[test]
+fn an_end_game_start_leaves_only_the_holes_and_keeps_the_counts_exact() {
+    let text = common::square("[[5.0, 5.0, 0.0]]", "[]", "", "");
+    let mut world = World::new(common::load(&text), EnergyMode::Soft);
+    world.reset(3);
+    let holes = [
+        (glam::Vec2::new(30.0, 30.0), 1.5),
+        (glam::Vec2::new(10.0, 32.0), 0.6),
+    ];
+    world.precover_except(&holes);
+    let (uncovered, fractions) = recount(&world);
+    assert_eq!(
+        uncovered,
+        world.map().coverable_count - world.covered_count(),
+        "covered_count agrees with the raster"
+    );
+    // Every uncovered point lies in a hole, and the holes' points are all still uncovered.
+    let raster = world.map().raster;
+    let mut in_holes = 0;
+    for row in 0..raster.rows {
+        for col in 0..raster.cols {
+            let p = raster.centre(col, row);
+            let inside = holes.iter().any(|&(c, r)| p.distance(c) <= r - 0.01);
+            if world.map().coverable.get(col, row) && inside {
+                in_holes += 1;
+                assert!(
+                    world.is_uncovered(col, row),
+                    "a hole point at {p} was covered"
+                );
+            }
+            if world.is_uncovered(col, row) {
+                assert!(
+                    holes.iter().any(|&(c, r)| p.distance(c) <= r + 0.01),
+                    "{p} is uncovered outside every hole"
+                );
+            }
+        }
+    }
+    let exact = std::f32::consts::PI * (1.5f32.powi(2) + 0.6f32.powi(2)) / 0.0625;
+    assert!(
+        (in_holes as f32 - exact).abs() < 0.2 * exact,
+        "{in_holes} hole points, about {exact} expected"
+    );
+    for (got, want) in world.uncovered_fraction_grid().iter().zip(&fractions) {
+        assert!((got - want).abs() < 1e-6, "coarse fraction {got} vs {want}");
+    }
+    assert!(!world.terminated());
+    // Pre-covering again with no holes leaves nothing: the episode ends.
+    let before = world.covered_count();
+    world.precover_except(&[]);
+    assert!(world.terminated(), "no holes: nothing is left");
+    assert!(world.covered_count() > before);
+    assert_eq!(world.coverage(), 1.0);
+}
