@@ -35,6 +35,9 @@ pub struct EpisodeRules {
     pub episode_decisions: u32,
     /// Decisions without any new coverage after which a training episode is cut (0: never).
     pub stall_decisions: u32,
+    /// Decisions after which an episode that started late is cut, instead of `episode_decisions` (0: the
+    /// same cap as every episode).
+    pub endgame_decisions: u32,
     /// Scale of the frontier shaping's potential, per metre (0: off).
     pub frontier_shaping: f32,
     /// Discount per decision (the shaping's `γ`).
@@ -84,6 +87,8 @@ impl FrontierShaping {
 pub struct EpisodeClock {
     pub decisions: u32,
     pub decisions_without_coverage: u32,
+    /// The episode started late (an end-game start): `EpisodeRules::endgame_decisions` caps it.
+    pub late_start: bool,
 }
 
 /// What one decision did to one world.
@@ -139,11 +144,16 @@ pub fn step_decision(
     } else {
         clock.decisions_without_coverage += 1;
     }
+    let cap = if clock.late_start && rules.endgame_decisions > 0 {
+        rules.endgame_decisions
+    } else {
+        rules.episode_decisions
+    };
     if !decision.ended() {
         if goal < 1.0 && world.coverage() >= goal {
             decision.terminated = true;
             decision.reward += world.scenario().reward.finish;
-        } else if (rules.episode_decisions > 0 && clock.decisions >= rules.episode_decisions)
+        } else if (cap > 0 && clock.decisions >= cap)
             || (rules.stall_decisions > 0
                 && clock.decisions_without_coverage >= rules.stall_decisions)
         {

@@ -101,6 +101,10 @@ pub struct Hyperparameters {
     /// Most holes left uncovered in an end-game start (each start draws 1 to this many).
     #[serde(default = "default_endgame_holes")]
     pub endgame_holes: u32,
+    /// Decisions after which an episode that started late is cut (a truncation), instead of
+    /// `episode_decisions`; 0: the same cap as every episode.
+    #[serde(default)]
+    pub endgame_decisions: u32,
 }
 
 fn legacy_decision_period() -> u32 {
@@ -145,6 +149,7 @@ impl Default for Hyperparameters {
             frontier_shaping: 0.0,
             endgame_starts: 0.0,
             endgame_holes: default_endgame_holes(),
+            endgame_decisions: 0,
         }
     }
 }
@@ -293,6 +298,7 @@ impl Hyperparameters {
             decision_period: self.decision_period.max(1),
             episode_decisions: self.episode_decisions,
             stall_decisions: self.stall_decisions,
+            endgame_decisions: self.endgame_decisions,
             frontier_shaping: self.frontier_shaping,
             gamma: self.gamma,
         }
@@ -991,7 +997,8 @@ pub fn collect_chunk(
             chunk.episodes.extend_from_slice(&end.to_floats());
             rollout.goals.record(success);
             rollout.episode_returns[e] = 0.0;
-            crate::rollout::begin_episode(world, rollout.next_seed, rollout.endgame);
+            rollout.clocks[e].late_start =
+                crate::rollout::begin_episode(world, rollout.next_seed, rollout.endgame);
             rollout.next_seed += 1;
             // Only the reset world needs new observations.
             let (w_len, s_len) = (

@@ -56,16 +56,16 @@ const ENDGAME_SALT: u64 = 0xE17D_6A3E_5EED_0001;
 /// workers and stations at drawn free spots, each worker's charge drawn from empty to full, and the area
 /// covered except 1 to `endgame.holes` discs around uncovered coverable points
 /// ([`World::precover_except`]). Every draw flows from `seed`, so an episode is the same whenever it
-/// is played.
-pub fn begin_episode(world: &mut World, seed: u64, endgame: EndgameStarts) {
+/// is played. Returns whether the episode started late.
+pub fn begin_episode(world: &mut World, seed: u64, endgame: EndgameStarts) -> bool {
     use rand::RngExt;
     world.reset(seed);
     if endgame.fraction <= 0.0 {
-        return;
+        return false;
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ ENDGAME_SALT);
     if rng.random::<f32>() >= endgame.fraction {
-        return;
+        return false;
     }
     // Bodies anywhere, batteries anywhere from empty to full: the end game of a real episode finds the
     // team spread out and spent.
@@ -108,6 +108,7 @@ pub fn begin_episode(world: &mut World, seed: u64, endgame: EndgameStarts) {
     if !holes.is_empty() {
         world.precover_except(&holes);
     }
+    true
 }
 
 /// How one training episode ended.
@@ -160,8 +161,9 @@ impl Rollout {
             fraction: hyper.endgame_starts,
             holes: hyper.endgame_holes,
         };
+        let mut clocks = vec![EpisodeClock::default(); envs];
         for (i, w) in worlds.iter_mut().enumerate() {
-            begin_episode(
+            clocks[i].late_start = begin_episode(
                 w,
                 seed.wrapping_mul(1_000_003).wrapping_add(i as u64),
                 endgame,
@@ -174,7 +176,7 @@ impl Rollout {
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed),
             next_seed: seed.wrapping_mul(1_000_003).wrapping_add(envs as u64),
             episode_returns: vec![0.0; envs],
-            clocks: vec![EpisodeClock::default(); envs],
+            clocks,
             shaping: FrontierShaping::for_worlds(&worlds_map, hyper.frontier_shaping, envs),
             rules: hyper.episode_rules(),
             goals: GoalCurriculum::new(&hyper.coverage_goals, hyper.goal_promotion, 0),

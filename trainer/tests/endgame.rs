@@ -23,6 +23,10 @@ fn every_episode_starts_late_at_fraction_one_and_the_same_seed_gives_the_same_st
             "env {e}: an end-game start covers all but its holes ({coverage})"
         );
         assert!(!wa.terminated(), "env {e}: a hole is left");
+        assert!(
+            a.clocks[e].late_start,
+            "env {e}: its clock knows it started late"
+        );
         assert_eq!(
             wa.covered().words,
             wb.covered().words,
@@ -81,8 +85,13 @@ fn a_fraction_draws_about_that_share_of_late_starts_and_off_is_a_plain_reset() {
     };
     let late = (0..80u64)
         .filter(|&seed| {
-            begin_episode(&mut world, seed, endgame);
-            world.coverage() > 0.5
+            let late = begin_episode(&mut world, seed, endgame);
+            assert_eq!(
+                late,
+                world.coverage() > 0.5,
+                "seed {seed}: said late as it is"
+            );
+            late
         })
         .count();
     assert!(
@@ -90,7 +99,7 @@ fn a_fraction_draws_about_that_share_of_late_starts_and_off_is_a_plain_reset() {
         "{late} of 80 episodes started late at 0.5"
     );
     for seed in 0..5 {
-        begin_episode(&mut world, seed, EndgameStarts::default());
+        assert!(!begin_episode(&mut world, seed, EndgameStarts::default()));
         reference.reset(seed);
         assert_eq!(
             world.covered().words,

@@ -22,6 +22,7 @@ fn rules(decision_period: u32) -> EpisodeRules {
         decision_period,
         episode_decisions: 0,
         stall_decisions: 0,
+        endgame_decisions: 0,
         frontier_shaping: 0.0,
         gamma: 0.99,
     }
@@ -401,5 +402,33 @@ fn frontier_shaping_out_of_range_is_refused_by_name() {
         let (field, value, _) = hyper.validate().unwrap_err();
         assert_eq!(field, "frontier_shaping");
         assert_eq!(value, bad.to_string());
+    }
+}
+
+#[test]
+fn a_late_start_is_cut_at_the_endgame_cap_and_a_normal_one_at_the_episode_cap() {
+    let rules = EpisodeRules {
+        episode_decisions: 6,
+        endgame_decisions: 3,
+        ..rules(1)
+    };
+    let still = [[0.0, 0.0], [0.0, 0.0]];
+    for (late, cap) in [(true, 3), (false, 6)] {
+        let mut world = World::new(tiny(), EnergyMode::Soft);
+        world.reset(0);
+        let mut clock = EpisodeClock {
+            late_start: late,
+            ..EpisodeClock::default()
+        };
+        let ends: Vec<bool> = (0..cap)
+            .map(|_| step_decision(&mut world, &still, rules, 1.0, &mut clock, None).truncated)
+            .collect();
+        assert_eq!(
+            ends.iter().filter(|&&e| e).count(),
+            1,
+            "late {late}: {ends:?}"
+        );
+        assert!(ends[cap - 1], "late {late}: cut at decision {cap}");
+        assert!(!clock.late_start, "the clock is reset at the end");
     }
 }
