@@ -35,8 +35,10 @@ pub struct GreedyPlanner {
     worker_nav: Option<NavGrid>,
     station_nav: Option<NavGrid>,
     tracks: Vec<Track>,
-    /// Per navigation cell: uncovered coverable points inside it.
+    /// Per navigation cell: uncovered coverable points inside it...
     uncovered: Vec<u32>,
+    /// ... as of these covered words (empty: count again).
+    counted_covered: Vec<u64>,
     /// Per navigation cell: uncovered points within reach (a square window of cells).
     target: Vec<bool>,
     last_plan_step: Option<u32>,
@@ -63,6 +65,7 @@ impl GreedyPlanner {
     /// Targets only `allowed` (everything for `None`) from now on, across resets.
     pub fn restrict_targets(&mut self, allowed: Option<Allowed>) {
         self.allowed = allowed;
+        self.counted_covered.clear();
     }
 
     fn refresh_targets(&mut self, world: &World) {
@@ -70,27 +73,39 @@ impl GreedyPlanner {
         let g = nav.grid;
         let map = world.map();
         let raster = &map.raster;
-        self.uncovered.clear();
-        self.uncovered.resize(g.len(), 0);
+        // Counted once per episode (and after a change of `allowed`), then kept up to date from the points
+        // covered since: a whole-raster count every re-plan was most of greedy's time on a 400 x 300 m field.
+        let covered = &world.covered().words;
+        let recount = self.counted_covered.len() != covered.len();
+        if recount {
+            self.uncovered.clear();
+            self.uncovered.resize(g.len(), 0);
+        }
+        let wpr = map.coverable.words_per_row;
         for row in 0..raster.rows {
             let y = raster.centre(0, row)[1];
             let nr = (((y - g.origin[1]) / g.resolution) as usize).min(g.rows - 1);
-            let wpr = map.coverable.words_per_row;
             for word in 0..wpr {
-                let mut bits = map.coverable.words[row * wpr + word]
-                    & !world.covered().words[row * wpr + word];
+                let i = row * wpr + word;
+                let mut bits = if recount {
+                    map.coverable.words[i] & !covered[i]
+                } else {
+                    map.coverable.words[i] & covered[i] & !self.counted_covered[i]
+                };
                 if let Some(allowed) = &self.allowed {
-                    bits &= allowed.points.words[row * wpr + word];
+                    bits &= allowed.points.words[i];
                 }
                 while bits != 0 {
                     let col = word * 64 + bits.trailing_zeros() as usize;
                     bits &= bits - 1;
                     let x = raster.centre(col, row)[0];
                     let nc = (((x - g.origin[0]) / g.resolution) as usize).min(g.cols - 1);
-                    self.uncovered[nr * g.cols + nc] += 1;
+                    let count = &mut self.uncovered[nr * g.cols + nc];
+                    *count = if recount { *count + 1 } else { *count - 1 };
                 }
             }
         }
+        self.counted_covered.clone_from(covered);
         // Window sums by a 2-D prefix sum. The window must lie inside the cover disc of a worker standing at
         // the window's centre cell: a window corner beyond the cover radius made cells whose uncovered points
         // a worker standing there never covers, and it stood there for good (a generated ring yard with
@@ -253,7 +268,7 @@ impl GreedyPlanner {
             };
             return;
         };
-        let path = nav.search(start, |c| c == goal, nav.grid.len());
+        let path = nav.path_to(start, goal);
         *track = Track {
             goal: path.as_ref().map(|_| goal),
             path: path.unwrap_or_default(),
@@ -349,6 +364,7 @@ impl Planner for GreedyPlanner {
             })
             .collect();
         self.last_plan_step = None;
+        self.counted_covered.clear();
     }
 
     fn give_up(&self, world: &World) -> Option<String> {

@@ -1,5 +1,5 @@
 //! A navigation grid over the area for one body radius, with breadth-first search (8-connected, no corner
-//! cutting) to the nearest cell that satisfies a goal test.
+//! cutting) to the nearest cell that satisfies a goal test, and A* to one goal cell.
 //!
 //! A cell is free when a body fits at its centre. Where a passage a body fits through is narrower than the
 //! grid can see (a 1.2 m door leaves a band of 0.4 m for a 0.35 m body's centre, which the centres of 0.5 m
@@ -10,7 +10,8 @@
 
 use glam::Vec2;
 
-use std::collections::VecDeque;
+use std::cmp::Reverse;
+use std::collections::{BinaryHeap, VecDeque};
 
 use tender_world::map::{Grid, Map};
 
@@ -25,7 +26,25 @@ pub struct NavGrid {
     stamp: Vec<u32>,
     epoch: u32,
     queue: VecDeque<u32>,
+    /// Free cells within [`WALL_INFLATION`] of the nearest place a body cannot be (a wall less its
+    /// clearance): A* pays [`NEAR_WALL_COST`] to enter one.
+    near_wall: Vec<bool>,
+    // A* scratch: the cost so far of each cell stamped this epoch, and the open set.
+    cost: Vec<u32>,
+    open: BinaryHeap<Reverse<(u32, u32)>>,
 }
+
+/// A* step costs: a side step and a diagonal one (1 and sqrt 2, in thousandths).
+const SIDE_COST: u32 = 1000;
+const DIAGONAL_COST: u32 = 1414;
+/// A cell whose centre is within this distance (metres) of the nearest place a body cannot stand is
+/// near a wall...
+pub const WALL_INFLATION: f32 = 0.5;
+/// ... and costs this much more to enter: shortest paths on a grid hug walls and cut corners as close as
+/// the clearance allows, where a unicycle following them scrapes and slows; the extra cost keeps them a
+/// little off walls where there is room, as a navigation costmap's inflation layer does (ROS
+/// `costmap_2d`, `InflationLayer`).
+const NEAR_WALL_COST: u32 = 400;
 
 const NONE: u32 = u32::MAX;
 const EIGHT: [(i64, i64); 8] = tender_world::map::NEIGHBOURS_8;
@@ -87,11 +106,15 @@ impl NavGrid {
         );
         let grid = Grid::covering(raster.origin, max, resolution);
         let mut free = vec![false; grid.len()];
+        let mut near_wall = vec![false; grid.len()];
         for row in 0..grid.rows {
             for col in 0..grid.cols {
                 let p = grid.centre(col, row);
-                free[row * grid.cols + col] =
-                    map.walls.inside(p) && map.walls.distance(p) >= radius + margin;
+                if map.walls.inside(p) {
+                    let distance = map.walls.distance(p);
+                    free[row * grid.cols + col] = distance >= radius + margin;
+                    near_wall[row * grid.cols + col] = distance < radius + margin + WALL_INFLATION;
+                }
             }
         }
         let len = grid.len();
@@ -103,8 +126,15 @@ impl NavGrid {
             stamp: vec![0; len],
             epoch: 0,
             queue: VecDeque::new(),
+            near_wall,
+            cost: vec![0; len],
+            open: BinaryHeap::new(),
         };
         nav.add_bridges(map, radius + margin);
+        // A bridge cell's anchor is as near a wall as a body gets.
+        for &cell in nav.anchors.keys() {
+            nav.near_wall[cell] = true;
+        }
         nav
     }
 
@@ -394,6 +424,117 @@ impl NavGrid {
                 self.stamp[next] = self.epoch;
                 self.parent[next] = cell as u32;
                 self.queue.push_back(next as u32);
+            }
+        }
+        None
+    }
+
+    /// What [`NavGrid::path_to`] pays to step from `from` to its neighbour `to` (side 1, diagonal sqrt 2,
+    /// in thousandths, plus [`NEAR_WALL_COST`] into a cell near a wall); `None` when the step is not
+    /// allowed (a blocked cell, not a neighbour, or a diagonal that cuts a blocked corner).
+    pub fn step_cost(&self, from: usize, to: usize) -> Option<u32> {
+        let cols = self.grid.cols as i64;
+        let (c0, r0) = (from as i64 % cols, from as i64 / cols);
+        let (c1, r1) = (to as i64 % cols, to as i64 / cols);
+        let (dc, dr) = (c1 - c0, r1 - r0);
+        if dc.abs() > 1 || dr.abs() > 1 || from == to || !self.free[from] || !self.free[to] {
+            return None;
+        }
+        let base = if dc != 0 && dr != 0 {
+            if !self.free[(r0 * cols + c1) as usize] || !self.free[(r1 * cols + c0) as usize] {
+                return None;
+            }
+            DIAGONAL_COST
+        } else {
+            SIDE_COST
+        };
+        Some(
+            base + if self.near_wall[to] {
+                NEAR_WALL_COST
+            } else {
+                0
+            },
+        )
+    }
+
+    /// The least-cost path ([`NavGrid::step_cost`]: side steps 1, diagonal ones sqrt 2, more near walls,
+    /// no corner cutting) from `start` to `goal`, as cell indices from start to goal; A* with the octile
+    /// distance, a lower bound of every step's cost, so the search expands only cells near the way. Ties
+    /// are broken by cell index (deterministic).
+    pub fn path_to(&mut self, start: usize, goal: usize) -> Option<Vec<usize>> {
+        if !self.free[start] || !self.free[goal] {
+            return None;
+        }
+        self.epoch = self.epoch.wrapping_add(1);
+        if self.epoch == 0 {
+            self.stamp.fill(0);
+            self.epoch = 1;
+        }
+        let cols = self.grid.cols;
+        let (goal_col, goal_row) = ((goal % cols) as i64, (goal / cols) as i64);
+        let heuristic = |cell: usize| {
+            let (dc, dr) = (
+                ((cell % cols) as i64 - goal_col).unsigned_abs() as u32,
+                ((cell / cols) as i64 - goal_row).unsigned_abs() as u32,
+            );
+            let (small, large) = (dc.min(dr), dc.max(dr));
+            SIDE_COST * (large - small) + DIAGONAL_COST * small
+        };
+        self.open.clear();
+        self.stamp[start] = self.epoch;
+        self.parent[start] = NONE;
+        self.cost[start] = 0;
+        self.open.push(Reverse((heuristic(start), start as u32)));
+        let (cols_i, rows_i) = (cols as i64, self.grid.rows as i64);
+        while let Some(Reverse((estimate, cell))) = self.open.pop() {
+            let cell = cell as usize;
+            // A stale entry: the cell was reached more cheaply after this one was pushed.
+            if estimate != self.cost[cell] + heuristic(cell) {
+                continue;
+            }
+            if cell == goal {
+                let mut path = vec![cell];
+                let mut c = cell;
+                while self.parent[c] != NONE {
+                    c = self.parent[c] as usize;
+                    path.push(c);
+                }
+                path.reverse();
+                return Some(path);
+            }
+            let (col, row) = ((cell % cols) as i64, (cell / cols) as i64);
+            for (dc, dr) in EIGHT {
+                let (nc, nr) = (col + dc, row + dr);
+                if nc < 0 || nr < 0 || nc >= cols_i || nr >= rows_i {
+                    continue;
+                }
+                let next = (nr * cols_i + nc) as usize;
+                if !self.free[next] {
+                    continue;
+                }
+                let step = if dc != 0 && dr != 0 {
+                    let side_a = (row * cols_i + nc) as usize;
+                    let side_b = (nr * cols_i + col) as usize;
+                    if !self.free[side_a] || !self.free[side_b] {
+                        continue;
+                    }
+                    DIAGONAL_COST
+                } else {
+                    SIDE_COST
+                } + if self.near_wall[next] {
+                    NEAR_WALL_COST
+                } else {
+                    0
+                };
+                let cost = self.cost[cell] + step;
+                if self.stamp[next] == self.epoch && self.cost[next] <= cost {
+                    continue;
+                }
+                self.stamp[next] = self.epoch;
+                self.cost[next] = cost;
+                self.parent[next] = cell as u32;
+                self.open
+                    .push(Reverse((cost + heuristic(next), next as u32)));
             }
         }
         None

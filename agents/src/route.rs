@@ -29,8 +29,16 @@ const DODGE_STEPS: u32 = 25;
 const KEEPER_PATIENCE: u32 = 4;
 const YIELD_DIRECTIONS: usize = 8;
 const YIELD_STEPS: u32 = 40;
-/// Steps between re-plans of a cached path.
-const REPLAN_STEPS: u32 = 20;
+/// A cached path to an unchanged goal is kept while the robot stays within this distance (metres) of it...
+const OFF_PATH: f32 = 1.0;
+/// ... and for at most this many steps (the grid is static, so a path stays valid; this bounds how long a
+/// robot follows a path that detours and waits made poor).
+const REPLAN_STEPS: u32 = 200;
+/// Steps before a search that found no path to a goal is tried again (meanwhile the robot heads straight
+/// for the target).
+const NO_PATH_RETRY_STEPS: u32 = 20;
+/// Cells ahead of the robot's progress along its path searched for the nearest one.
+const PATH_WINDOW: usize = 40;
 /// A waypoint counts as reached within this distance, metres.
 pub const REACHED: f32 = 0.4;
 /// A robot shadowing another (a station a released worker, a worker its relocating station) keeps this
@@ -90,6 +98,8 @@ struct CachedPath {
     goal: usize,
     cells: Vec<usize>,
     made_at: u32,
+    /// Index of the cell nearest the robot at its last drive: the search for the nearest cell starts here.
+    progress: usize,
 }
 
 /// Drives bodies of one radius over one navigation grid.
@@ -130,7 +140,7 @@ impl Mover {
     /// Length (metres) of the navigation path from `from` to `to`, if one exists.
     pub fn path_length(&mut self, from: Vec2, to: Vec2) -> Option<f32> {
         let (start, goal) = (self.nav.nearest_free(from)?, self.nav.nearest_free(to)?);
-        let cells = self.nav.search(start, |c| c == goal, usize::MAX)?;
+        let cells = self.nav.path_to(start, goal)?;
         let mut length = from.distance(self.nav.centre_of(cells[0]));
         for pair in cells.windows(2) {
             length += self
@@ -151,39 +161,59 @@ impl Mover {
         let Some(goal) = self.nav.nearest_free(target) else {
             return target;
         };
-        let stale = match &self.paths[body] {
-            Some(c) => {
-                c.goal != goal || world.steps() >= c.made_at + REPLAN_STEPS || c.cells.is_empty()
-            }
-            None => true,
-        };
-        if stale {
-            let cells = self
-                .nav
-                .nearest_free(p)
-                .and_then(|start| self.nav.search(start, |c| c == goal, usize::MAX))
-                .unwrap_or_default();
-            self.paths[body] = Some(CachedPath {
-                goal,
-                cells,
-                made_at: world.steps(),
-            });
+        // The nearest cell of the cached path within a window from the robot's progress along it, if the
+        // path is to this goal, young enough, and passes near the robot.
+        if let Some(c) = &self.paths[body]
+            && c.goal == goal
+            && c.cells.is_empty()
+            && world.steps() < c.made_at + NO_PATH_RETRY_STEPS
+        {
+            return target;
         }
-        let cells = &self.paths[body].as_ref().expect("just made").cells;
+        let kept = self.paths[body].as_ref().and_then(|c| {
+            if c.goal != goal || c.cells.is_empty() || world.steps() >= c.made_at + REPLAN_STEPS {
+                return None;
+            }
+            let window = c.progress..(c.progress + PATH_WINDOW).min(c.cells.len());
+            let (index, distance) = window
+                .map(|i| (i, self.nav.centre_of(c.cells[i]).distance(p)))
+                .min_by(|a, b| a.1.total_cmp(&b.1))?;
+            (distance <= OFF_PATH).then_some(index)
+        });
+        let nearest = match kept {
+            Some(index) => index,
+            None => {
+                let cells = self
+                    .nav
+                    .nearest_free(p)
+                    .and_then(|start| self.nav.path_to(start, goal))
+                    .unwrap_or_default();
+                let nearest = cells
+                    .iter()
+                    .enumerate()
+                    .take(PATH_WINDOW)
+                    .min_by(|a, b| {
+                        self.nav
+                            .centre_of(*a.1)
+                            .distance(p)
+                            .total_cmp(&self.nav.centre_of(*b.1).distance(p))
+                    })
+                    .map_or(0, |(i, _)| i);
+                self.paths[body] = Some(CachedPath {
+                    goal,
+                    cells,
+                    made_at: world.steps(),
+                    progress: nearest,
+                });
+                nearest
+            }
+        };
+        let path = self.paths[body].as_mut().expect("just made");
+        path.progress = nearest;
+        let cells = &path.cells;
         if cells.is_empty() {
             return target;
         }
-        let nearest = cells
-            .iter()
-            .enumerate()
-            .take(40)
-            .min_by(|a, b| {
-                self.nav
-                    .centre_of(*a.1)
-                    .distance(p)
-                    .total_cmp(&self.nav.centre_of(*b.1).distance(p))
-            })
-            .map_or(0, |(i, _)| i);
         let last = (nearest + 8).min(cells.len() - 1);
         for k in (nearest + 1..=last).rev() {
             let q = self.nav.centre_of(cells[k]);
@@ -324,10 +354,10 @@ impl Mover {
         let ahead = self.paths[keeper]
             .as_ref()
             .and_then(|c| {
-                let near = c
-                    .cells
-                    .iter()
-                    .position(|&cell| self.nav.centre_of(cell).distance(k) < 1.0)?;
+                let near = c.progress
+                    + c.cells[c.progress..]
+                        .iter()
+                        .position(|&cell| self.nav.centre_of(cell).distance(k) < 1.0)?;
                 c.cells.get(near + 6).or(c.cells.last()).copied()
             })
             .map_or(p + (p - k), |cell| self.nav.centre_of(cell));

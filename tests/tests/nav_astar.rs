@@ -1,0 +1,102 @@
+//! A* on the navigation grid (`NavGrid::path_to`): on the campus map, for many pairs of cells, its path is
+//! a valid walk (free cells, 8-connected, no corner cutting: every step has a `NavGrid::step_cost`) whose
+//! cost equals the optimum that a plain Dijkstra search over the same step costs finds, and it finds a
+//! path exactly when breadth-first search does.
+
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+use tender_agents::nav::NavGrid;
+use tender_agents::route::{NAV_RESOLUTION, WALL_MARGIN};
+use tender_world::{EnergyMode, Scenario, World};
+
+/// Reference: Dijkstra from `start`, the least cost to `goal`.
+fn dijkstra(nav: &NavGrid, start: usize, goal: usize) -> Option<u32> {
+    let (cols, rows) = (nav.grid.cols as i64, nav.grid.rows as i64);
+    let mut best = vec![u32::MAX; nav.grid.len()];
+    let mut open = BinaryHeap::new();
+    best[start] = 0;
+    open.push(Reverse((0u32, start)));
+    while let Some(Reverse((cost, cell))) = open.pop() {
+        if cell == goal {
+            return Some(cost);
+        }
+        if cost > best[cell] {
+            continue;
+        }
+        let (c, r) = (cell as i64 % cols, cell as i64 / cols);
+        for dr in -1..=1 {
+            for dc in -1..=1 {
+                let (nc, nr) = (c + dc, r + dr);
+                if nc < 0 || nr < 0 || nc >= cols || nr >= rows {
+                    continue;
+                }
+                let next = (nr * cols + nc) as usize;
+                if let Some(step) = nav.step_cost(cell, next)
+                    && cost + step < best[next]
+                {
+                    best[next] = cost + step;
+                    open.push(Reverse((cost + step, next)));
+                }
+            }
+        }
+    }
+    None
+}
+
+#[test]
+fn astar_paths_are_valid_and_as_short_as_dijkstra_on_the_campus() {
+    let mut world = World::new(Scenario::load("cuhksz-2").unwrap(), EnergyMode::Hard);
+    world.reset(0);
+    let mut nav = NavGrid::new(world.map(), NAV_RESOLUTION, 0.35, WALL_MARGIN);
+    let free: Vec<usize> = (0..nav.grid.len()).filter(|&c| nav.free[c]).collect();
+    assert!(free.len() > 1000, "the campus grid has free cells");
+    // A fixed spread of pairs (a multiplicative hash of the pair number), some far apart, some close.
+    let mut checked = 0;
+    for k in 0..60u64 {
+        let a = free[(k.wrapping_mul(2_654_435_761) % free.len() as u64) as usize];
+        let b = free[((k + 7).wrapping_mul(40_503) % free.len() as u64) as usize];
+        let expected = dijkstra(&nav, a, b);
+        let bfs = nav.search(a, |c| c == b, usize::MAX);
+        let path = nav.path_to(a, b);
+        assert_eq!(
+            path.is_some(),
+            bfs.is_some(),
+            "pair {k}: A* and BFS agree on reachability"
+        );
+        assert_eq!(path.is_some(), expected.is_some(), "pair {k}: reachability");
+        let Some(path) = path else { continue };
+        assert_eq!((path[0], *path.last().unwrap()), (a, b), "pair {k}: ends");
+        let cols = nav.grid.cols as i64;
+        for w in path.windows(2) {
+            let (c0, r0, c1, r1) = (
+                w[0] as i64 % cols,
+                w[0] as i64 / cols,
+                w[1] as i64 % cols,
+                w[1] as i64 / cols,
+            );
+            assert!(
+                (c1 - c0).abs() <= 1 && (r1 - r0).abs() <= 1 && w[0] != w[1],
+                "pair {k}: {w:?} are neighbours"
+            );
+            assert!(nav.free[w[1]], "pair {k}: {} is free", w[1]);
+            if c1 != c0 && r1 != r0 {
+                let corners = [(r0 * cols + c1) as usize, (r1 * cols + c0) as usize];
+                assert!(
+                    corners.iter().all(|&c| nav.free[c]),
+                    "pair {k}: {w:?} cuts a corner"
+                );
+            }
+        }
+        let cost: u32 = path
+            .windows(2)
+            .map(|w| {
+                nav.step_cost(w[0], w[1])
+                    .unwrap_or_else(|| panic!("pair {k}: bad step {w:?}"))
+            })
+            .sum();
+        assert_eq!(Some(cost), expected, "pair {k}: A* cost is the optimum");
+        checked += 1;
+    }
+    assert!(checked > 40, "most pairs are connected ({checked})");
+}
