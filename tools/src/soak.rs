@@ -52,6 +52,10 @@ pub struct SoakArgs {
     /// `LEARNER_KILL_EVERY`-th kill is the learner's, restarted `--from` its last checkpoint.
     #[arg(long)]
     training: bool,
+    /// How the world-server and the agents sleep while they wait for each other (`event`, `waitset`,
+    /// `spin:US`; `tender bench ipc` measures them): a soak shows whether one holds up for hours.
+    #[arg(long, default_value_t = tender_runtime::WakeUp::default())]
+    wake_up: tender_runtime::WakeUp,
     /// Folder for the recordings and the samples CSV (default: a new temporary folder).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -238,6 +242,8 @@ pub fn run(args: SoakArgs) -> Result<()> {
         args.seed.to_string(),
         s("--action-timeout"),
         s("50"),
+        s("--wake-up"),
+        args.wake_up.to_string(),
     ];
     let mut server = Process::start("world-server", server_args, Stdio::piped())?;
     let (episodes_tx, episodes_rx) = mpsc::channel::<bool>();
@@ -266,6 +272,8 @@ pub fn run(args: SoakArgs) -> Result<()> {
             cluster.clone(),
             s("--idle-exit"),
             s("30"),
+            s("--wake-up"),
+            args.wake_up.to_string(),
         ]
     };
     let mut agents = Vec::new();
@@ -596,6 +604,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
         "cluster": cluster,
         "scenario": scenario.name,
         "worlds": args.worlds,
+        "wake_up": args.wake_up.to_string(),
         "planner": args.planner,
         "seconds": seconds,
         "kills": kills,
