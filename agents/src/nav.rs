@@ -388,14 +388,7 @@ impl NavGrid {
         while let Some(cell) = self.queue.pop_front() {
             let cell = cell as usize;
             if goal(cell) {
-                let mut path = vec![cell];
-                let mut c = cell;
-                while self.parent[c] != NONE {
-                    c = self.parent[c] as usize;
-                    path.push(c);
-                }
-                path.reverse();
-                return Some(path);
+                return Some(self.path_back_from(cell));
             }
             expanded += 1;
             if expanded > max_expanded {
@@ -427,6 +420,18 @@ impl NavGrid {
             }
         }
         None
+    }
+
+    /// The cells from the search's start to `end`, following the parents the last search set.
+    fn path_back_from(&self, end: usize) -> Vec<usize> {
+        let mut path = vec![end];
+        let mut c = end;
+        while self.parent[c] != NONE {
+            c = self.parent[c] as usize;
+            path.push(c);
+        }
+        path.reverse();
+        path
     }
 
     /// What [`NavGrid::path_to`] pays to step from `from` to its neighbour `to` (side 1, diagonal sqrt 2,
@@ -493,14 +498,7 @@ impl NavGrid {
                 continue;
             }
             if cell == goal {
-                let mut path = vec![cell];
-                let mut c = cell;
-                while self.parent[c] != NONE {
-                    c = self.parent[c] as usize;
-                    path.push(c);
-                }
-                path.reverse();
-                return Some(path);
+                return Some(self.path_back_from(cell));
             }
             let (col, row) = ((cell % cols) as i64, (cell / cols) as i64);
             for (dc, dr) in EIGHT {
