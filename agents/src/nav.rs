@@ -453,13 +453,16 @@ impl NavGrid {
         } else {
             SIDE_COST
         };
-        Some(
-            base + if self.near_wall[to] {
-                NEAR_WALL_COST
-            } else {
-                0
-            },
-        )
+        Some(base + self.entry_cost(to))
+    }
+
+    /// The extra cost of entering `cell`: [`NEAR_WALL_COST`] near a wall, else nothing.
+    fn entry_cost(&self, cell: usize) -> u32 {
+        if self.near_wall[cell] {
+            NEAR_WALL_COST
+        } else {
+            0
+        }
     }
 
     /// The least-cost path ([`NavGrid::step_cost`]: side steps 1, diagonal ones sqrt 2, more near walls,
@@ -519,11 +522,7 @@ impl NavGrid {
                     DIAGONAL_COST
                 } else {
                     SIDE_COST
-                } + if self.near_wall[next] {
-                    NEAR_WALL_COST
-                } else {
-                    0
-                };
+                } + self.entry_cost(next);
                 let cost = self.cost[cell] + step;
                 if self.stamp[next] == self.epoch && self.cost[next] <= cost {
                     continue;

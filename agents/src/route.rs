@@ -151,6 +151,13 @@ impl Mover {
         Some(length + self.nav.centre_of(*cells.last()?).distance(to))
     }
 
+    /// Of `cells[from..]`'s first [`PATH_WINDOW`], the index of the one nearest `p` and its distance.
+    fn nearest_in_window(&self, cells: &[usize], from: usize, p: Vec2) -> Option<(usize, f32)> {
+        (from..(from + PATH_WINDOW).min(cells.len()))
+            .map(|i| (i, self.nav.centre_of(cells[i]).distance(p)))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+    }
+
     /// The point to head for now on the way from `body`'s position to `target`.
     fn next_point(&mut self, world: &World, body: usize, target: Vec2) -> Vec2 {
         let p = world.position(body);
@@ -161,8 +168,7 @@ impl Mover {
         let Some(goal) = self.nav.nearest_free(target) else {
             return target;
         };
-        // The nearest cell of the cached path within a window from the robot's progress along it, if the
-        // path is to this goal, young enough, and passes near the robot.
+        // A goal that had no path: head straight for the target until the search is tried again.
         if let Some(c) = &self.paths[body]
             && c.goal == goal
             && c.cells.is_empty()
@@ -170,14 +176,13 @@ impl Mover {
         {
             return target;
         }
+        // The cached path, if it is to this goal, young enough, and passes near the robot within a window
+        // from its progress along it; otherwise a new one.
         let kept = self.paths[body].as_ref().and_then(|c| {
             if c.goal != goal || c.cells.is_empty() || world.steps() >= c.made_at + REPLAN_STEPS {
                 return None;
             }
-            let window = c.progress..(c.progress + PATH_WINDOW).min(c.cells.len());
-            let (index, distance) = window
-                .map(|i| (i, self.nav.centre_of(c.cells[i]).distance(p)))
-                .min_by(|a, b| a.1.total_cmp(&b.1))?;
+            let (index, distance) = self.nearest_in_window(&c.cells, c.progress, p)?;
             (distance <= OFF_PATH).then_some(index)
         });
         let nearest = match kept {
@@ -188,17 +193,7 @@ impl Mover {
                     .nearest_free(p)
                     .and_then(|start| self.nav.path_to(start, goal))
                     .unwrap_or_default();
-                let nearest = cells
-                    .iter()
-                    .enumerate()
-                    .take(PATH_WINDOW)
-                    .min_by(|a, b| {
-                        self.nav
-                            .centre_of(*a.1)
-                            .distance(p)
-                            .total_cmp(&self.nav.centre_of(*b.1).distance(p))
-                    })
-                    .map_or(0, |(i, _)| i);
+                let nearest = self.nearest_in_window(&cells, 0, p).map_or(0, |(i, _)| i);
                 self.paths[body] = Some(CachedPath {
                     goal,
                     cells,

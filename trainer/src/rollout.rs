@@ -47,8 +47,24 @@ pub struct EndgameStarts {
 /// it must sweep (the leftovers seen at the end of corridor and campus episodes are slivers along walls
 /// and corners of up to about one cover disc; `docs/learning.md`).
 const HOLE_RADIUS: (f32, f32) = (0.25, 1.0);
-/// Tries to draw an uncovered coverable point for a hole's centre.
-const HOLE_DRAWS: usize = 10_000;
+/// Tries to draw a raster cell that a start state accepts (a free spot, an uncovered point).
+const CELL_DRAWS: usize = 10_000;
+
+/// A raster cell drawn uniformly until `accept` takes one (at most [`CELL_DRAWS`] tries).
+fn draw_cell(
+    rng: &mut ChaCha8Rng,
+    raster: &tender_world::map::Grid,
+    mut accept: impl FnMut(usize, usize) -> bool,
+) -> Option<(usize, usize)> {
+    use rand::RngExt;
+    (0..CELL_DRAWS).find_map(|_| {
+        let (col, row) = (
+            rng.random_range(0..raster.cols),
+            rng.random_range(0..raster.rows),
+        );
+        accept(col, row).then_some((col, row))
+    })
+}
 /// Salt of the end-game draws' generator, so that they do not share a stream with the world's.
 const ENDGAME_SALT: u64 = 0xE17D_6A3E_5EED_0001;
 
@@ -71,14 +87,10 @@ pub fn begin_episode(world: &mut World, seed: u64, endgame: EndgameStarts) -> bo
     // team spread out and spent.
     let raster = world.map().raster;
     for agent in 0..world.agent_count() {
-        let spot = (0..HOLE_DRAWS).find_map(|_| {
-            let (col, row) = (
-                rng.random_range(0..raster.cols),
-                rng.random_range(0..raster.rows),
-            );
-            let p = raster.centre(col, row);
-            world.spot_is_free(agent, p).then_some(p)
-        });
+        let spot = draw_cell(&mut rng, &raster, |col, row| {
+            world.spot_is_free(agent, raster.centre(col, row))
+        })
+        .map(|(col, row)| raster.centre(col, row));
         let heading = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
         if let Some(p) = spot {
             world.place_agent(agent, p, heading);
@@ -92,15 +104,8 @@ pub fn begin_episode(world: &mut World, seed: u64, endgame: EndgameStarts) -> bo
     let cover = world.scenario().workers.cover_radius;
     let mut holes = Vec::with_capacity(count as usize);
     for _ in 0..count {
-        let centre = (0..HOLE_DRAWS).find_map(|_| {
-            let (col, row) = (
-                rng.random_range(0..raster.cols),
-                rng.random_range(0..raster.rows),
-            );
-            world
-                .is_uncovered(col, row)
-                .then(|| raster.centre(col, row))
-        });
+        let centre = draw_cell(&mut rng, &raster, |col, row| world.is_uncovered(col, row))
+            .map(|(col, row)| raster.centre(col, row));
         let Some(centre) = centre else { break };
         let radius = cover * rng.random_range(HOLE_RADIUS.0..HOLE_RADIUS.1);
         holes.push((centre, radius));
