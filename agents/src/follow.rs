@@ -1,5 +1,6 @@
 //! Route following, shared by the three baselines: ride when docked, return to a station in time, follow
-//! the route, then mop up; and the stations' rule of serving the needy worker or shadowing the lowest charge.
+//! the route, then mop up; and the stations' rule of serving the needy worker or shadowing the worker with
+//! the least energy to spare.
 //!
 //! Shared choices (ours, where the paper is silent; `docs/algorithms.md` §5.5):
 //! - Energy becomes travel time (Sec. V-B of Tang, Gao, Lam 2022): a worker heads for the nearest station once
@@ -13,8 +14,8 @@ use glam::Vec2;
 use tender_world::{Action, World};
 
 use crate::route::{
-    Mover, REACHED, RETURN_MARGIN, RETURN_TRIP_FACTOR, SHADOW_DISTANCE, dock_approach, make_way,
-    must_return, nearest_station,
+    Mover, REACHED, RETURN_TRIP_FACTOR, SHADOW_DISTANCE, dock_approach, make_way, must_return,
+    nearest_station, return_slack,
 };
 use crate::{GreedyPlanner, Planner};
 
@@ -40,10 +41,7 @@ fn steps_before_return_possible(world: &World, w: usize, trip: f32) -> u32 {
         return TRIP_REFRESH_STEPS;
     }
     let per_metre = workers.discharge_rate / workers.max_linear_speed * RETURN_TRIP_FACTOR;
-    let needed = workers.exhausted_threshold * workers.energy_capacity
-        + trip * per_metre
-        + RETURN_MARGIN * workers.energy_capacity;
-    let slack = world.energy(w) - needed;
+    let slack = return_slack(world, w, trip);
     let growth = (workers.max_linear_speed + s.stations.max_linear_speed) * s.sim.dt * per_metre;
     let fall = workers.discharge_rate * s.sim.dt;
     let steps = (slack / (growth + fall)).floor();
@@ -195,15 +193,39 @@ pub(crate) fn needs_station(world: &World, w: usize, route: &WorkerRoute) -> boo
     world.docked_on(w).is_none() && (route.returning || world.is_exhausted(w))
 }
 
+/// Which worker each station shadows, kept from step to step ([`station_actions`]).
+#[derive(Default, Clone)]
+pub(crate) struct Shadows {
+    worker: Vec<Option<usize>>,
+}
+
+/// A shadowing station changes worker only for one with this fraction of a battery less to spare: the
+/// workers' spare energy changes with their trips as they drive, and a station that followed every change
+/// drove back and forth between two workers (star, mobile-BCD, seeds 6 and 7: 166-174 s against 123-138).
+const SHADOW_SWITCH_MARGIN: f32 = 0.05;
+
+/// How little worker `w` has to spare before it must turn back for a station ([`return_slack`] over its
+/// trip as last measured): the shadowing stations' order of need. A worker far from every station (the far
+/// end of a long lane) is the one that turns back early without one; the lowest charge alone sent every
+/// station after the same worker while the others turned back at three quarters of a charge (a stall of the
+/// robustness suite, gen-lanes-medium-5).
+fn shadow_need(world: &World, routes: &[WorkerRoute], w: usize) -> f32 {
+    return_slack(world, w, routes[w].trip)
+}
+
 /// Station target: the nearest worker that needs it (exhausted or returning, not docked), else the released
-/// worker with the lowest charge, shadowed at a distance. Each station, in order, takes a different one.
+/// worker with the least energy to spare before it must turn back ([`shadow_need`]), shadowed at a
+/// distance. Each station, in order, takes a different one.
 pub(crate) fn station_actions(
     world: &World,
     routes: &[WorkerRoute],
     mover: &mut Mover,
+    shadows: &mut Shadows,
     actions: &mut [Action],
 ) {
     let m = world.worker_count();
+    let capacity = world.scenario().workers.energy_capacity;
+    shadows.worker.resize(world.station_count(), None);
     let mut taken = vec![false; m];
     for s in 0..world.station_count() {
         let body = m + s;
@@ -219,10 +241,23 @@ pub(crate) fn station_actions(
         actions[body] = if let Some(w) = needy {
             taken[w] = true;
             mover.drive(world, body, world.position(w), dock_approach(world), &[w])
-        } else if let Some(w) = (0..m)
-            .filter(|&w| world.docked_on(w).is_none())
-            .min_by(|&a, &b| world.charge(a).total_cmp(&world.charge(b)))
-        {
+        } else if let Some(w) = {
+            let free = |w: usize| !taken[w] && world.docked_on(w).is_none();
+            let neediest = (0..m).filter(|&w| free(w)).min_by(|&a, &b| {
+                shadow_need(world, routes, a).total_cmp(&shadow_need(world, routes, b))
+            });
+            // Keep the worker shadowed unless another is clearly needier.
+            let kept = shadows.worker[s].filter(|&k| {
+                free(k)
+                    && neediest.is_none_or(|n| {
+                        shadow_need(world, routes, k)
+                            <= shadow_need(world, routes, n) + SHADOW_SWITCH_MARGIN * capacity
+                    })
+            });
+            kept.or(neediest)
+        } {
+            taken[w] = true;
+            shadows.worker[s] = Some(w);
             // Shadowing: keep near the worker, but never parked in front of it (in a door or a lane one
             // body wide, the worker would wait behind the station for good).
             match make_way(world, body, w) {

@@ -6,7 +6,7 @@ use glam::Vec2;
 use tender_world::{Action, World};
 
 use crate::Planner;
-use crate::follow::{Followers, WorkerRoute, station_actions};
+use crate::follow::{Followers, Shadows, WorkerRoute, station_actions};
 use crate::route::Mover;
 
 /// Lanes reach this fraction of the cover radius: a little overlap absorbs path-following wobble.
@@ -54,6 +54,7 @@ pub struct MobileBcd {
     grid_reach: std::sync::OnceLock<crate::reach::GridReach>,
     workers: Followers,
     station_mover: Option<Mover>,
+    shadows: Shadows,
     /// Number of boustrophedon cells, for reports.
     pub cells: usize,
 }
@@ -117,6 +118,7 @@ impl Planner for MobileBcd {
         }
         self.workers.reset(world, routes, mover);
         self.station_mover = Some(Mover::new(world, s.stations.body_radius));
+        self.shadows = Shadows::default();
     }
 
     fn act(&mut self, world: &World, actions: &mut [Action]) {
@@ -125,6 +127,7 @@ impl Planner for MobileBcd {
             world,
             &self.workers.routes,
             self.station_mover.as_mut().expect("reset first"),
+            &mut self.shadows,
             actions,
         );
     }

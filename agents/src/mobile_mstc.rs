@@ -7,7 +7,7 @@ use glam::Vec2;
 use tender_world::{Action, World};
 
 use crate::follow::{
-    WorkerRoute, mop_up_actions, needs_station, remaining, station_actions, worker_action,
+    Shadows, WorkerRoute, mop_up_actions, needs_station, remaining, station_actions, worker_action,
 };
 use crate::route::{Mover, REACHED, SHADOW_DISTANCE, dock_approach, make_way};
 use crate::static_mstc::mstc_routes;
@@ -149,6 +149,7 @@ pub struct MobileMstc {
     routes: Vec<WorkerRoute>,
     worker_mover: Option<Mover>,
     station_mover: Option<Mover>,
+    shadows: Shadows,
     greedy: GreedyPlanner,
     mop_up: Vec<Action>,
     /// Number of sub-regions, for reports.
@@ -301,6 +302,7 @@ impl Planner for MobileMstc {
         let s = world.scenario();
         self.worker_mover = Some(Mover::new(world, s.workers.body_radius));
         self.station_mover = Some(Mover::new(world, s.stations.body_radius));
+        self.shadows = Shadows::default();
         self.build_groups(world);
         self.routes = vec![WorkerRoute::default(); world.worker_count()];
         self.greedy.reset(world);
@@ -424,7 +426,13 @@ impl Planner for MobileMstc {
             };
         }
         if !free_stations.is_empty() && self.groups.iter().all(|g| g.phase == Phase::Done) {
-            station_actions(world, &self.routes, station_mover, actions);
+            station_actions(
+                world,
+                &self.routes,
+                station_mover,
+                &mut self.shadows,
+                actions,
+            );
         }
     }
 

@@ -378,18 +378,29 @@ impl Mover {
 /// Whether worker `w` must head for a station now: exhausted, or its charge less what a trip of `trip`
 /// metres costs (with slack for turns and waits) would fall to the exhaustion threshold.
 pub fn must_return(world: &World, w: usize, trip: f32) -> bool {
-    let s = world.scenario();
-    let capacity = s.workers.energy_capacity;
     if world.is_exhausted(w) {
         return true;
     }
     if world.station_count() == 0 || !trip.is_finite() {
         return false;
     }
-    let trip_energy =
-        trip / s.workers.max_linear_speed * s.workers.discharge_rate * RETURN_TRIP_FACTOR;
+    return_slack(world, w, trip) <= 0.0
+}
+
+/// Energy worker `w` has to spare before it must head for a station `trip` metres away: its energy less
+/// the exhaustion threshold, the trip's energy (with [`RETURN_TRIP_FACTOR`]) and [`RETURN_MARGIN`]. An
+/// unknown trip (no path) counts as none.
+pub fn return_slack(world: &World, w: usize, trip: f32) -> f32 {
+    let workers = &world.scenario().workers;
+    let trip_energy = if trip.is_finite() {
+        trip / workers.max_linear_speed * workers.discharge_rate * RETURN_TRIP_FACTOR
+    } else {
+        0.0
+    };
     world.energy(w)
-        <= s.workers.exhausted_threshold * capacity + trip_energy + RETURN_MARGIN * capacity
+        - workers.exhausted_threshold * workers.energy_capacity
+        - trip_energy
+        - RETURN_MARGIN * workers.energy_capacity
 }
 
 /// The station nearest to a worker (body index).

@@ -7,16 +7,34 @@ use tender_agents::{Planner, planner_by_name};
 use tender_world::generate::{Kind, Size, generate};
 use tender_world::{Action, EnergyMode, World};
 
-/// One hard-energy episode; returns (T_finish, coverage, longest stretch of steps without new coverage).
+/// One hard-energy episode of a small generated scenario; returns (T_finish, coverage, longest stretch of
+/// steps without new coverage).
 fn episode(kind: Kind, seed: u64, planner: &str) -> (Option<f32>, f64, u32) {
-    let scenario = generate(kind, Size::Small, seed).unwrap();
+    let run = episode_sized(kind, Size::Small, seed, planner);
+    (run.t_finish, run.coverage, run.longest_stall)
+}
+
+/// How one episode ended.
+struct Episode {
+    t_finish: Option<f32>,
+    coverage: f64,
+    /// The longest stretch of steps without new coverage.
+    longest_stall: u32,
+    /// The planner's reason, if it gave up (asked every `GIVE_UP_CHECK_STEPS`, as the runners ask).
+    gave_up: Option<String>,
+}
+
+/// One hard-energy episode, to the end, to the scenario's step limit, or until the planner gives up.
+fn episode_sized(kind: Kind, size: Size, seed: u64, planner: &str) -> Episode {
+    let scenario = generate(kind, size, seed).unwrap();
     let mut world = World::new(scenario, EnergyMode::Hard);
     world.reset(0);
     let mut planner: Box<dyn Planner> = planner_by_name(planner).unwrap();
     planner.reset(&world);
     let mut actions: Vec<Action> = vec![[0.0, 0.0]; world.agent_count()];
     let (mut best, mut since, mut longest) = (world.coverage(), 0u32, 0u32);
-    while !world.terminated() && !world.truncated() {
+    let mut gave_up = None;
+    while !world.terminated() && !world.truncated() && gave_up.is_none() {
         planner.act(&world, &mut actions);
         world.step(&actions);
         if world.coverage() > best {
@@ -26,8 +44,19 @@ fn episode(kind: Kind, seed: u64, planner: &str) -> (Option<f32>, f64, u32) {
             since += 1;
             longest = longest.max(since);
         }
+        if world
+            .steps()
+            .is_multiple_of(tender_agents::GIVE_UP_CHECK_STEPS)
+        {
+            gave_up = planner.give_up(&world);
+        }
     }
-    (world.t_finish(), world.coverage(), longest)
+    Episode {
+        t_finish: world.t_finish(),
+        coverage: world.coverage(),
+        longest_stall: longest,
+        gave_up,
+    }
 }
 
 /// A ring yard with cover radius 1.45 m: greedy's target window reached past the cover disc, so its worker
@@ -149,43 +178,19 @@ fn the_test_cases_are_within_reach_of_their_static_stations() {
 /// good (stalled); each now covers everything the grid serves, then ends stating why the rest is beyond it.
 #[test]
 fn planners_state_what_the_navigation_grid_cannot_reach_instead_of_stalling() {
-    let scenario = generate(Kind::Rooms, Size::Small, 0).unwrap();
     for name in ["greedy", "mobile-bcd", "mobile-mstc"] {
-        let mut world = World::new(scenario.clone(), EnergyMode::Hard);
-        world.reset(0);
-        let mut planner: Box<dyn Planner> = planner_by_name(name).unwrap();
-        planner.reset(&world);
-        let mut actions: Vec<Action> = vec![[0.0, 0.0]; world.agent_count()];
-        let mut reason = None;
-        while !world.terminated() && !world.truncated() {
-            planner.act(&world, &mut actions);
-            world.step(&actions);
-            if world
-                .steps()
-                .is_multiple_of(tender_agents::GIVE_UP_CHECK_STEPS)
-            {
-                reason = planner.give_up(&world);
-                if reason.is_some() {
-                    break;
-                }
-            }
-        }
-        let reason = reason.unwrap_or_else(|| {
+        let run = episode_sized(Kind::Rooms, Size::Small, 0, name);
+        let reason = run.gave_up.unwrap_or_else(|| {
             panic!(
-                "{name}: no reason stated; ended at {:.3}% after {} steps",
-                world.coverage() * 100.0,
-                world.steps()
+                "{name}: no reason stated; ended at {:.3}%",
+                run.coverage * 100.0
             )
         });
         assert!(
             reason.contains("navigation grid does not reach"),
             "{name}: {reason}"
         );
-        assert!(
-            world.coverage() > 0.998,
-            "{name}: {:.3}%",
-            world.coverage() * 100.0
-        );
+        assert!(run.coverage > 0.998, "{name}: {:.3}%", run.coverage * 100.0);
     }
 }
 
@@ -231,4 +236,31 @@ fn static_mstc_workers_meeting_head_on_in_a_door_let_one_pass() {
     let (t_finish, coverage, longest) = episode(Kind::Rooms, 4, "static-mstc");
     assert_eq!(coverage, 1.0, "longest stall {longest} steps");
     assert!(t_finish.is_some());
+}
+
+/// A hall of five lanes joined end to end in a serpentine (gen-lanes-medium-5: eight workers, three
+/// stations, a battery good for 374 m of driving, lanes 115 m long): shadowing stations all followed the
+/// worker with the lowest charge, so the workers bound for the last patch at the far end of the top lane
+/// turned back at three quarters of a charge, the nearest station 175 m behind them, and mobile-BCD made
+/// no progress for more than 600 s (99.51%: a stall of the robustness suite). Now each station shadows a
+/// different worker, the one with the least energy to spare before it must turn back.
+#[test]
+fn mobile_bcd_stations_follow_the_workers_bound_for_the_far_end_of_a_lane() {
+    let run = episode_sized(Kind::Lanes, Size::Medium, 5, "mobile-bcd");
+    assert!(
+        run.longest_stall < 6000,
+        "no new coverage for {} steps",
+        run.longest_stall
+    );
+    // It ends by finishing, or by stating that the rest is off the navigation grid (slits 0.3 m wide
+    // between the lane walls and the outer wall), having covered everything else.
+    match (&run.gave_up, run.t_finish) {
+        (Some(reason), _) => assert!(
+            reason.contains("navigation grid does not reach"),
+            "{reason}"
+        ),
+        (None, Some(_)) => {}
+        (None, None) => panic!("out of time at {:.3}%", run.coverage * 100.0),
+    }
+    assert!(run.coverage > 0.9998, "{:.3}%", run.coverage * 100.0);
 }
