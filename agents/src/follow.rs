@@ -5,7 +5,8 @@
 //! Shared choices (ours, where the paper is silent; `docs/algorithms.md` §5.5):
 //! - Energy becomes travel time (Sec. V-B of Tang, Gao, Lam 2022): a worker heads for the nearest station once
 //!   its charge, less the energy of the trip there (path length / max speed x discharge rate x 1.3), reaches
-//!   p_e; it waits there until exhausted, docks, recharges and resumes its route where it left it.
+//!   p_e; beside a station that never moves it waits until exhausted (only exhausted workers dock), beside
+//!   one that moves it works on until then; it docks, recharges and resumes its route where it left it.
 //! - Points the grid plan cannot reach (partly blocked blocks near walls) are mopped up at the end by the
 //!   greedy planner's nearest-uncovered rule, so that every planner finishes with 100% coverage.
 
@@ -24,6 +25,10 @@ use crate::{GreedyPlanner, Planner};
 /// metres (the choice is measured again whenever the trip is).
 const RETURN_SWITCH_FACTOR: f32 = 0.9;
 const RETURN_SWITCH_SLACK: f32 = 1.0;
+
+/// A returning worker this close (metres, centre to centre) to a station that moves goes on working until
+/// it is exhausted ([`worker_action`]); the station, serving it, keeps within reach.
+const WORK_NEAR_STATION: f32 = 4.0;
 
 /// Steps between refreshes of each worker's trip length to the nearest station, at the least...
 const TRIP_REFRESH_STEPS: u32 = 10;
@@ -157,6 +162,17 @@ pub(crate) fn worker_action(
         let Some(station) = chosen.or_else(|| nearest_station(world, w)) else {
             return [0.0, 0.0];
         };
+        // Beside a station that moves, a worker that is not yet exhausted works on: it still counts as
+        // returning, so the station keeps coming to it, and it docks once exhausted (only exhausted workers
+        // dock). Waiting idle beside it wasted the rest of the charge: with one station for two workers in
+        // different lanes, a worker turned back after a third of its lane and each charge added almost
+        // nothing (gen-lanes-small-4: 37% covered when time ran out).
+        if !route.stations_stay
+            && !world.is_exhausted(w)
+            && world.position(station).distance(p) < WORK_NEAR_STATION
+        {
+            return route_action(world, w, route, mover, mop_up);
+        }
         return mover.drive(
             world,
             w,
@@ -165,6 +181,18 @@ pub(crate) fn worker_action(
             &[station],
         );
     }
+    route_action(world, w, route, mover, mop_up)
+}
+
+/// The action that follows the route (or the mop-up once it is done).
+fn route_action(
+    world: &World,
+    w: usize,
+    route: &mut WorkerRoute,
+    mover: &mut Mover,
+    mop_up: &[Action],
+) -> Action {
+    let p = world.position(w);
     // A waypoint is passed when reached, or when close and occupied by a robot that is not moving away
     // (a parked station): its cell is covered from nearby anyway.
     let occupied = |q: Vec2| {

@@ -264,3 +264,18 @@ fn mobile_bcd_stations_follow_the_workers_bound_for_the_far_end_of_a_lane() {
     }
     assert!(run.coverage > 0.9998, "{:.3}%", run.coverage * 100.0);
 }
+
+/// A hall of lanes with four workers, three stations and a battery good for 86 s of work
+/// (gen-lanes-small-7): a worker that had to turn back stood idle beside the station that came for it until
+/// it was exhausted, since only exhausted workers dock, so each charge added little and mobile-BCD ran out of
+/// time at 95.8%. Now a worker beside a moving station works on until it is exhausted.
+#[test]
+fn mobile_bcd_workers_beside_their_station_work_on_until_exhausted() {
+    let run = episode_sized(Kind::Lanes, Size::Small, 7, "mobile-bcd");
+    assert!(
+        run.t_finish.is_some(),
+        "not finished: {:.2}% ({:?})",
+        run.coverage * 100.0,
+        run.gave_up
+    );
+}
