@@ -262,6 +262,8 @@ pub struct DistanceField {
 }
 
 const NO_PARENT: u32 = u32::MAX;
+/// The owner of a cell no source reaches (blocked, or in another connected part of the grid).
+pub const NO_SOURCE: u32 = u32::MAX;
 
 #[derive(PartialEq)]
 struct Entry(f64, u32);
@@ -284,12 +286,24 @@ impl Ord for Entry {
 impl DistanceField {
     /// Dijkstra from `source` (8-connected; a diagonal needs both side cells free).
     pub fn from(grid: &FineGrid, source: usize) -> DistanceField {
+        DistanceField::from_sources(grid, &[source]).0
+    }
+
+    /// Dijkstra from the nearest of `sources`, and for each cell the index into `sources` of its nearest
+    /// source ([`NO_SOURCE`] where none reaches): a geodesic Voronoi partition of the free cells.
+    pub fn from_sources(grid: &FineGrid, sources: &[usize]) -> (DistanceField, Vec<u32>) {
         let n = grid.rows * grid.cols;
         let mut dist = vec![f64::INFINITY; n];
         let mut parent = vec![NO_PARENT; n];
+        let mut owner = vec![NO_SOURCE; n];
         let mut heap = BinaryHeap::new();
-        dist[source] = 0.0;
-        heap.push(Entry(0.0, source as u32));
+        for (i, &source) in sources.iter().enumerate() {
+            if dist[source] > 0.0 {
+                dist[source] = 0.0;
+                owner[source] = i as u32;
+                heap.push(Entry(0.0, source as u32));
+            }
+        }
         let (rows, cols) = (grid.rows as i64, grid.cols as i64);
         while let Some(Entry(d, cell)) = heap.pop() {
             let cell = cell as usize;
@@ -328,11 +342,12 @@ impl DistanceField {
                 if nd < dist[next] {
                     dist[next] = nd;
                     parent[next] = cell as u32;
+                    owner[next] = owner[cell];
                     heap.push(Entry(nd, next as u32));
                 }
             }
         }
-        DistanceField { dist, parent }
+        (DistanceField { dist, parent }, owner)
     }
 
     /// The cells from the source to `target`, both included (empty if unreachable).
@@ -369,6 +384,103 @@ pub fn walk_cost(grid: &FineGrid, path: &[usize]) -> Option<f64> {
         };
     }
     Some(cost)
+}
+
+/// Lloyd iterations of [`geodesic_clusters`] (it stops earlier once no centre moves).
+const CLUSTER_ITERATIONS: usize = 30;
+
+/// k-means of the free cells under the grid's own transfer distance, not the straight line: farthest-point
+/// initialisation from `first` (cells no centre reaches count as farthest, so each connected part of the grid
+/// gets a centre while there are centres to give), then Lloyd iterations that assign every cell to its
+/// geodesically nearest centre and move each centre to its member nearest the members' mean. Deterministic.
+///
+/// Why not the straight line: in a hall split by thin walls into lanes, straight-line clusters take cells
+/// from three or four lanes at once, and a cluster's pieces are then joined only round the lanes' far ends
+/// (a route over the cluster drives 50 m between pieces). Clusters under the transfer distance are connected
+/// wherever the grid is.
+pub fn geodesic_clusters(grid: &FineGrid, k: usize, first: usize) -> Clusters {
+    let free_count = grid.free.iter().filter(|&&f| f).count();
+    let k = k.clamp(1, free_count.max(1));
+    let mut centres = vec![first];
+    while centres.len() < k {
+        let (field, _) = DistanceField::from_sources(grid, &centres);
+        let far = (0..grid.free.len())
+            .filter(|&c| grid.free[c])
+            .max_by(|&a, &b| field.dist[a].total_cmp(&field.dist[b]).then(b.cmp(&a)));
+        match far {
+            Some(c) if field.dist[c] > 0.0 => centres.push(c),
+            _ => break,
+        }
+    }
+    let label_of = |centres: &[usize]| {
+        let (field, owner) = DistanceField::from_sources(grid, centres);
+        let label = owner
+            .iter()
+            .map(|&o| {
+                if o == NO_SOURCE {
+                    usize::MAX
+                } else {
+                    o as usize
+                }
+            })
+            .collect::<Vec<usize>>();
+        let radius = field
+            .dist
+            .iter()
+            .copied()
+            .filter(|d| d.is_finite())
+            .fold(0.0, f64::max);
+        (label, radius)
+    };
+    let (mut label, mut radius) = label_of(&centres);
+    for _ in 0..CLUSTER_ITERATIONS {
+        let mut sums = vec![[0.0f64; 3]; centres.len()];
+        for (cell, &l) in label.iter().enumerate() {
+            if l != usize::MAX {
+                let (r, c) = grid.row_col(cell);
+                sums[l][0] += r as f64;
+                sums[l][1] += c as f64;
+                sums[l][2] += 1.0;
+            }
+        }
+        let mut best = vec![(f64::INFINITY, usize::MAX); centres.len()];
+        for (cell, &l) in label.iter().enumerate() {
+            if l != usize::MAX {
+                let (r, c) = grid.row_col(cell);
+                let mean = (sums[l][0] / sums[l][2], sums[l][1] / sums[l][2]);
+                let d = (r as f64 - mean.0).powi(2) + (c as f64 - mean.1).powi(2);
+                if d < best[l].0 {
+                    best[l] = (d, cell);
+                }
+            }
+        }
+        let moved: Vec<usize> = best
+            .iter()
+            .zip(&centres)
+            .map(|(&(_, cell), &old)| if cell == usize::MAX { old } else { cell })
+            .collect();
+        if moved == centres {
+            break;
+        }
+        centres = moved;
+        (label, radius) = label_of(&centres);
+    }
+    Clusters {
+        centres,
+        label,
+        radius,
+    }
+}
+
+/// The result of [`geodesic_clusters`].
+pub struct Clusters {
+    /// The centre cell of each cluster (a free cell of its own cluster).
+    pub centres: Vec<usize>,
+    /// Each cell's cluster: `usize::MAX` for blocked cells and, when `k` is smaller than the grid's
+    /// connected parts, for cells of parts without a centre.
+    pub label: Vec<usize>,
+    /// The longest transfer from a clustered cell to its cluster's centre, in cells.
+    pub radius: f64,
 }
 
 #[cfg(test)]
@@ -425,6 +537,79 @@ mod tests {
             g.parse_depots("a,b"),
             Err(GridError::DepotSyntax(_))
         ));
+    }
+
+    #[test]
+    fn clusters_follow_the_walls_not_the_straight_line() {
+        // Two 12-cell lanes joined only at the right end: straight-line k-means with k = 2 would split
+        // left from right, each half in both lanes; the transfer distance keeps each lane whole.
+        let g = FineGrid::parse_map(
+            "............\n............\n@@@@@@@@@@@.\n............\n............\n",
+            "m.map",
+        )
+        .unwrap();
+        let Clusters {
+            centres,
+            label,
+            radius,
+        } = geodesic_clusters(&g, 2, g.index(0, 0));
+        assert_eq!(centres.len(), 2);
+        // Each lane's centre is near its middle: no cell is more than about half a lane away.
+        assert!(radius <= 8.0, "radius {radius}");
+        for cell in 0..g.free.len() {
+            let (r, c) = g.row_col(cell);
+            if !g.free[cell] {
+                assert_eq!(label[cell], usize::MAX);
+            } else if c < 10 {
+                // Left of the joint, each lane is its own cluster.
+                assert_eq!(label[cell], label[g.index(if r < 2 { 0 } else { 4 }, 0)]);
+            }
+        }
+        assert_ne!(label[g.index(0, 0)], label[g.index(4, 0)]);
+        for &c in &centres {
+            assert!(g.free[c]);
+        }
+        // Each cluster is one connected piece.
+        for cluster in 0..2 {
+            let members: Vec<usize> = (0..g.free.len()).filter(|&c| label[c] == cluster).collect();
+            let mut seen = vec![false; g.free.len()];
+            let mut stack = vec![members[0]];
+            seen[members[0]] = true;
+            let mut reached = 0;
+            while let Some(x) = stack.pop() {
+                reached += 1;
+                let (r, c) = g.row_col(x);
+                for (nr, nc) in [
+                    (r.wrapping_sub(1), c),
+                    (r + 1, c),
+                    (r, c.wrapping_sub(1)),
+                    (r, c + 1),
+                ] {
+                    if nr < g.rows && nc < g.cols {
+                        let y = g.index(nr, nc);
+                        if label[y] == cluster && !seen[y] {
+                            seen[y] = true;
+                            stack.push(y);
+                        }
+                    }
+                }
+            }
+            assert_eq!(reached, members.len(), "cluster {cluster} is in pieces");
+        }
+    }
+
+    #[test]
+    fn every_connected_part_gets_a_centre() {
+        let g = FineGrid::parse_map("...@...\n...@...\n", "m.map").unwrap();
+        let Clusters { centres, label, .. } = geodesic_clusters(&g, 2, 0);
+        assert_eq!(centres.len(), 2);
+        assert_ne!(label[g.index(0, 0)], label[g.index(0, 6)]);
+        assert!(
+            label
+                .iter()
+                .enumerate()
+                .all(|(c, &l)| g.free[c] == (l != usize::MAX))
+        );
     }
 
     #[test]

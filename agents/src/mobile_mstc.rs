@@ -1,5 +1,5 @@
 //! mobile-MSTC* (Sec. V-B of Tang, Gao, Lam 2022; `docs/algorithms.md` §5.5): the area split into
-//! sub-regions by k-means, each station carrying its workers from one sub-region to the next, and the workers
+//! sub-regions by k-means (under the grid's transfer distance), each station carrying its workers from one sub-region to the next, and the workers
 //! covering each one by static-MSTC* around the parked station.
 
 use glam::Vec2;
@@ -9,74 +9,22 @@ use tender_world::{Action, World};
 use crate::follow::{
     Shadows, WorkerRoute, mop_up_actions, needs_station, remaining, station_actions, worker_action,
 };
+use crate::grid::geodesic_clusters;
 use crate::route::{Mover, REACHED, SHADOW_DISTANCE, dock_approach, make_way};
 use crate::static_mstc::mstc_routes;
 use crate::world_grid::WorldGrid;
 use crate::{GreedyPlanner, Planner};
 
-/// Lloyd iterations of the k-means clustering.
-const KMEANS_ITERATIONS: usize = 30;
 /// mobile-MSTC* sizes sub-regions so one worker-charge covers this fraction of a worker's share (the rest
 /// goes to travel and overlap).
 const REGION_WORK_FRACTION: f32 = 0.5;
+/// No cell of a sub-region is farther than this fraction of a charge's drive (full speed, full to p_e)
+/// from its centre, along the grid: there and back costs 0.6 of a charge, the rest is for the route.
+const REGION_RADIUS_FRACTION: f32 = 0.3;
+/// The reach rule may raise the number of sub-regions up to this multiple of the area-sized number.
+const MAX_REGION_SPLIT: usize = 4;
 /// A station is at its sub-region's centre within this distance, metres.
 const ARRIVED: f32 = 1.5;
-
-/// k-means of `points` with farthest-point initialisation from `seed_point` (deterministic).
-pub fn kmeans(points: &[Vec2], k: usize, seed_point: Vec2) -> (Vec<Vec2>, Vec<usize>) {
-    let k = k.clamp(1, points.len().max(1));
-    let mut centres: Vec<Vec2> = Vec::with_capacity(k);
-    let first = points
-        .iter()
-        .copied()
-        .min_by(|a, b| {
-            (*a).distance(seed_point)
-                .total_cmp(&(*b).distance(seed_point))
-        })
-        .unwrap_or(seed_point);
-    centres.push(first);
-    while centres.len() < k {
-        let far = points
-            .iter()
-            .copied()
-            .max_by(|a, b| {
-                let da = centres
-                    .iter()
-                    .map(|c| (*a).distance(*c))
-                    .fold(f32::INFINITY, f32::min);
-                let db = centres
-                    .iter()
-                    .map(|c| (*b).distance(*c))
-                    .fold(f32::INFINITY, f32::min);
-                da.total_cmp(&db)
-            })
-            .expect("points");
-        centres.push(far);
-    }
-    let mut assignment = vec![0; points.len()];
-    for _ in 0..KMEANS_ITERATIONS {
-        for (p, a) in points.iter().zip(assignment.iter_mut()) {
-            *a = (0..k)
-                .min_by(|&i, &j| {
-                    (*p).distance(centres[i])
-                        .total_cmp(&(*p).distance(centres[j]))
-                })
-                .unwrap();
-        }
-        let mut sums = vec![[0.0f64; 3]; k];
-        for (p, &a) in points.iter().zip(&assignment) {
-            sums[a][0] += p[0] as f64;
-            sums[a][1] += p[1] as f64;
-            sums[a][2] += 1.0;
-        }
-        for (c, s) in centres.iter_mut().zip(&sums) {
-            if s[2] > 0.0 {
-                *c = Vec2::new((s[0] / s[2]) as f32, (s[1] / s[2]) as f32);
-            }
-        }
-    }
-    (centres, assignment)
-}
 
 /// A parked station is this close (metres) to its sub-region's own cells.
 const PARKED_IN_REGION: f32 = 1.0;
@@ -172,17 +120,53 @@ impl MobileMstc {
             * s.workers.cover_radius
             * (s.workers.energy_capacity * (1.0 - s.workers.exhausted_threshold)
                 / s.workers.discharge_rate.max(1e-6));
-        let k = ((area / (m as f32 * per_charge * REGION_WORK_FRACTION)).ceil() as usize)
+        let mut k = ((area / (m as f32 * per_charge * REGION_WORK_FRACTION)).ceil() as usize)
             .max(n)
             .max(1);
-        let (centres, assignment) =
-            kmeans(&points, k, world.position(m.min(world.agent_count() - 1)));
+        // Sub-regions by k-means under the grid's transfer distance (`grid::geodesic_clusters`), from the
+        // free cell nearest the first station; cells of a part of the grid no centre reaches join the
+        // straight-line nearest centre (the depth-first order puts such sub-regions last).
+        let start = world.position(m.min(world.agent_count() - 1));
+        let first = cells
+            .iter()
+            .copied()
+            .min_by(|&a, &b| {
+                grid.centre(a)
+                    .distance(start)
+                    .total_cmp(&grid.centre(b).distance(start))
+            })
+            .unwrap_or(0);
+        // A sub-region's far end must be within reach of its parked station: more sub-regions until no
+        // cell is more than REGION_RADIUS_FRACTION of a charge's drive from its centre (in a serpentine
+        // hall an area-sized sub-region spans a whole lane, and its workers went one waypoint further per
+        // charge).
+        let reach = s.workers.max_linear_speed
+            * (s.workers.energy_capacity * (1.0 - s.workers.exhausted_threshold)
+                / s.workers.discharge_rate.max(1e-6));
+        let most = (k * MAX_REGION_SPLIT).min(cells.len().max(1));
+        let clusters = loop {
+            let clusters = geodesic_clusters(&grid.grid, k, first);
+            if clusters.radius as f32 * grid.side <= REGION_RADIUS_FRACTION * reach || k >= most {
+                break clusters;
+            }
+            k = (k + k.div_ceil(4)).min(most);
+        };
+        let (centre_cells, mut label) = (clusters.centres, clusters.label);
+        let centres: Vec<Vec2> = centre_cells.iter().map(|&c| grid.centre(c)).collect();
+        for &c in &cells {
+            if label[c] == usize::MAX {
+                label[c] = (0..centres.len())
+                    .min_by(|&a, &b| {
+                        centres[a]
+                            .distance(grid.centre(c))
+                            .total_cmp(&centres[b].distance(grid.centre(c)))
+                    })
+                    .unwrap_or(0);
+            }
+        }
+        let assignment: Vec<usize> = cells.iter().map(|&c| label[c]).collect();
         let k = centres.len();
         self.regions = k;
-        let mut label = vec![usize::MAX; grid.grid.free.len()];
-        for (&c, &a) in cells.iter().zip(&assignment) {
-            label[c] = a;
-        }
         // Sub-region adjacency through 4-neighbouring fine cells.
         let mut adjacent = vec![vec![false; k]; k];
         for &c in &cells {
@@ -312,11 +296,14 @@ impl Planner for MobileMstc {
         // Phase changes.
         for group in &mut self.groups {
             match group.phase {
+                // Near enough to start the workers: they wait within SHADOW_DISTANCE of the spot and can
+                // stand in the station's way there for good (gen-field-small-0); the station parks on
+                // while they set out (the covering phase takes it back to its spot).
                 Phase::Relocating(i)
                     if world
                         .position(group.station)
                         .distance(group.regions[i].target)
-                        < ARRIVED =>
+                        < SHADOW_DISTANCE + ARRIVED =>
                 {
                     for (slot, &w) in group.workers.iter().enumerate() {
                         let route = &mut self.routes[w];
@@ -407,18 +394,54 @@ impl Planner for MobileMstc {
                     }
                 }
                 // Parked, but never in a worker's way: in a narrow yard a parked station blocks the route
-                // of its own worker for good.
-                Phase::Covering(_) => group
-                    .workers
-                    .iter()
-                    .find_map(|&w| {
+                // of its own worker for good. Out of the way, it goes back to its parking spot: in a lane
+                // with no room beside a worker it makes way ahead of it, again and again, and left there it
+                // ended at the lane's far end, half a charge from the route it serves.
+                Phase::Covering(i) => {
+                    // A worker on its way back needs the station at its spot: no making way meanwhile (in
+                    // a lane the station went on ahead of another worker, and the returning one, chasing
+                    // it, ran out of charge).
+                    let awaited = group.workers.iter().any(|&w| {
+                        world.docked_on(w).is_none() && needs_station(world, w, &self.routes[w])
+                    });
+                    let aside = group.workers.iter().filter(|_| !awaited).find_map(|&w| {
                         (world.docked_on(w).is_none() && !needs_station(world, w, &self.routes[w]))
                             .then(|| make_way(world, body, w))
                             .flatten()
-                    })
-                    .map_or([0.0, 0.0], |aside| {
-                        station_mover.drive(world, body, aside, REACHED, &[])
-                    }),
+                    });
+                    // An exhausted worker that has not reached it is met where it is: one that ran
+                    // dry a few metres away (held up by the others at the station) can never dock
+                    // otherwise (gen-lanes-small-7: all four workers, 2-6 m from their stations).
+                    let exhausted = group
+                        .workers
+                        .iter()
+                        .copied()
+                        .filter(|&w| world.docked_on(w).is_none() && world.is_exhausted(w))
+                        .min_by(|&a, &b| {
+                            world
+                                .position(a)
+                                .distance(world.position(body))
+                                .total_cmp(&world.position(b).distance(world.position(body)))
+                        });
+                    match (exhausted, aside) {
+                        (Some(w), _) => station_mover.drive(
+                            world,
+                            body,
+                            world.position(w),
+                            dock_approach(world),
+                            &[w],
+                        ),
+                        (None, Some(aside)) => {
+                            station_mover.drive(world, body, aside, REACHED, &[])
+                        }
+                        (None, None)
+                            if world.position(body).distance(group.regions[i].target) > ARRIVED =>
+                        {
+                            station_mover.drive(world, body, group.regions[i].target, 0.5, &[])
+                        }
+                        (None, None) => [0.0, 0.0],
+                    }
+                }
                 Phase::Done => {
                     free_stations.push(body);
                     [0.0, 0.0]

@@ -54,6 +54,8 @@ pub const RETURN_MARGIN: f32 = 0.02;
 pub const COVER_MARGIN: f32 = 0.15;
 /// A shadowing robot this close (centre to centre, metres) in front of the robot it shadows makes way.
 pub const YIELD_DISTANCE: f32 = 2.0;
+/// Clearance, metres, between a body that makes way and the leader's body passing it.
+const PASSING_GAP: f32 = 0.3;
 /// A robot heading for a rendezvous stops at this fraction of the rendezvous radius eps: inside it, with a
 /// margin for the last step's overshoot.
 const DOCK_APPROACH_FRACTION: f32 = 0.8;
@@ -66,8 +68,9 @@ pub fn dock_approach(world: &World) -> f32 {
 /// Where a robot shadowing (or parked for) `leader` must step to make way, if it must: when it stands within
 /// [`YIELD_DISTANCE`] in front of the leader (parked there, it would block the leader's way for good, and
 /// a leader steering around bodies cannot pass a body that stays put head-on), a point [`SHADOW_DISTANCE`]
-/// to the side of the leader's heading, on the side the robot already is; where there is no room beside
-/// the leader, a point that far on ahead.
+/// to the side of the leader's heading (or less, down to just clear of the leader, where a passage is
+/// narrower), on the side the robot already is; where there is no room beside the leader, a point
+/// [`SHADOW_DISTANCE`] on ahead.
 pub fn make_way(world: &World, body: usize, leader: usize) -> Option<Vec2> {
     let (p, l) = (world.position(body), world.position(leader));
     let facing = Vec2::from_angle(world.heading(leader));
@@ -77,12 +80,17 @@ pub fn make_way(world: &World, body: usize, leader: usize) -> Option<Vec2> {
     }
     let side = facing.perp();
     let sign = if offset.dot(side) < 0.0 { -1.0 } else { 1.0 };
-    let aside = l + facing * 0.5 + side * sign * SHADOW_DISTANCE;
     let radius = world.body_radius(body) + WALL_MARGIN;
-    if world.map().disc_is_free(aside, radius) && straight_line_clear(world, p, aside, radius) {
-        return Some(aside);
+    // The widest step aside that fits, down to just clear of the leader's body: in a lane a few metres wide
+    // there is no room 3 m aside, but the leader can still pass a body 1.5 m off its line.
+    let closest = world.body_radius(body) + world.body_radius(leader) + PASSING_GAP;
+    for lateral in [SHADOW_DISTANCE, 2.0, 1.5, closest] {
+        let aside = l + facing * 0.5 + side * sign * lateral.max(closest);
+        if world.map().disc_is_free(aside, radius) && straight_line_clear(world, p, aside, radius) {
+            return Some(aside);
+        }
     }
-    // No room beside the leader (a narrow passage): go on ahead of it instead.
+    // No room beside the leader (a passage one body wide): go on ahead of it instead.
     Some(p + facing * SHADOW_DISTANCE)
 }
 

@@ -279,3 +279,25 @@ fn mobile_bcd_workers_beside_their_station_work_on_until_exhausted() {
         run.gave_up
     );
 }
+
+/// A hall of six thin-walled lanes in a serpentine with two workers and one station (gen-lanes-small-4):
+/// mobile-MSTC*'s straight-line k-means took each sub-region from three or four lanes at once (joined only
+/// round the lanes' far ends), its parked station went on ahead of a worker down a lane too narrow to step
+/// aside in, and the returning worker ran out of charge chasing it: 73.9% covered when time ran out. Now
+/// the sub-regions are clustered along the grid and sized to the battery's reach, and the parked station
+/// makes way only sideways or while nobody needs it.
+#[test]
+fn mobile_mstc_sub_regions_follow_the_lanes_of_a_hall() {
+    let run = episode_sized(Kind::Lanes, Size::Small, 4, "mobile-mstc");
+    assert!(
+        run.longest_stall < 6000,
+        "no new coverage for {} steps",
+        run.longest_stall
+    );
+    assert!(
+        run.coverage > 0.999,
+        "{:.2}% ({:?})",
+        run.coverage * 100.0,
+        run.gave_up
+    );
+}
