@@ -66,6 +66,9 @@ pub struct SoakArgs {
 
 /// Largest growth of a process's resident memory after warm-up before the soak fails.
 const MEMORY_GROWTH_LIMIT: f64 = 0.05;
+/// A process's memory counts as still rising when its last third of samples peaks this fraction above its
+/// middle third ([`still_rising`]).
+const PLATEAU_TOLERANCE: f64 = 0.01;
 /// Shared-memory files allowed above the count at warm-up: a killed agent's files live until the next
 /// process's dead-node cleanup removes them.
 const SHM_SLACK: usize = 16;
@@ -185,6 +188,24 @@ fn growth_after(rss: &[(f64, u64)], warm: f64, min_span: f64) -> Option<(usize, 
         last.1,
         last.1 as f64 / high_water.max(1) as f64 - 1.0,
     ))
+}
+
+/// Whether memory still rises at the end of the compared samples (those from `index` on): the highest
+/// sample of their last third is above the highest of their middle third by more than
+/// [`PLATEAU_TOLERANCE`]. A leak keeps rising; a one-off step (an allocator taking a larger arena, more
+/// iceoryx2 sample slots touched once) rises and then stays flat, and is not a failure by itself (a 20-minute
+/// soak's world-server: 9.4 -> 12.9 MB of heap in one step between 573 s and 668 s, flat for the last nine
+/// minutes). Fewer than three compared samples: rising (the growth decides alone).
+fn still_rising(rss: &[(f64, u64)], index: usize) -> bool {
+    let compared = &rss[index.min(rss.len())..];
+    if compared.len() < 3 {
+        return true;
+    }
+    let third = compared.len() / 3;
+    let peak = |part: &[(f64, u64)]| part.iter().map(|s| s.1).max().unwrap_or(0);
+    let middle = peak(&compared[third..compared.len() - third]);
+    let last = peak(&compared[compared.len() - third..]);
+    last as f64 > middle as f64 * (1.0 + PLATEAU_TOLERANCE)
 }
 
 pub fn run(args: SoakArgs) -> Result<()> {
@@ -518,8 +539,10 @@ pub fn run(args: SoakArgs) -> Result<()> {
             let (a, b) = (p.parts.get(first)?, p.parts.last()?);
             Some([0, 1, 2].map(|i| b[i] as i64 - a[i] as i64))
         });
+        let rising = growth.is_some_and(|(first, _, _, _)| still_rising(&p.rss, first));
         if let Some((_, _, _, g)) = growth
             && g > MEMORY_GROWTH_LIMIT
+            && rising
         {
             let parts = part_growth.map_or(String::new(), |[anon, file, shmem]| {
                 format!(
@@ -527,7 +550,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
                 )
             });
             failures.push(format!(
-                "{}: resident memory grew {:.1}% after warm-up{parts}",
+                "{}: resident memory grew {:.1}% after warm-up and was still rising at the end{parts}",
                 p.role,
                 g * 100.0
             ));
@@ -538,6 +561,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
             "rss_kib_last": end_kib,
             "growth_after_warm_up": growth.map(|g| g.3),
             "growth_kib_anon_file_shmem": part_growth,
+            "still_rising": growth.map(|_| rising),
             "restarts": p.restarts,
             "unexpected_exits": p.unexpected_exits,
         }));
@@ -689,6 +713,28 @@ mod tests {
         assert!(growth > MEMORY_GROWTH_LIMIT, "{growth}");
         // Too short a span after warm-up: not compared.
         assert!(growth_after(&rss, 1146.0, 60.0).is_none());
+    }
+
+    #[test]
+    fn a_step_that_stays_flat_is_not_rising_and_a_ramp_is() {
+        // A step up in the middle third, then flat: not rising.
+        let step: Vec<(f64, u64)> = (0..30)
+            .map(|i| (i as f64 * 4.0, if i < 14 { 9_400 } else { 12_900 }))
+            .collect();
+        assert!(!still_rising(&step, 0));
+        // The same step inside the last third: rising (it looks like the start of a leak).
+        let late: Vec<(f64, u64)> = (0..30)
+            .map(|i| (i as f64 * 4.0, if i < 25 { 9_400 } else { 12_900 }))
+            .collect();
+        assert!(still_rising(&late, 0));
+        // A steady leak of 0.2% per sample: rising.
+        let ramp: Vec<(f64, u64)> = (0..30)
+            .map(|i| (i as f64 * 4.0, (10_000.0 * (1.0 + 0.002 * i as f64)) as u64))
+            .collect();
+        assert!(still_rising(&ramp, 0));
+        // Only the samples from the index on count: the step before it is not seen.
+        assert!(!still_rising(&late, 26));
+        assert!(still_rising(&ramp, 28), "too few samples to tell: rising");
     }
 
     #[test]
