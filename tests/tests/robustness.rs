@@ -80,20 +80,27 @@ fn greedy_finishes_a_hall_of_lanes_through_narrow_gaps() {
 }
 
 fn two_bodies(station_x: f32) -> World {
+    two_bodies_in(station_x, 10.0)
+}
+
+/// A worker at (5, height / 2) facing +x and a station at (station_x, height / 2), in a 20 m x `height` m
+/// area.
+fn two_bodies_in(station_x: f32, height: f32) -> World {
+    let middle = height / 2.0;
     let text = format!(
         r#"
 name = "make-way"
 [area]
-outer = [[0.0, 0.0], [20.0, 0.0], [20.0, 10.0], [0.0, 10.0]]
+outer = [[0.0, 0.0], [20.0, 0.0], [20.0, {height}], [0.0, {height}]]
 [workers]
 count = 1
-start = [[5.0, 5.0, 0.0]]
+start = [[5.0, {middle}, 0.0]]
 cover_radius = 1.0
 discharge_rate = 0.1
 charge_rate = 25.0
 [stations]
 count = 1
-start = [[{station_x}, 5.0, 0.0]]
+start = [[{station_x}, {middle}, 0.0]]
 "#
     );
     let scenario = tender_world::Scenario::from_toml(&text, "make-way").unwrap();
@@ -113,6 +120,23 @@ fn a_shadowing_station_in_front_of_its_worker_makes_way_to_the_side() {
     );
     assert!(make_way(&two_bodies(5.0 + YIELD_DISTANCE + 0.5), 1, 0).is_none());
     assert!(make_way(&two_bodies(3.5), 1, 0).is_none());
+}
+
+/// In a lane 3.5 m wide there is no room 3 m beside the worker: the station steps aside as far as fits
+/// (the worker passes a body 1.5 m off its line), not on ahead of it down the lane, where it went on
+/// ahead again and again (gen-lanes-small-4, mobile-MSTC*).
+#[test]
+fn in_a_narrow_lane_a_station_makes_way_as_far_aside_as_fits() {
+    let lane = two_bodies_in(6.5, 3.5);
+    let aside = make_way(&lane, 1, 0).expect("in the way");
+    let off_line = (aside.y - 1.75).abs();
+    let clear = lane.body_radius(0) + lane.body_radius(1);
+    assert!(off_line > clear && off_line < SHADOW_DISTANCE, "{aside}");
+    assert!(aside.x < 6.5 + 0.5, "went on ahead: {aside}");
+    assert!(
+        lane.map().disc_is_free(aside, lane.body_radius(1)),
+        "{aside}"
+    );
 }
 
 /// A hall of lanes whose static station sits at the far end of the bottom lane, with a 106 s battery:
