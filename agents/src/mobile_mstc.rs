@@ -1,6 +1,6 @@
 //! mobile-MSTC* (Sec. V-B of Tang, Gao, Lam 2022; `docs/algorithms.md` §5.5): the area split into
-//! sub-regions by k-means (under the grid's transfer distance), each station carrying its workers from one sub-region to the next, and the workers
-//! covering each one by static-MSTC* around the parked station.
+//! sub-regions by k-means (under the grid's transfer distance), each station carrying its workers from one
+//! sub-region to the next, and the workers covering each one by static-MSTC* around the parked station.
 
 use glam::Vec2;
 
