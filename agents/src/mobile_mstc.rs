@@ -63,6 +63,31 @@ fn parking_spot(
     })
 }
 
+/// The worker of `workers` nearest (straight line) to body `body` among those `wanted` picks.
+fn nearest_worker(
+    world: &World,
+    body: usize,
+    workers: &[usize],
+    wanted: impl Fn(usize) -> bool,
+) -> Option<usize> {
+    let here = world.position(body);
+    workers
+        .iter()
+        .copied()
+        .filter(|&w| wanted(w))
+        .min_by(|&a, &b| {
+            world
+                .position(a)
+                .distance(here)
+                .total_cmp(&world.position(b).distance(here))
+        })
+}
+
+/// Station `body` drives to worker `w` to let it dock.
+fn serve(mover: &mut Mover, world: &World, body: usize, w: usize) -> Action {
+    mover.drive(world, body, world.position(w), dock_approach(world), &[w])
+}
+
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Phase {
     /// The station drives to the centre of sub-region `0`-based index into the group's order.
@@ -115,11 +140,11 @@ impl MobileMstc {
         let points: Vec<Vec2> = cells.iter().map(|&c| grid.centre(c)).collect();
         let map = world.map();
         let area = map.coverable_count as f32 * map.point_area;
-        let per_charge = s.workers.max_linear_speed
-            * 2.0
-            * s.workers.cover_radius
+        // A charge's drive (full speed, full to p_e), metres, and the area it sweeps.
+        let reach = s.workers.max_linear_speed
             * (s.workers.energy_capacity * (1.0 - s.workers.exhausted_threshold)
                 / s.workers.discharge_rate.max(1e-6));
+        let per_charge = 2.0 * s.workers.cover_radius * reach;
         let mut k = ((area / (m as f32 * per_charge * REGION_WORK_FRACTION)).ceil() as usize)
             .max(n)
             .max(1);
@@ -140,9 +165,6 @@ impl MobileMstc {
         // cell is more than REGION_RADIUS_FRACTION of a charge's drive from its centre (in a serpentine
         // hall an area-sized sub-region spans a whole lane, and its workers went one waypoint further per
         // charge).
-        let reach = s.workers.max_linear_speed
-            * (s.workers.energy_capacity * (1.0 - s.workers.exhausted_threshold)
-                / s.workers.discharge_rate.max(1e-6));
         let most = (k * MAX_REGION_SPLIT).min(cells.len().max(1));
         let clusters = loop {
             let clusters = geodesic_clusters(&grid.grid, k, first);
@@ -371,25 +393,11 @@ impl Planner for MobileMstc {
             actions[body] = match group.phase {
                 Phase::Relocating(i) => {
                     // Pick up a worker that needs charge on the way.
-                    let needy = group
-                        .workers
-                        .iter()
-                        .copied()
-                        .filter(|&w| needs_station(world, w, &self.routes[w]))
-                        .min_by(|&a, &b| {
-                            world
-                                .position(a)
-                                .distance(world.position(body))
-                                .total_cmp(&world.position(b).distance(world.position(body)))
-                        });
+                    let needy = nearest_worker(world, body, &group.workers, |w| {
+                        needs_station(world, w, &self.routes[w])
+                    });
                     match needy {
-                        Some(w) => station_mover.drive(
-                            world,
-                            body,
-                            world.position(w),
-                            dock_approach(world),
-                            &[w],
-                        ),
+                        Some(w) => serve(station_mover, world, body, w),
                         None => station_mover.drive(world, body, group.regions[i].target, 0.5, &[]),
                     }
                 }
@@ -401,45 +409,33 @@ impl Planner for MobileMstc {
                     // A worker on its way back needs the station at its spot: no making way meanwhile (in
                     // a lane the station went on ahead of another worker, and the returning one, chasing
                     // it, ran out of charge).
-                    let awaited = group.workers.iter().any(|&w| {
-                        world.docked_on(w).is_none() && needs_station(world, w, &self.routes[w])
-                    });
-                    let aside = group.workers.iter().filter(|_| !awaited).find_map(|&w| {
-                        (world.docked_on(w).is_none() && !needs_station(world, w, &self.routes[w]))
+                    let awaited = group
+                        .workers
+                        .iter()
+                        .any(|&w| needs_station(world, w, &self.routes[w]));
+                    let aside = || {
+                        group.workers.iter().filter(|_| !awaited).find_map(|&w| {
+                            (world.docked_on(w).is_none()
+                                && !needs_station(world, w, &self.routes[w]))
                             .then(|| make_way(world, body, w))
                             .flatten()
-                    });
+                        })
+                    };
                     // An exhausted worker that has not reached it is met where it is: one that ran
                     // dry a few metres away (held up by the others at the station) can never dock
                     // otherwise (gen-lanes-small-7: all four workers, 2-6 m from their stations).
-                    let exhausted = group
-                        .workers
-                        .iter()
-                        .copied()
-                        .filter(|&w| world.docked_on(w).is_none() && world.is_exhausted(w))
-                        .min_by(|&a, &b| {
-                            world
-                                .position(a)
-                                .distance(world.position(body))
-                                .total_cmp(&world.position(b).distance(world.position(body)))
-                        });
-                    match (exhausted, aside) {
-                        (Some(w), _) => station_mover.drive(
-                            world,
-                            body,
-                            world.position(w),
-                            dock_approach(world),
-                            &[w],
-                        ),
-                        (None, Some(aside)) => {
-                            station_mover.drive(world, body, aside, REACHED, &[])
-                        }
-                        (None, None)
-                            if world.position(body).distance(group.regions[i].target) > ARRIVED =>
-                        {
-                            station_mover.drive(world, body, group.regions[i].target, 0.5, &[])
-                        }
-                        (None, None) => [0.0, 0.0],
+                    let exhausted = nearest_worker(world, body, &group.workers, |w| {
+                        world.docked_on(w).is_none() && world.is_exhausted(w)
+                    });
+                    let target = group.regions[i].target;
+                    if let Some(w) = exhausted {
+                        serve(station_mover, world, body, w)
+                    } else if let Some(aside) = aside() {
+                        station_mover.drive(world, body, aside, REACHED, &[])
+                    } else if world.position(body).distance(target) > ARRIVED {
+                        station_mover.drive(world, body, target, 0.5, &[])
+                    } else {
+                        [0.0, 0.0]
                     }
                 }
                 Phase::Done => {
