@@ -9,6 +9,7 @@ mod follow;
 pub mod greedy;
 pub mod grid;
 pub mod mobile_bcd;
+pub mod mixed;
 pub mod mobile_mstc;
 pub mod mstc;
 pub mod nav;

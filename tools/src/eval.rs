@@ -30,7 +30,8 @@ pub struct EvalArgs {
     /// With `--generated`: simulated seconds without new coverage after which a run counts as stalled.
     #[arg(long, default_value_t = 600.0)]
     stall_seconds: f32,
-    /// Planners (comma separated: greedy, mobile-bcd, static-mstc, mobile-mstc, learned), or `all` (every
+    /// Planners (comma separated: greedy, mobile-bcd, static-mstc, mobile-mstc, learned, or a mixed team
+    /// WORKERS/STATIONS such as `learned/greedy`), or `all` (every
     /// heuristic and baseline, plus `learned` on scenarios that have a shipped policy).
     #[arg(long, default_value = "all")]
     planners: String,
@@ -129,7 +130,7 @@ fn run_one(
 ) -> Result<Run> {
     let mut world = World::with_map(Arc::clone(scenario), Arc::clone(map), EnergyMode::Hard);
     world.reset(seed);
-    let checkpoint = checkpoint.filter(|_| planner_name == "learned");
+    let checkpoint = checkpoint.filter(|_| crate::planners::uses_learned(planner_name));
     let mut planner = crate::planners::make(planner_name, checkpoint, scenario)?;
     planner.reset(&world);
     let mut actions: Vec<Action> = vec![[0.0, 0.0]; world.agent_count()];
@@ -212,12 +213,7 @@ pub fn eval(args: EvalArgs) -> Result<()> {
             .collect()
     });
     for p in &planner_names {
-        if !crate::planners::names().contains(&p.as_str()) {
-            bail!(
-                "--planners: unknown planner `{p}`; available: {}",
-                crate::planners::names().join(", ")
-            );
-        }
+        crate::planners::check_spec(p).map_err(|e| anyhow::anyhow!("--planners: {e:#}"))?;
     }
     if args.seeds == 0 {
         bail!("--seeds 0: at least one seed is needed");
@@ -284,12 +280,12 @@ fn planned_pairs(
     let mut pairs = Vec::new();
     for (s, (scenario, _)) in loaded.iter().enumerate() {
         for (p, name) in planner_names.iter().enumerate() {
-            if name == "learned" {
+            if crate::planners::uses_learned(name) {
                 match crate::planners::make(name, args.checkpoint.as_deref(), scenario) {
                     Ok(_) => {}
                     Err(_) if all_planners => continue,
                     Err(e) => {
-                        return Err(e.context(format!("--planners learned on {}", scenario.name)));
+                        return Err(e.context(format!("--planners {name} on {}", scenario.name)));
                     }
                 }
             }

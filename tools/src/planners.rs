@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
+use tender_agents::mixed::MixedTeam;
 use tender_agents::{PLANNER_NAMES, Planner, planner_by_name};
 use tender_trainer::LearnedPlanner;
 use tender_world::Scenario;
@@ -12,7 +13,8 @@ use tender_world::Scenario;
 /// and their rule are the same everywhere.
 #[derive(clap::Args, Clone, Debug)]
 pub struct PlannerArgs {
-    /// Planner: greedy, mobile-bcd, static-mstc, mobile-mstc, learned.
+    /// Planner: greedy, mobile-bcd, static-mstc, mobile-mstc, learned; or a mixed team, `WORKERS/STATIONS`
+    /// (e.g. `learned/greedy`: the learned workers with greedy's stations).
     #[arg(long, default_value = "greedy")]
     pub planner: String,
     /// Policy file for `--planner learned` (default: the shipped `policies/<scenario>.tck` of the scenario).
@@ -30,16 +32,13 @@ impl PlannerArgs {
     /// Checks what can be checked before the scenario is known: the name, and `--checkpoint` only with
     /// `learned`.
     pub fn check_name(&self) -> Result<()> {
-        if self.planner == "learned" {
-            return Ok(());
-        }
-        if self.checkpoint.is_some() {
+        check_spec(&self.planner).map_err(|e| anyhow::anyhow!("--planner: {e:#}"))?;
+        if self.checkpoint.is_some() && !uses_learned(&self.planner) {
             bail!(
                 "--checkpoint is only for `--planner learned` (got `{}`)",
                 self.planner
             );
         }
-        planner_by_name(&self.planner).map_err(|e| anyhow::anyhow!("--planner: {e}, learned"))?;
         Ok(())
     }
 }
@@ -60,7 +59,56 @@ pub fn shipped_policy(scenario: &str) -> PathBuf {
     dir.join(format!("{scenario}.tck"))
 }
 
+/// Checks a planner spec's names without building it: an error names the unknown one and lists the known.
+pub fn check_spec(spec: &str) -> Result<()> {
+    for half in halves(spec)? {
+        if !names().contains(&half) {
+            bail!(
+                "unknown planner `{half}`; available: {} (or WORKERS/STATIONS, e.g. `learned/greedy`)",
+                names().join(", ")
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Whether a spec has a `learned` half (or is `learned`): the planners that take `--checkpoint`.
+pub fn uses_learned(spec: &str) -> bool {
+    spec.split('/').any(|half| half == "learned")
+}
+
+/// The planner names of a spec: one (`greedy`), or the workers' and the stations' of a mixed team
+/// (`learned/greedy`).
+fn halves(spec: &str) -> Result<Vec<&str>> {
+    let halves: Vec<&str> = spec.split('/').collect();
+    if halves.len() > 2 || halves.iter().any(|h| h.is_empty()) {
+        bail!("`{spec}` is neither a planner name nor WORKERS/STATIONS (e.g. `learned/greedy`)");
+    }
+    Ok(halves)
+}
+
+/// The planner of a spec ([`PlannerArgs::planner`]); `checkpoint` is for its `learned` half or halves.
 pub fn make(
+    spec: &str,
+    checkpoint: Option<&Path>,
+    scenario: &Scenario,
+) -> Result<Box<dyn Planner>> {
+    match halves(spec)?[..] {
+        [workers, stations] => {
+            if checkpoint.is_some() && !uses_learned(spec) {
+                bail!("--checkpoint is only for a `learned` planner (got `{spec}`)");
+            }
+            let make_half = |name| make_one(name, checkpoint.filter(|_| name == "learned"), scenario);
+            Ok(Box::new(MixedTeam::new(
+                make_half(workers).with_context(|| format!("the workers' planner of `{spec}`"))?,
+                make_half(stations).with_context(|| format!("the stations' planner of `{spec}`"))?,
+            )))
+        }
+        _ => make_one(spec, checkpoint, scenario),
+    }
+}
+
+fn make_one(
     name: &str,
     checkpoint: Option<&Path>,
     scenario: &Scenario,

@@ -91,7 +91,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         Some(path) => Some(recording::Recorder::create(
             path,
             &world,
-            planner.name(),
+            &args.planner.planner,
             args.record_every,
             None,
         )?),
@@ -121,7 +121,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     let bound = tender_world::lower_bound(world.scenario(), world.map());
     let result = RunResult {
         scenario: world.scenario().name.clone(),
-        planner: planner.name().to_string(),
+        planner: args.planner.planner.clone(),
         seed: args.seed,
         energy: match mode {
             EnergyMode::Hard => "hard",
