@@ -1,7 +1,9 @@
-//! An agent process: drives every agent of one role in every world of a cluster. It mirrors the worlds from
-//! the server's snapshots, runs any planner on the mirrors, and answers each step with one action sample.
-//! It can join at any time (the scenario text and the latest state are kept for late joiners) and can be
-//! killed at any time: the server then stops its agents and counts misses until a new one attaches.
+//! An agent process: drives every agent of one role (or both) in every world of a cluster. It reads each
+//! state the server publishes, hands the worlds' snapshots to a [`TeamDriver`] (a planner on mirrors of the
+//! worlds, [`run`]; or whatever else answers, [`run_driver`]), and answers each step with one action sample
+//! per role it drives. It can join at any time (the scenario text and the latest state are kept for late
+//! joiners) and can be killed at any time: the server then stops its agents and counts misses until a new
+//! one attaches.
 
 use std::time::{Duration, Instant};
 
@@ -17,7 +19,8 @@ pub const SERVER_CHECK_PERIOD: Duration = Duration::from_millis(300);
 /// How an agent process runs.
 pub struct AgentConfig {
     pub cluster: String,
-    pub role: Role,
+    /// The roles this process answers for: one (a worker or a station agent), or both (the whole team).
+    pub roles: Vec<Role>,
     /// Exit when no state arrived for this long (`None`: wait forever).
     pub idle_exit: Option<Duration>,
     /// The protocol version this agent speaks: [`crate::PROTOCOL_VERSION`] (another value only in tests of
@@ -31,8 +34,93 @@ pub struct AgentConfig {
 #[derive(Debug, Clone, Default)]
 pub struct AgentStats {
     pub answered: u64,
-    /// State samples rejected for another protocol version or scenario shape.
+    /// State samples rejected for another protocol version or scenario shape, and snapshots a driver could
+    /// not restore.
     pub rejected: u64,
+}
+
+/// One state of the server's worlds, as a driver sees it.
+pub struct ServerState<'a> {
+    /// The server's step counter ([`StateHeader::server_step`]): it rises by one per step over all episodes.
+    pub server_step: u64,
+    pub energy: EnergyMode,
+    /// Each world's snapshot ([`World::restore_snapshot`]) and the actions applied in the step that led to
+    /// it (every agent's, as [`crate::read_applied_actions`] decodes them).
+    pub worlds: Vec<(&'a [u8], &'a [u8])>,
+}
+
+/// What a driver says besides its actions.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Answer {
+    /// Worlds whose snapshots it could not use (counted as rejected).
+    pub rejected: u32,
+    /// This was the last answer: the agent process stops after sending it.
+    pub stop: bool,
+}
+
+/// What answers the server's states: writes, for each world, an action for every agent of the team (the
+/// entries of roles this process does not answer for are ignored).
+pub trait TeamDriver {
+    fn act(
+        &mut self,
+        state: &ServerState<'_>,
+        actions: &mut [Vec<Action>],
+    ) -> Result<Answer, RuntimeError>;
+}
+
+/// A planner per world on mirrors restored from the server's snapshots: the agent process of
+/// `tender agent`.
+struct PlannerDriver<F> {
+    base: World,
+    make_planner: F,
+    /// `Some(role)`: this process answers for one role only, so its planners plan only that role.
+    only: Option<Role>,
+    mirrors: Vec<World>,
+    planners: Vec<Box<dyn Planner>>,
+    /// Each mirror's step count at its last state (`u32::MAX`: not seen yet), to tell a new episode.
+    last_steps: Vec<u32>,
+}
+
+impl<F: Fn(&Scenario) -> Result<Box<dyn Planner>, String>> TeamDriver for PlannerDriver<F> {
+    fn act(
+        &mut self,
+        state: &ServerState<'_>,
+        actions: &mut [Vec<Action>],
+    ) -> Result<Answer, RuntimeError> {
+        while self.mirrors.len() < state.worlds.len() {
+            self.mirrors.push(World::with_map(
+                self.base.scenario_arc().clone(),
+                self.base.map_arc().clone(),
+                EnergyMode::Hard,
+            ));
+            let mut planner =
+                (self.make_planner)(self.base.scenario()).map_err(RuntimeError::Planner)?;
+            if let Some(role) = self.only {
+                // The other role's agent process plans the rest.
+                planner.plan_only(role);
+            }
+            self.planners.push(planner);
+            self.last_steps.push(u32::MAX);
+        }
+        let mut rejected = 0;
+        for (w, (snapshot, _)) in state.worlds.iter().enumerate() {
+            let mirror = &mut self.mirrors[w];
+            if mirror.restore_snapshot(snapshot).is_err() {
+                rejected += 1;
+                continue;
+            }
+            // A new episode, or our first look at this world: plan from here.
+            if self.last_steps[w] == u32::MAX || mirror.steps() < self.last_steps[w] {
+                self.planners[w].reset(mirror);
+            }
+            self.last_steps[w] = mirror.steps();
+            self.planners[w].act(mirror, &mut actions[w]);
+        }
+        Ok(Answer {
+            rejected,
+            stop: false,
+        })
+    }
 }
 
 /// Runs until the server shuts down (or `idle_exit` passes without state). `make_planner` builds one planner
@@ -41,8 +129,39 @@ pub fn run(
     config: &AgentConfig,
     make_planner: impl Fn(&Scenario) -> Result<Box<dyn Planner>, String>,
 ) -> Result<AgentStats, RuntimeError> {
-    let node =
-        create_node(&format!("tender-agent-{}-{:?}", config.cluster, config.role).to_lowercase())?;
+    let only = match config.roles[..] {
+        [role] => Some(role),
+        _ => None,
+    };
+    run_driver(config, |scenario| {
+        Ok(PlannerDriver {
+            base: World::new(scenario.clone(), EnergyMode::Hard),
+            make_planner,
+            only,
+            mirrors: Vec::new(),
+            planners: Vec::new(),
+            last_steps: Vec::new(),
+        })
+    })
+}
+
+/// Runs until the server shuts down (or `idle_exit` passes without state), answering every state with the
+/// driver `make_driver` builds for the scenario the server publishes.
+pub fn run_driver<D: TeamDriver>(
+    config: &AgentConfig,
+    make_driver: impl FnOnce(&Scenario) -> Result<D, RuntimeError>,
+) -> Result<AgentStats, RuntimeError> {
+    if config.roles.is_empty() {
+        return Err(RuntimeError::Cluster(
+            config.cluster.clone(),
+            "an agent process must answer for at least one role".into(),
+        ));
+    }
+    let label = match config.roles[..] {
+        [role] => format!("{role:?}"),
+        _ => "team".to_string(),
+    };
+    let node = create_node(&format!("tender-agent-{}-{label}", config.cluster).to_lowercase())?;
     let services = open_services(&node, &config.cluster)?;
     let scenario_subscriber = ipc(
         services.scenario.subscriber_builder().create(),
@@ -56,7 +175,6 @@ pub fn run(
     let notifier = ipc(services.acted.notifier_builder().create(), "acted notifier")?;
     let peer_wait = crate::PeerWait::new(config.wake_up)?;
     let _attached = peer_wait.attach(&listener)?;
-    let role = config.role.index();
     let mut last_state = Instant::now();
     let idle = |since: Instant| {
         config
@@ -80,17 +198,18 @@ pub fn run(
     };
     let base = World::new(scenario, EnergyMode::Hard);
     let (m, agents) = (base.worker_count(), base.agent_count());
-    let range = if config.role == Role::Worker {
-        0..m
-    } else {
-        m..agents
-    };
     let snapshot_len = base.snapshot_len();
-    let mut mirrors: Vec<World> = Vec::new();
-    let mut planners: Vec<Box<dyn Planner>> = Vec::new();
-    let mut last_steps: Vec<u32> = Vec::new();
-    let mut publisher = None;
-    let mut all_actions: Vec<Action> = vec![[0.0, 0.0]; agents];
+    let mut driver = make_driver(base.scenario())?;
+    let ranges: Vec<(Role, std::ops::Range<usize>)> = config
+        .roles
+        .iter()
+        .map(|&role| match role {
+            Role::Worker => (role, 0..m),
+            Role::Station => (role, m..agents),
+        })
+        .collect();
+    let mut publishers = Vec::new();
+    let mut all_actions: Vec<Vec<Action>> = Vec::new();
     let mut stats = AgentStats::default();
     let mut last_answered = 0u64;
     let mut last_server_check = Instant::now();
@@ -154,63 +273,52 @@ pub fn run(
             continue;
         }
         let worlds = h.worlds as usize;
-        while mirrors.len() < worlds {
-            mirrors.push(World::with_map(
-                base.scenario_arc().clone(),
-                base.map_arc().clone(),
-                EnergyMode::Hard,
-            ));
-            let mut planner = make_planner(base.scenario()).map_err(RuntimeError::Planner)?;
-            // This process answers for one role: the other role's agent process plans the rest.
-            planner.plan_only(config.role);
-            planners.push(planner);
-            last_steps.push(u32::MAX);
-        }
-        if publisher.is_none() {
-            publisher = Some(ipc(
-                services.actions[role]
-                    .publisher_builder()
-                    .initial_max_slice_len(worlds * range.len() * 2)
-                    .create(),
-                "action publisher",
-            )?);
-        }
-        let publisher = publisher.as_ref().expect("just made");
-        let mut out = ipc(
-            publisher.loan_slice(worlds * range.len() * 2),
-            "loan actions",
-        )?;
-        let mut header = ActionHeader::new(config.role, worlds, range.len(), h.server_step);
-        header.protocol_version = config.protocol_version;
-        *out.user_header_mut() = header;
-        let payload = out.payload_mut();
-        for (w, block) in sample
-            .payload()
-            .chunks(snapshot_len + h.actions_len as usize)
-            .enumerate()
-        {
-            let mirror = &mut mirrors[w];
-            if mirror.restore_snapshot(&block[..snapshot_len]).is_err() {
-                stats.rejected += 1;
-                continue;
+        if publishers.is_empty() {
+            for (role, range) in &ranges {
+                publishers.push(ipc(
+                    services.actions[role.index()]
+                        .publisher_builder()
+                        .initial_max_slice_len(worlds * range.len() * 2)
+                        .create(),
+                    "action publisher",
+                )?);
             }
-            // A new episode, or our first look at this world: plan from here.
-            if last_steps[w] == u32::MAX || mirror.steps() < last_steps[w] {
-                planners[w].reset(mirror);
-            }
-            last_steps[w] = mirror.steps();
-            planners[w].act(mirror, &mut all_actions);
+        }
+        all_actions.resize_with(worlds, || vec![[0.0, 0.0]; agents]);
+        let state = ServerState {
+            server_step: h.server_step,
+            energy: h.energy_mode(),
+            worlds: sample
+                .payload()
+                .chunks(h.block_len())
+                .map(|block| block.split_at(snapshot_len))
+                .collect(),
+        };
+        let answer = driver.act(&state, &mut all_actions)?;
+        stats.rejected += answer.rejected as u64;
+        drop(state);
+        for ((role, range), publisher) in ranges.iter().zip(&publishers) {
             let per_world = range.len() * 2;
-            crate::write_role_actions(
-                &all_actions,
-                range.clone(),
-                &mut payload[w * per_world..(w + 1) * per_world],
-            );
+            let mut out = ipc(publisher.loan_slice(worlds * per_world), "loan actions")?;
+            let mut header = ActionHeader::new(*role, worlds, range.len(), h.server_step);
+            header.protocol_version = config.protocol_version;
+            *out.user_header_mut() = header;
+            let payload = out.payload_mut();
+            for (w, world_actions) in all_actions.iter().enumerate() {
+                crate::write_role_actions(
+                    world_actions,
+                    range.clone(),
+                    &mut payload[w * per_world..(w + 1) * per_world],
+                );
+            }
+            ipc(out.send(), "send actions")?;
         }
         drop(sample);
-        ipc(out.send(), "send actions")?;
         ipc(notifier.notify(), "notify acted")?;
         last_answered = h.server_step;
         stats.answered += 1;
+        if answer.stop {
+            return Ok(stats);
+        }
     }
 }

@@ -17,7 +17,9 @@ fn run_with_paths(planner: &mut dyn Planner, steps: u32) -> (World, Vec<f32>) {
     let mut driven = vec![0.0f32; world.agent_count()];
     for _ in 0..steps {
         planner.act(&world, &mut actions);
-        let before: Vec<_> = (0..world.agent_count()).map(|a| world.position(a)).collect();
+        let before: Vec<_> = (0..world.agent_count())
+            .map(|a| world.position(a))
+            .collect();
         world.step(&actions);
         for (a, p) in before.iter().enumerate() {
             driven[a] += world.position(a).distance(*p);
@@ -66,5 +68,9 @@ fn the_stations_are_the_second_planners() {
         "static-MSTC*'s stations stay near their spots"
     );
     // ... and the workers are greedy's: they cover.
-    assert!(mixed_end.coverage() > 0.3, "coverage {}", mixed_end.coverage());
+    assert!(
+        mixed_end.coverage() > 0.3,
+        "coverage {}",
+        mixed_end.coverage()
+    );
 }

@@ -98,10 +98,12 @@ pub fn make(
             if checkpoint.is_some() && !uses_learned(spec) {
                 bail!("--checkpoint is only for a `learned` planner (got `{spec}`)");
             }
-            let make_half = |name| make_one(name, checkpoint.filter(|_| name == "learned"), scenario);
+            let make_half =
+                |name| make_one(name, checkpoint.filter(|_| name == "learned"), scenario);
             Ok(Box::new(MixedTeam::new(
                 make_half(workers).with_context(|| format!("the workers' planner of `{spec}`"))?,
-                make_half(stations).with_context(|| format!("the stations' planner of `{spec}`"))?,
+                make_half(stations)
+                    .with_context(|| format!("the stations' planner of `{spec}`"))?,
             )))
         }
         _ => make_one(spec, checkpoint, scenario),

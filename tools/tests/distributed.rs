@@ -2,7 +2,7 @@
 //! rollout`): a learner with two rollout workers improves on the tiny square; a rollout worker killed with
 //! SIGKILL is replaced and training goes on with no partial chunk; a killed learner resumes from its
 //! checkpoint and the workers follow; damaged chunks are refused and counted; `tender cluster status`
-//! lists the learner and its workers.
+//! lists the learner and its workers; a rollout worker attached to a world-server feeds the learner.
 
 use std::path::Path;
 use std::process::Command;
@@ -337,5 +337,74 @@ fn damaged_chunks_are_refused_and_counted() {
     );
     assert!(stderr.contains("rejected a chunk"), "{stderr}");
     assert!(stdout.contains("4 rejected"), "{stdout}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_rollout_worker_attached_to_a_world_server_feeds_the_learner() {
+    let _serial = serial();
+    let dir = temp_dir("dist-attach");
+    let out = dir.join("run");
+    let out_s = out.display().to_string();
+    let (name, server_name) = (cluster("attach"), cluster("attach-server"));
+    let mut args = vec!["learner", "--cluster", &name];
+    args.extend(tiny_flags(&out_s, "3000"));
+    let learner = spawn(&args);
+    // The world-server's own episodes (4 worlds, soft energy as in training) are the training data.
+    let server = spawn(&[
+        "world-server",
+        "--cluster",
+        &server_name,
+        "--scenario",
+        TINY,
+        "--worlds",
+        "4",
+        "--energy",
+        "soft",
+        "--episodes",
+        "1000000",
+        "--action-timeout",
+        "5000",
+        "--no-observations",
+        "--json",
+    ]);
+    let rollout = spawn(&[
+        "rollout",
+        "--cluster",
+        &name,
+        "--attach",
+        &server_name,
+        "--id",
+        "0",
+    ]);
+    let (ok, stdout, stderr) = finish(learner, Duration::from_secs(600));
+    assert!(ok, "{stdout}{stderr}");
+    // The learner's last weights stop the attached worker.
+    let (rollout_ok, rollout_out, rollout_err) = finish(rollout, Duration::from_secs(30));
+    assert!(rollout_ok, "{rollout_out}{rollout_err}");
+    // (The world-server runs on without agents; dropping it kills it.)
+    drop(server);
+
+    let counts = chunk_counts(&out);
+    assert_eq!(counts["rejected"], 0, "{counts}");
+    let accepted = counts["per_rollout"]["0"]["accepted"].as_u64().unwrap_or(0);
+    // 3,000 agent decisions in chunks of 32 decisions x 4 worlds x 2 agents.
+    assert!(accepted >= 3000 / (32 * 4 * 2), "{counts}");
+    // It drove the server's team alone: no row was cut for someone else's actions, and every state
+    // followed the one before (the server waited for its answers).
+    assert!(
+        rollout_out.contains(
+            "0 rows cut for another process's actions, 0 for a state that could not be re-stepped"
+        ),
+        "{rollout_out}"
+    );
+    // Episodes of the server ended inside recorded rows (150 steps each on the tiny square).
+    let ended: u64 = rollout_out
+        .split(" episodes ended")
+        .next()
+        .and_then(|head| head.rsplit(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0);
+    assert!(ended >= 4, "{rollout_out}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -1,5 +1,5 @@
 //! The local cluster as real processes: a world-server with agent processes finishes star exactly like the
-//! single-process run; an agent killed with SIGKILL mid-episode is replaced and the misses are counted; a
+//! single-process run (one agent process per role, or one for the whole team); an agent killed with SIGKILL mid-episode is replaced and the misses are counted; a
 //! second cluster name sees nothing of the first; a killed world-server's leftovers do not stop a new one.
 
 use std::process::Command;
@@ -84,6 +84,33 @@ fn cross_process_episode_equals_the_single_process_run() {
             "{planner}: {stdout} vs {single}"
         );
     }
+}
+
+#[test]
+fn one_agent_process_for_the_whole_team_finishes_like_two() {
+    // `--role team`: one process answers for both roles, with planners that plan the whole team (mobile
+    // MSTC*'s stations follow its workers' plan, which one role's process alone must rebuild).
+    let mut finishes = Vec::new();
+    for split in [false, true] {
+        let name = cluster(&format!("team-{split}"));
+        let server = world_server(&name, "star", "5000");
+        let agents = if split {
+            agents(&name, "mobile-mstc")
+        } else {
+            vec![agent(&name, "team", "mobile-mstc", &["--idle-exit", "20"])]
+        };
+        let (ok, stdout, stderr) = finish(server, Duration::from_secs(120));
+        for a in agents {
+            let (agent_ok, _, agent_err) = finish(a, Duration::from_secs(30));
+            assert!(agent_ok, "{agent_err}");
+        }
+        assert!(ok, "{stderr}");
+        let episode = first_episode(&stdout);
+        assert_eq!(episode["misses"], serde_json::json!([0, 0, 0]), "{stdout}");
+        assert!(episode["t_finish"].is_f64(), "{stdout}");
+        finishes.push(episode["t_finish"].clone());
+    }
+    assert_eq!(finishes[0], finishes[1]);
 }
 
 #[test]

@@ -760,7 +760,7 @@ impl Chunk {
     }
 
     /// Empties the chunk for `envs` worlds and `horizon` decisions, keeping its allocations.
-    fn restart(&mut self, envs: usize, horizon: usize, slots: usize) {
+    pub(crate) fn restart(&mut self, envs: usize, horizon: usize, slots: usize) {
         self.envs = envs;
         self.horizon = horizon;
         let [worker_obs, station_obs] = &mut self.obs;
@@ -895,6 +895,45 @@ impl ChunkView<'_> {
     }
 }
 
+/// Samples every agent's action of every env of `rollout` from `actors` on the rollout's current
+/// observations: raw actions and their per-component log-probs into `raw` and `log_probs` (one chunk row,
+/// `[env][slot][ACTIONS]`), the mapped actions the worlds take into `env_actions` (`[env][slot]`).
+pub fn sample_team_actions(
+    rollout: &mut Rollout,
+    actors: &[Actor; 2],
+    mapping: ActionMapping,
+    caches: &mut [ActorCache; 2],
+    raw: &mut [f32],
+    log_probs: &mut [f32],
+    env_actions: &mut [Action],
+) {
+    let team = rollout.team;
+    let (envs, slots) = (rollout.worlds.len(), team.slots());
+    for role in Role::ALL {
+        let r = role.index();
+        let count = team.count(role);
+        if count == 0 {
+            continue;
+        }
+        let actor = &actors[r];
+        actor.forward(&rollout.obs[r], envs * count, &mut caches[r]);
+        let log_std = actor.head.log_std.value.clone();
+        for row in 0..envs * count {
+            let (e, k) = (row / count, row % count);
+            let slot = team.slot(role, k);
+            let at = (e * slots + slot) * ACTIONS;
+            sample_action(
+                &caches[r].mean.out[row * ACTIONS..(row + 1) * ACTIONS],
+                &log_std,
+                &mut rollout.rng,
+                &mut raw[at..at + ACTIONS],
+                &mut log_probs[at..at + ACTIONS],
+            );
+            env_actions[e * slots + slot] = [mapping.apply(raw[at]), mapping.apply(raw[at + 1])];
+        }
+    }
+}
+
 /// Steps every env of `rollout` `hyper.time_horizon` decisions with actions sampled from `actors`, into
 /// `chunk` (its allocations reused). Ended episodes keep their final observation and reset, and drive the
 /// rollout's coverage-goal curriculum.
@@ -918,33 +957,16 @@ pub fn collect_chunk(
             chunk.obs[r].extend_from_slice(&rollout.obs[r]);
         }
         // Act.
-        for role in Role::ALL {
-            let r = role.index();
-            let count = team.count(role);
-            if count == 0 {
-                continue;
-            }
-            let actor = &actors[r];
-            actor.forward(&rollout.obs[r], envs * count, &mut caches[r]);
-            let log_std = actor.head.log_std.value.clone();
-            for row in 0..envs * count {
-                let (e, k) = (row / count, row % count);
-                let slot = team.slot(role, k);
-                let at = ((t * envs + e) * slots + slot) * ACTIONS;
-                let (raw, lp) = (
-                    &mut chunk.actions[at..at + ACTIONS],
-                    &mut chunk.log_probs[at..at + ACTIONS],
-                );
-                sample_action(
-                    &caches[r].mean.out[row * ACTIONS..(row + 1) * ACTIONS],
-                    &log_std,
-                    &mut rollout.rng,
-                    raw,
-                    lp,
-                );
-                env_actions[e * slots + slot] = [mapping.apply(raw[0]), mapping.apply(raw[1])];
-            }
-        }
+        let row = (t * envs * slots * ACTIONS)..((t + 1) * envs * slots * ACTIONS);
+        sample_team_actions(
+            rollout,
+            actors,
+            mapping,
+            &mut caches,
+            &mut chunk.actions[row.clone()],
+            &mut chunk.log_probs[row],
+            &mut env_actions,
+        );
         // One decision of every world in parallel (the action held for `decision_period` steps);
         // ended episodes keep their final observation and reset.
         let (rules, goal) = (rollout.rules, rollout.goals.goal());

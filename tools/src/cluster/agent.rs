@@ -1,5 +1,5 @@
-//! `tender agent`: drives one role's agents of a cluster with a planner (the loop itself is
-//! `tender_runtime::agent`).
+//! `tender agent`: drives one role's agents of a cluster (or the whole team) with a planner (the loop
+//! itself is `tender_runtime::agent`).
 
 use std::time::Duration;
 
@@ -11,6 +11,8 @@ use tender_world::Role;
 pub enum RoleArg {
     Worker,
     Station,
+    /// Both roles: one process answers for the whole team.
+    Team,
 }
 
 #[derive(clap::Args)]
@@ -44,9 +46,10 @@ pub fn run(args: AgentArgs) -> Result<()> {
     args.planner.check_name()?;
     let config = AgentConfig {
         cluster: args.cluster,
-        role: match args.role {
-            RoleArg::Worker => Role::Worker,
-            RoleArg::Station => Role::Station,
+        roles: match args.role {
+            RoleArg::Worker => vec![Role::Worker],
+            RoleArg::Station => vec![Role::Station],
+            RoleArg::Team => Role::ALL.to_vec(),
         },
         idle_exit: args.idle_exit.map(Duration::from_secs_f64),
         protocol_version: args

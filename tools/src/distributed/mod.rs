@@ -6,6 +6,7 @@
 //!
 //! Data flow: learner --run, weights--> rollout workers --trajectory chunks--> learner.
 
+mod attach;
 pub mod fleet;
 pub mod learner;
 pub mod rollout;

@@ -40,20 +40,26 @@ pub struct RolloutArgs {
     /// Exit after this many seconds without a learner (default: wait for one forever).
     #[arg(long)]
     pub idle_exit: Option<f64>,
+    /// Be the agent side of the world-server of cluster SERVER (the same name as `--cluster`, or
+    /// another) instead of stepping worlds of its own: drive its whole team with the actors and train on its
+    /// episodes (`docs/runtime.md`, "Training on a live cluster"). `--worlds`, `--share` do not apply: the
+    /// world-server's worlds are the worlds.
+    #[arg(long, value_name = "SERVER", conflicts_with_all = ["worlds", "share"])]
+    pub attach: Option<String>,
 }
 
 /// What a worker did, printed when it exits.
 #[derive(Debug, Default)]
-struct RolloutStats {
-    chunks: u64,
-    floats: u64,
+pub(super) struct RolloutStats {
+    pub chunks: u64,
+    pub floats: u64,
     /// Chunks thrown away because the learner's run changed while they waited.
-    dropped: u64,
+    pub dropped: u64,
     /// Time spent waiting for room at the learner or for a learner.
-    waited: Duration,
-    runs: u64,
+    pub waited: Duration,
+    pub runs: u64,
     /// Microseconds of each delivered send: loan the sample, copy the chunk in, send.
-    send_micros: Vec<u64>,
+    pub send_micros: Vec<u64>,
 }
 
 impl RolloutStats {
@@ -69,22 +75,23 @@ impl RolloutStats {
 }
 
 /// A worker's state within one learner run.
-struct Active {
-    learner_run: u64,
-    hyper: Hyperparameters,
-    team: Team,
-    rollout: Rollout,
-    actors: [Actor; 2],
+pub(super) struct Active {
+    pub learner_run: u64,
+    pub hyper: Hyperparameters,
+    pub team: Team,
+    /// The worker's own worlds (`None` when it is attached to a world-server's).
+    rollout: Option<Rollout>,
+    pub actors: [Actor; 2],
     /// The weights version the actors hold (`None` until the first weights of this run arrive).
-    weights_version: Option<u64>,
-    sequence: u64,
+    pub weights_version: Option<u64>,
+    pub sequence: u64,
     /// Team steps this worker may send on the current weights (0: no limit), and has sent.
-    quota: u32,
-    sent: u64,
+    pub quota: u32,
+    pub sent: u64,
 }
 
 /// The seed of worker `id`'s worlds in a run seeded `seed`: distinct per worker, the same on a restart.
-fn worker_seed(seed: u64, id: u32) -> u64 {
+pub(super) fn worker_seed(seed: u64, id: u32) -> u64 {
     seed.wrapping_add((id as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15))
 }
 
@@ -97,7 +104,10 @@ impl Active {
         } else if let Some(k) = args.share {
             hyper.envs = hyper.envs.div_ceil(k as usize);
         }
-        let rollout = Rollout::new(&scenario, &hyper, worker_seed(description.seed, args.id));
+        let rollout = args
+            .attach
+            .is_none()
+            .then(|| Rollout::new(&scenario, &hyper, worker_seed(description.seed, args.id)));
         Ok(Active {
             learner_run,
             team: Team::of(&scenario),
@@ -131,6 +141,9 @@ pub fn run(args: RolloutArgs) -> Result<()> {
         signal_hook::flag::register(signal, Arc::clone(&stop))
             .context("installing the signal handler")?;
     }
+    if let Some(server) = &args.attach {
+        tender_runtime::check_cluster_name(server)?;
+    }
     let ports = RolloutPorts::open(&args.cluster, args.id)?;
     let mut worker = Worker {
         args: &args,
@@ -144,7 +157,10 @@ pub fn run(args: RolloutArgs) -> Result<()> {
         ready_run: None,
         joined: Default::default(),
     };
-    let result = worker.work(&stop);
+    let result = match &args.attach {
+        Some(server) => super::attach::run(&mut worker, server, &stop),
+        None => worker.work(&stop),
+    };
     let s = &worker.stats;
     println!(
         "rollout {}: {} chunks ({:.1} MB) in {} learner runs, {} dropped for a new run, {:.1} s waiting for the learner, send p50 {} us p99 {} us",
@@ -160,14 +176,14 @@ pub fn run(args: RolloutArgs) -> Result<()> {
     result
 }
 
-struct Worker<'a> {
-    args: &'a RolloutArgs,
-    ports: RolloutPorts,
-    active: Option<Active>,
-    stats: RolloutStats,
+pub(super) struct Worker<'a> {
+    pub args: &'a RolloutArgs,
+    pub ports: RolloutPorts,
+    pub active: Option<Active>,
+    pub stats: RolloutStats,
     /// When a learner was last connected (for `--idle-exit`).
     last_learner: Instant,
-    shutdown: bool,
+    pub shutdown: bool,
     /// Weights of a learner run whose description has not arrived yet.
     pending: Option<(WeightsHeader, Vec<f32>)>,
     /// When this process started working, and the last learner run it announced it is ready for.
@@ -202,7 +218,10 @@ impl Worker<'_> {
             }
             let active = self.active.as_mut().expect("ready");
             collect_chunk(
-                &mut active.rollout,
+                active
+                    .rollout
+                    .as_mut()
+                    .expect("a worker that is not attached steps its own worlds"),
                 &active.actors,
                 &active.hyper,
                 &mut chunk,
@@ -283,7 +302,7 @@ impl Worker<'_> {
     }
 
     /// Takes the learner's newest run description and weights, if any arrived.
-    fn poll_learner(&mut self) -> Result<()> {
+    pub(super) fn poll_learner(&mut self) -> Result<()> {
         self.poll_run()?;
         let Some(learner_run) = self.active.as_ref().map(|a| a.learner_run) else {
             return Ok(());
@@ -363,9 +382,11 @@ fn load_weights(active: &mut Active, header: &WeightsHeader, payload: &[f32]) ->
     active.weights_version = Some(header.version);
     active.quota = header.chunk_quota;
     let level = header.goal_level as usize;
-    if level != active.rollout.goals.level() {
+    if let Some(rollout) = active.rollout.as_mut()
+        && level != rollout.goals.level()
+    {
         let h = &active.hyper;
-        active.rollout.goals = GoalCurriculum::new(&h.coverage_goals, h.goal_promotion, level);
+        rollout.goals = GoalCurriculum::new(&h.coverage_goals, h.goal_promotion, level);
     }
     Ok(header.shutdown == 1)
 }
