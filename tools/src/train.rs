@@ -622,6 +622,13 @@ fn run_stage(
             hyper.endgame_starts
         );
     }
+    if stage.centralized && !hyper.imitation_expert.is_empty() {
+        bail!(
+            "stage {}: imitation_expert = {:?} is for the decentralized actors; the centralized ablation has one joint policy (leave it empty)",
+            stage.index,
+            hyper.imitation_expert
+        );
+    }
     if let (true, Some(from)) = (stage.centralized, from) {
         bail!(
             "{}: the centralized ablation trains from scratch (it neither starts from nor resumes a checkpoint); give it a new folder",
@@ -728,6 +735,12 @@ fn run_stage(
             seed: seed.wrapping_add(updates),
             hyperparameters: hyper.clone(),
         };
+        if !hyper.imitation_expert.is_empty() {
+            bail!(
+                "imitation_expert = {:?}: the expert's labels are computed in-process only; train without --rollout-workers/--cluster, or leave it empty",
+                hyper.imitation_expert
+            );
+        }
         println!(
             "learning from rollout workers on cluster `{}` (chunks at most {} update(s) behind)",
             distributed.cluster, distributed.max_lag

@@ -448,7 +448,7 @@ fn bad_configs_name_the_file_the_key_and_the_value() {
     let dir = temp_dir("badconfig");
     let out = dir.join("run");
     let out = out.to_str().unwrap();
-    let cases: [(&str, &str, &[&str]); 6] = [
+    let cases: [(&str, &str, &[&str]); 7] = [
         (
             "gama = 0.9",
             "",
@@ -475,6 +475,11 @@ fn bad_configs_name_the_file_the_key_and_the_value() {
             &["tiny.toml", "evaluate_often"],
         ),
         ("max_steps = 5", "", &["tiny.toml", "max_steps", "steps"]),
+        (
+            "imitation_expert = \"gredy\"",
+            "",
+            &["tiny.toml", "imitation_expert", "gredy", "greedy"],
+        ),
     ];
     for (hyper, top, expected) in cases {
         let config = tiny_config(&dir, hyper, top);

@@ -31,6 +31,10 @@ pub enum FollowError {
         "frontier_shaping = {0}: its reward is the trainer's, not the world's; a run that trains on a live cluster's episodes must leave it at 0"
     )]
     Shaping(f32),
+    #[error(
+        "imitation_expert = {0:?}: the expert's labels are computed in-process only; leave it empty to train on a live cluster"
+    )]
+    Imitation(String),
 }
 
 /// What a follower met, over its life.
@@ -98,6 +102,9 @@ impl Follower {
         }
         if hyper.frontier_shaping != 0.0 {
             return Err(FollowError::Shaping(hyper.frontier_shaping));
+        }
+        if !hyper.imitation_expert.is_empty() {
+            return Err(FollowError::Imitation(hyper.imitation_expert.clone()));
         }
         let mut hyper = hyper.clone();
         hyper.envs = envs;

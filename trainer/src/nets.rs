@@ -338,6 +338,17 @@ pub enum ActionMapping {
 }
 
 impl ActionMapping {
+    /// The raw value nearest to 0 that [`ActionMapping::apply`] maps to `action` (clamped to the action
+    /// range): the raw target of an environment action, e.g. an imitation expert's.
+    #[inline]
+    pub fn invert(self, action: f32) -> f32 {
+        let action = action.clamp(-1.0, 1.0);
+        match self {
+            ActionMapping::Clamp3 => 3.0 * action,
+            ActionMapping::Clip => action,
+        }
+    }
+
     #[inline]
     pub fn apply(self, raw: f32) -> f32 {
         match self {

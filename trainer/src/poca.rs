@@ -105,6 +105,25 @@ pub struct Hyperparameters {
     /// `episode_decisions`; 0: the same cap as every episode.
     #[serde(default)]
     pub endgame_decisions: u32,
+    /// A planner (`greedy`, `mobile-bcd`, `static-mstc`, `mobile-mstc`) asked, at every decision of the
+    /// training worlds, what it would do there; its actions are the targets of an imitation term in the
+    /// actors' loss (`""`: off, the default). ML-Agents' behavioral cloning
+    /// (`mlagents/trainers/torch_entities/components/bc/module.py`) imitates recorded demonstrations with
+    /// its own optimizer; here the expert labels the states the policy itself visits (DAgger: Ross, Gordon
+    /// and Bagnell, "A Reduction of Imitation Learning and Structured Prediction to No-Regret Online
+    /// Learning", AISTATS 2011), and the term is part of the actors' objective. In-process training only
+    /// (rollout workers do not send labels).
+    #[serde(default)]
+    pub imitation_expert: String,
+    /// Weight of the imitation term: `strength · mean((μ − a_expert)²)` over action components, `μ` the
+    /// actor's mean and `a_expert` the expert's action in raw units (ML-Agents' BC `strength`, default
+    /// 1.0; it uses the sampled action where this uses the mean, which is what evaluation acts on).
+    #[serde(default = "default_imitation_strength")]
+    pub imitation_strength: f32,
+    /// Agent decisions over which the imitation weight decays linearly to 0 (ML-Agents' BC `steps`);
+    /// 0: constant.
+    #[serde(default)]
+    pub imitation_steps: u64,
 }
 
 fn legacy_decision_period() -> u32 {
@@ -118,6 +137,9 @@ fn default_goal_promotion() -> f32 {
 }
 fn default_endgame_holes() -> u32 {
     8
+}
+fn default_imitation_strength() -> f32 {
+    1.0
 }
 
 impl Default for Hyperparameters {
@@ -150,6 +172,9 @@ impl Default for Hyperparameters {
             endgame_starts: 0.0,
             endgame_holes: default_endgame_holes(),
             endgame_decisions: 0,
+            imitation_expert: String::new(),
+            imitation_strength: default_imitation_strength(),
+            imitation_steps: 0,
         }
     }
 }
@@ -289,7 +314,31 @@ impl Hyperparameters {
             self.endgame_holes,
             "must be 1 to 1000",
         )?;
+        check(
+            self.imitation_expert.is_empty()
+                || tender_agents::PLANNER_NAMES.contains(&self.imitation_expert.as_str()),
+            "imitation_expert",
+            format!("{:?}", self.imitation_expert),
+            "must be \"\" (off) or a planner: greedy, mobile-bcd, static-mstc, mobile-mstc",
+        )?;
+        check(
+            self.imitation_strength.is_finite() && self.imitation_strength >= 0.0,
+            "imitation_strength",
+            self.imitation_strength,
+            "must be finite and at least 0",
+        )?;
         Ok(())
+    }
+
+    /// The imitation term's weight after `step` agent decisions (0 with no expert).
+    pub fn imitation_weight(&self, step: u64) -> f32 {
+        if self.imitation_expert.is_empty() {
+            return 0.0;
+        }
+        if self.imitation_steps == 0 {
+            return self.imitation_strength;
+        }
+        self.imitation_strength * (1.0 - step as f32 / self.imitation_steps as f32).max(0.0)
     }
 
     /// The training-episode settings of these hyperparameters.
@@ -496,6 +545,8 @@ pub struct LossReport {
     pub entropy: f32,
     pub curiosity_forward: f32,
     pub curiosity_inverse: f32,
+    /// The imitation term (weighted), 0 with no expert.
+    pub imitation: f32,
 }
 
 impl LossReport {
@@ -506,6 +557,7 @@ impl LossReport {
         self.entropy += weight * other.entropy;
         self.curiosity_forward += weight * other.curiosity_forward;
         self.curiosity_inverse += weight * other.curiosity_inverse;
+        self.imitation += weight * other.imitation;
     }
 }
 
@@ -518,6 +570,9 @@ pub struct StepSettings {
     /// Agent samples of the whole minibatch (halves normalize by it so their gradients add up).
     pub total_samples: usize,
     pub use_curiosity: bool,
+    /// Weight of the imitation term ([`Hyperparameters::imitation_weight`]); it applies to a batch that
+    /// carries expert actions.
+    pub imitation: f32,
 }
 
 /// Forward caches reused from one minibatch to the next (their buffers keep their memory).
@@ -559,6 +614,7 @@ pub fn minibatch_gradients(
     let n_total = settings.total_samples as f32;
     let components = ACTIONS as f32;
     let mut report = LossReport::default();
+    let imitate = settings.imitation > 0.0 && batch.expert.len() == team_steps * slots * ACTIONS;
     // Policy: PPO clip per action component (`docs/algorithms.md` §2.5) and the entropy bonus.
     for role in Role::ALL {
         let r = role.index();
@@ -594,6 +650,15 @@ pub fn minibatch_gradients(
                     let (dmu, dls) = gaussian_log_prob_grad(raw, mu, log_std[a]);
                     dmean[row * ACTIONS + a] = dlogp * dmu;
                     dlog_std[a] += dlogp * dls;
+                }
+            }
+            // Imitation: the mean pulled towards the expert's action (`Hyperparameters::imitation_expert`).
+            if imitate {
+                for a in 0..ACTIONS {
+                    let at = row * ACTIONS + a;
+                    let diff = cache.mean.out[at] - batch.expert[sample * ACTIONS + a];
+                    report.imitation += settings.imitation * diff * diff / (n_total * components);
+                    dmean[at] += 2.0 * settings.imitation * diff / (n_total * components);
                 }
             }
             // Entropy: mean over dimensions, state-independent here.
@@ -724,6 +789,9 @@ pub struct Chunk {
     pub final_obs: [Vec<f32>; 2],
     /// How those episodes ended, [`EpisodeEnd::FLOATS`] each, in the same order.
     pub episodes: Vec<f32>,
+    /// `[t][env][slot][ACTIONS]` the imitation expert's actions in raw units
+    /// ([`Hyperparameters::imitation_expert`]); empty without one. Not part of the trajectory message.
+    pub expert: Vec<f32>,
 }
 
 /// A chunk borrowed from wherever it lies (a [`Chunk`], or a shared-memory sample read in place).
@@ -740,6 +808,8 @@ pub struct ChunkView<'a> {
     pub final_index: &'a [f32],
     pub final_obs: [&'a [f32]; 2],
     pub episodes: &'a [f32],
+    /// Empty, or the expert's actions ([`Chunk::expert`]).
+    pub expert: &'a [f32],
 }
 
 impl Chunk {
@@ -756,6 +826,7 @@ impl Chunk {
             final_index: &self.final_index,
             final_obs: [&self.final_obs[0], &self.final_obs[1]],
             episodes: &self.episodes,
+            expert: &self.expert,
         }
     }
 
@@ -771,6 +842,7 @@ impl Chunk {
             final_worker_obs,
             final_station_obs,
             &mut self.episodes,
+            &mut self.expert,
         ] {
             v.clear();
         }
@@ -853,6 +925,13 @@ impl ChunkView<'_> {
                 return Err(format!("{name}: {len} floats, the shape says {want}"));
             }
         }
+        if !self.expert.is_empty() && self.expert.len() != rows * slots * ACTIONS {
+            return Err(format!(
+                "expert actions: {} floats, the shape says {} (or none)",
+                self.expert.len(),
+                rows * slots * ACTIONS
+            ));
+        }
         let sections = [
             self.obs[0],
             self.obs[1],
@@ -862,6 +941,7 @@ impl ChunkView<'_> {
             self.final_obs[0],
             self.final_obs[1],
             self.episodes,
+            self.expert,
         ];
         if let Some(bad) = sections
             .iter()
@@ -967,6 +1047,25 @@ pub fn collect_chunk(
             &mut chunk.log_probs[row],
             &mut env_actions,
         );
+        // The expert's actions on the same states, in raw units, when the actors imitate one.
+        if !rollout.experts.is_empty() {
+            let width = envs * slots * ACTIONS;
+            chunk.expert.resize((t + 1) * width, 0.0);
+            let labels = &mut chunk.expert[t * width..];
+            rollout
+                .worlds
+                .par_iter()
+                .zip(rollout.experts.par_iter_mut())
+                .zip(labels.par_chunks_mut(slots * ACTIONS))
+                .for_each(|((world, expert), out)| {
+                    let mut actions: Vec<Action> = vec![[0.0; 2]; slots];
+                    expert.act(world, &mut actions);
+                    for (pair, action) in out.chunks_exact_mut(ACTIONS).zip(&actions) {
+                        pair[0] = mapping.invert(action[0]);
+                        pair[1] = mapping.invert(action[1]);
+                    }
+                });
+        }
         // One decision of every world in parallel (the action held for `decision_period` steps);
         // ended episodes keep their final observation and reset.
         let (rules, goal) = (rollout.rules, rollout.goals.goal());
@@ -1008,7 +1107,7 @@ pub fn collect_chunk(
                 let width = team.count(role) * Team::obs_len(role);
                 chunk.final_obs[r].extend_from_slice(&rollout.obs[r][e * width..(e + 1) * width]);
             }
-            let world = &mut rollout.worlds[e];
+            let world = &rollout.worlds[e];
             let end = EpisodeEnd {
                 extrinsic_return: rollout.episode_returns[e],
                 coverage: world.coverage(),
@@ -1019,8 +1118,7 @@ pub fn collect_chunk(
             chunk.episodes.extend_from_slice(&end.to_floats());
             rollout.goals.record(success);
             rollout.episode_returns[e] = 0.0;
-            rollout.clocks[e].late_start =
-                crate::rollout::begin_episode(world, rollout.next_seed, rollout.endgame);
+            rollout.begin(e, rollout.next_seed);
             rollout.next_seed += 1;
             // Only the reset world needs new observations.
             let (w_len, s_len) = (
@@ -1302,6 +1400,13 @@ impl Learner {
         buffer.old_values.extend_from_slice(&values);
         buffer.old_baselines.extend_from_slice(&baselines);
         buffer.advantages.extend_from_slice(&advantages);
+        // Expert actions are kept while every chunk in the buffer has them.
+        let labelled = buffer.expert.len() == buffer.team_steps * slots * ACTIONS;
+        if labelled && chunk.expert.len() == rows * slots * ACTIONS {
+            buffer.expert.extend_from_slice(chunk.expert);
+        } else {
+            buffer.expert.clear();
+        }
         buffer.team_steps += rows;
         self.agent_steps += (rows * slots) as u64;
         if self.hyper.use_curiosity && self.nets.curiosity_updates > 0 {
@@ -1327,6 +1432,7 @@ impl Learner {
             streams: self.streams(),
             total_samples: team_step_batch * slots,
             use_curiosity: h.use_curiosity,
+            imitation: h.imitation_weight(self.agent_steps),
         };
         let mut losses = LossReport::default();
         let mut order: Vec<usize> = (0..total).collect();

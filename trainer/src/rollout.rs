@@ -32,6 +32,9 @@ pub struct Rollout {
     pub observation: ObservationOptions,
     /// How often a training episode starts in the end game.
     pub endgame: EndgameStarts,
+    /// One imitation expert per world ([`Hyperparameters::imitation_expert`]), reset with its world's
+    /// episodes; empty without one.
+    pub experts: Vec<Box<dyn tender_agents::Planner>>,
 }
 
 /// End-game starts ([`Hyperparameters::endgame_starts`], [`Hyperparameters::endgame_holes`]).
@@ -187,9 +190,27 @@ impl Rollout {
             goals: GoalCurriculum::new(&hyper.coverage_goals, hyper.goal_promotion, 0),
             observation: hyper.observation_options(),
             endgame,
+            experts: Vec::new(),
         };
+        if !hyper.imitation_expert.is_empty() {
+            for world in &rollout.worlds {
+                // `validate` has checked the name.
+                let mut expert = tender_agents::planner_by_name(&hyper.imitation_expert)
+                    .expect("a validated planner name");
+                expert.reset(world);
+                rollout.experts.push(expert);
+            }
+        }
         rollout.observe();
         rollout
+    }
+
+    /// Resets world `e` to episode `seed` ([`begin_episode`]) with its expert, if any.
+    pub(crate) fn begin(&mut self, e: usize, seed: u64) {
+        self.clocks[e].late_start = begin_episode(&mut self.worlds[e], seed, self.endgame);
+        if let Some(expert) = self.experts.get_mut(e) {
+            expert.reset(&self.worlds[e]);
+        }
     }
 
     pub(crate) fn observe(&mut self) {

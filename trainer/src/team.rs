@@ -69,6 +69,8 @@ pub struct UpdateBuffer {
     pub old_baselines: Vec<f32>,
     /// `(team_steps · slots)`.
     pub advantages: Vec<f32>,
+    /// `(team_steps · slots, ACTIONS)` the imitation expert's actions, or empty.
+    pub expert: Vec<f32>,
 }
 
 impl UpdateBuffer {
@@ -114,6 +116,11 @@ pub fn gather_into(buffer: &UpdateBuffer, team: Team, picked: &[usize], out: &mu
         slots * STREAMS,
     );
     per_slot(&mut out.advantages, &buffer.advantages, slots);
+    if buffer.expert.is_empty() {
+        out.expert.clear();
+    } else {
+        per_slot(&mut out.expert, &buffer.expert, slots * ACTIONS);
+    }
 }
 
 /// The raw actions of one role's agents, `(team_steps · count, ACTIONS)`, from slot-ordered actions.

@@ -608,6 +608,7 @@ fn poca_buffer(
         old_values: Vec::new(),
         old_baselines: Vec::new(),
         advantages: random_vec(team_steps * slots, r),
+        expert: random_vec(team_steps * slots * ACTIONS, r),
     };
     let (v, b) = critic_in_batches(&nets.critic, team, &buffer.obs, &buffer.actions, team_steps);
     buffer.old_values = v
@@ -657,6 +658,8 @@ fn poca_objective_matches_finite_differences() {
         streams: STREAMS,
         total_samples: team_steps * 3,
         use_curiosity: false,
+        // The imitation term's gradient is checked with the rest.
+        imitation: 0.5,
     };
     let objective = |n: &mut Networks| {
         let mut copy = n.clone();
@@ -669,6 +672,7 @@ fn poca_objective_matches_finite_differences() {
         );
         l.policy + VALUE_LOSS_WEIGHT * (l.value + BASELINE_LOSS_WEIGHT * l.baseline)
             - settings.beta * l.entropy
+            + l.imitation
     };
     // Check actors and critic, one module at a time, through the combined objective.
     for which in 0..3 {
@@ -714,6 +718,7 @@ fn data_parallel_halves_give_the_full_batch_gradient() {
         streams: 2,
         total_samples: 8,
         use_curiosity: true,
+        imitation: 0.3,
     };
     let mut whole = nets.clone();
     minibatch_gradients(

@@ -148,6 +148,7 @@ pub fn run(args: NnBenchArgs) -> Result<()> {
         old_values: vec![0.4; team_step_batch * STREAMS],
         old_baselines: vec![0.4; team_step_batch * team.slots() * STREAMS],
         advantages: vec![0.3; team_step_batch * team.slots()],
+        expert: Vec::new(),
     };
     let settings = StepSettings {
         epsilon: 0.2,
@@ -155,6 +156,7 @@ pub fn run(args: NnBenchArgs) -> Result<()> {
         streams: STREAMS,
         total_samples: team_step_batch * team.slots(),
         use_curiosity: true,
+        imitation: 0.0,
     };
     let indices: Vec<usize> = (0..team_step_batch).collect();
     let mut scratch = StepScratch::default();

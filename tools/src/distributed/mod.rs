@@ -191,6 +191,8 @@ pub fn chunk_view<'a>(
         final_index: sections.final_index,
         final_obs: [sections.final_worker_obs, sections.final_station_obs],
         episodes: sections.episodes,
+        // Imitation labels are computed in-process only.
+        expert: &[],
     };
     view.check(team)?;
     Ok(view)
