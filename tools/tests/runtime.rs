@@ -46,6 +46,20 @@ fn first_episode(summary: &str) -> serde_json::Value {
     json(summary)["episodes"][0].clone()
 }
 
+/// Waits for the server and its agents to end; the server's first episode (and its whole output), which
+/// must have no misses.
+fn episode_without_misses(server: Process, agents: Vec<Process>) -> (serde_json::Value, String) {
+    let (ok, stdout, stderr) = finish(server, Duration::from_secs(120));
+    for a in agents {
+        let (agent_ok, _, agent_err) = finish(a, Duration::from_secs(30));
+        assert!(agent_ok, "{agent_err}");
+    }
+    assert!(ok, "{stderr}");
+    let episode = first_episode(&stdout);
+    assert_eq!(episode["misses"], serde_json::json!([0, 0, 0]), "{stdout}");
+    (episode, stdout)
+}
+
 #[test]
 fn cross_process_episode_equals_the_single_process_run() {
     // `learned` without --checkpoint: the agents load star's shipped policy, as `tender run` does.
@@ -53,14 +67,7 @@ fn cross_process_episode_equals_the_single_process_run() {
         let name = cluster(&format!("same-{planner}"));
         let server = world_server(&name, "star", "5000");
         let agents = agents(&name, planner);
-        let (ok, stdout, stderr) = finish(server, Duration::from_secs(120));
-        for a in agents {
-            let (agent_ok, _, agent_err) = finish(a, Duration::from_secs(30));
-            assert!(agent_ok, "{agent_err}");
-        }
-        assert!(ok, "{stderr}");
-        let episode = first_episode(&stdout);
-        assert_eq!(episode["misses"], serde_json::json!([0, 0, 0]), "{stdout}");
+        let (episode, stdout) = episode_without_misses(server, agents);
         let (ok, single, stderr) = tender(&[
             "run",
             "--json",
@@ -99,14 +106,7 @@ fn one_agent_process_for_the_whole_team_finishes_like_two() {
         } else {
             vec![agent(&name, "team", "mobile-mstc", &["--idle-exit", "20"])]
         };
-        let (ok, stdout, stderr) = finish(server, Duration::from_secs(120));
-        for a in agents {
-            let (agent_ok, _, agent_err) = finish(a, Duration::from_secs(30));
-            assert!(agent_ok, "{agent_err}");
-        }
-        assert!(ok, "{stderr}");
-        let episode = first_episode(&stdout);
-        assert_eq!(episode["misses"], serde_json::json!([0, 0, 0]), "{stdout}");
+        let (episode, stdout) = episode_without_misses(server, agents);
         assert!(episode["t_finish"].is_f64(), "{stdout}");
         finishes.push(episode["t_finish"].clone());
     }
