@@ -124,6 +124,11 @@ pub struct Hyperparameters {
     /// 0: constant.
     #[serde(default)]
     pub imitation_steps: u64,
+    /// Which actors imitate: `both` (the default), `workers` or `stations`. An expert that acts on
+    /// what an agent cannot see (greedy's workers pick targets from the whole map) teaches only noise;
+    /// its stations' rule (drive to the exhausted worker) is in the station's observation.
+    #[serde(default = "default_imitation_roles")]
+    pub imitation_roles: String,
 }
 
 fn legacy_decision_period() -> u32 {
@@ -140,6 +145,9 @@ fn default_endgame_holes() -> u32 {
 }
 fn default_imitation_strength() -> f32 {
     1.0
+}
+fn default_imitation_roles() -> String {
+    "both".to_string()
 }
 
 impl Default for Hyperparameters {
@@ -175,6 +183,7 @@ impl Default for Hyperparameters {
             imitation_expert: String::new(),
             imitation_strength: default_imitation_strength(),
             imitation_steps: 0,
+            imitation_roles: default_imitation_roles(),
         }
     }
 }
@@ -322,12 +331,30 @@ impl Hyperparameters {
             "must be \"\" (off) or a planner: greedy, mobile-bcd, static-mstc, mobile-mstc",
         )?;
         check(
+            matches!(
+                self.imitation_roles.as_str(),
+                "both" | "workers" | "stations"
+            ),
+            "imitation_roles",
+            format!("{:?}", self.imitation_roles),
+            "must be \"both\", \"workers\" or \"stations\"",
+        )?;
+        check(
             self.imitation_strength.is_finite() && self.imitation_strength >= 0.0,
             "imitation_strength",
             self.imitation_strength,
             "must be finite and at least 0",
         )?;
         Ok(())
+    }
+
+    /// Whether each role's actor (`Role::index`) imitates the expert ([`Hyperparameters::imitation_roles`]).
+    pub fn imitating_roles(&self) -> [bool; 2] {
+        match self.imitation_roles.as_str() {
+            "workers" => [true, false],
+            "stations" => [false, true],
+            _ => [true, true],
+        }
     }
 
     /// The imitation term's weight after `step` agent decisions (0 with no expert).
@@ -571,8 +598,9 @@ pub struct StepSettings {
     pub total_samples: usize,
     pub use_curiosity: bool,
     /// Weight of the imitation term ([`Hyperparameters::imitation_weight`]); it applies to a batch that
-    /// carries expert actions.
+    /// carries expert actions, for the roles in `imitating` (`Role::index`).
     pub imitation: f32,
+    pub imitating: [bool; 2],
 }
 
 /// Forward caches reused from one minibatch to the next (their buffers keep their memory).
@@ -653,7 +681,7 @@ pub fn minibatch_gradients(
                 }
             }
             // Imitation: the mean pulled towards the expert's action (`Hyperparameters::imitation_expert`).
-            if imitate {
+            if imitate && settings.imitating[r] {
                 for a in 0..ACTIONS {
                     let at = row * ACTIONS + a;
                     let diff = cache.mean.out[at] - batch.expert[sample * ACTIONS + a];
@@ -1433,6 +1461,7 @@ impl Learner {
             total_samples: team_step_batch * slots,
             use_curiosity: h.use_curiosity,
             imitation: h.imitation_weight(self.agent_steps),
+            imitating: h.imitating_roles(),
         };
         let mut losses = LossReport::default();
         let mut order: Vec<usize> = (0..total).collect();

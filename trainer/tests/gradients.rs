@@ -660,6 +660,7 @@ fn poca_objective_matches_finite_differences() {
         use_curiosity: false,
         // The imitation term's gradient is checked with the rest.
         imitation: 0.5,
+        imitating: [true, true],
     };
     let objective = |n: &mut Networks| {
         let mut copy = n.clone();
@@ -719,6 +720,7 @@ fn data_parallel_halves_give_the_full_batch_gradient() {
         total_samples: 8,
         use_curiosity: true,
         imitation: 0.3,
+        imitating: [true, true],
     };
     let mut whole = nets.clone();
     minibatch_gradients(
@@ -784,4 +786,45 @@ fn centralized_ppo_network_matches_finite_differences() {
         3,
         101,
     );
+}
+
+#[test]
+fn imitation_reaches_only_the_roles_it_names() {
+    let mut r = rng(95);
+    let mut nets = Networks::new(96);
+    let team = Team {
+        workers: 2,
+        stations: 1,
+    };
+    nets.critic.observe_team_sizes(&[0.0; 3], 3);
+    let buffer = poca_buffer(&mut nets, team, 3, &mut r);
+    let gradients = |imitation: f32, imitating: [bool; 2]| {
+        let settings = StepSettings {
+            epsilon: 0.2,
+            beta: 5e-3,
+            streams: STREAMS,
+            total_samples: 9,
+            use_curiosity: false,
+            imitation,
+            imitating,
+        };
+        let mut copy = nets.clone();
+        copy.zero_grad();
+        minibatch_gradients(
+            &mut copy,
+            team,
+            &buffer,
+            settings,
+            &mut Workspace::default(),
+        );
+        let mut grads = [Vec::new(), Vec::new()];
+        for (g, actor) in grads.iter_mut().zip(copy.actors.iter_mut()) {
+            actor.visit("", &mut |_, p| g.extend_from_slice(&p.grad));
+        }
+        grads
+    };
+    let none = gradients(0.0, [true, true]);
+    let stations = gradients(2.0, [false, true]);
+    assert_eq!(stations[0], none[0], "the workers' actor does not imitate");
+    assert_ne!(stations[1], none[1], "the stations' actor does");
 }

@@ -157,6 +157,7 @@ pub fn run(args: NnBenchArgs) -> Result<()> {
         total_samples: team_step_batch * team.slots(),
         use_curiosity: true,
         imitation: 0.0,
+        imitating: [false, false],
     };
     let indices: Vec<usize> = (0..team_step_batch).collect();
     let mut scratch = StepScratch::default();
