@@ -2,7 +2,8 @@
 //! rollout`): a learner with two rollout workers improves on the tiny square; a rollout worker killed with
 //! SIGKILL is replaced and training goes on with no partial chunk; a killed learner resumes from its
 //! checkpoint and the workers follow; damaged chunks are refused and counted; `tender cluster status`
-//! lists the learner and its workers; a rollout worker attached to a world-server feeds the learner.
+//! lists the learner and its workers; a rollout worker attached to a world-server feeds the learner; a
+//! learner refuses an imitation expert (in-process only).
 
 use std::path::Path;
 use std::process::Command;
@@ -407,4 +408,32 @@ fn a_rollout_worker_attached_to_a_world_server_feeds_the_learner() {
         .unwrap_or(0);
     assert!(ended >= 4, "{rollout_out}");
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_learner_refuses_an_imitation_expert() {
+    // The expert's labels are computed by an in-process rollout only; rollout workers do not send them.
+    let dir = temp_dir("dist-imitation");
+    let out = dir.join("run");
+    let name = cluster("imitation");
+    let (ok, stdout, stderr) = tender(&[
+        "learner",
+        "--cluster",
+        &name,
+        "--scenario",
+        TINY,
+        "--set",
+        "imitation_expert=greedy",
+        "--steps",
+        "100",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!ok, "{stdout}");
+    assert!(
+        stderr.contains("imitation_expert") && stderr.contains("in-process"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
 }
