@@ -62,6 +62,14 @@ pub struct Allowed {
 }
 
 impl GreedyPlanner {
+    /// Where worker `worker` is heading by the last plan (the centre of its goal cell on the workers'
+    /// navigation grid): uncovered ground within reach of it, or a station when exhausted; `None` before
+    /// the first plan, while docked, or with nothing reachable.
+    pub fn worker_goal(&self, worker: usize) -> Option<Vec2> {
+        let goal = self.tracks.get(worker)?.goal?;
+        Some(self.worker_nav.as_ref()?.centre_of(goal))
+    }
+
     /// Targets only `allowed` (everything for `None`) from now on, across resets.
     pub fn restrict_targets(&mut self, allowed: Option<Allowed>) {
         self.allowed = allowed;

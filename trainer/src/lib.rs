@@ -8,6 +8,7 @@
 pub mod central;
 pub mod checkpoint;
 pub mod episodes;
+pub mod expert;
 pub mod follow;
 pub mod nets;
 pub mod nn;

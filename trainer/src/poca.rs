@@ -105,8 +105,9 @@ pub struct Hyperparameters {
     /// `episode_decisions`; 0: the same cap as every episode.
     #[serde(default)]
     pub endgame_decisions: u32,
-    /// A planner (`greedy`, `mobile-bcd`, `static-mstc`, `mobile-mstc`) asked, at every decision of the
-    /// training worlds, what it would do there; its actions are the targets of an imitation term in the
+    /// A planner (`greedy`, `mobile-bcd`, `static-mstc`, `mobile-mstc`), or `greedy-in-view` (greedy,
+    /// its workers labelled only when their target lies inside their perception image:
+    /// [`crate::expert::GREEDY_IN_VIEW`]), asked, at every decision of the training worlds, what it would do there; its actions are the targets of an imitation term in the
     /// actors' loss (`""`: off, the default). ML-Agents' behavioral cloning
     /// (`mlagents/trainers/torch_entities/components/bc/module.py`) imitates recorded demonstrations with
     /// its own optimizer; here the expert labels the states the policy itself visits (DAgger: Ross, Gordon
@@ -129,6 +130,10 @@ pub struct Hyperparameters {
     /// its stations' rule (drive to the exhausted worker) is in the station's observation.
     #[serde(default = "default_imitation_roles")]
     pub imitation_roles: String,
+    /// The expert labels only states whose coverage is at least this (0: every state): an expert for the
+    /// end game only, where the team's own sweep is better than the expert's.
+    #[serde(default)]
+    pub imitation_from_coverage: f32,
 }
 
 fn legacy_decision_period() -> u32 {
@@ -184,6 +189,7 @@ impl Default for Hyperparameters {
             imitation_strength: default_imitation_strength(),
             imitation_steps: 0,
             imitation_roles: default_imitation_roles(),
+            imitation_from_coverage: 0.0,
         }
     }
 }
@@ -325,10 +331,16 @@ impl Hyperparameters {
         )?;
         check(
             self.imitation_expert.is_empty()
-                || tender_agents::PLANNER_NAMES.contains(&self.imitation_expert.as_str()),
+                || crate::expert::expert_names().contains(&self.imitation_expert.as_str()),
             "imitation_expert",
             format!("{:?}", self.imitation_expert),
-            "must be \"\" (off) or a planner: greedy, mobile-bcd, static-mstc, mobile-mstc",
+            "must be \"\" (off), a planner (greedy, mobile-bcd, static-mstc, mobile-mstc) or greedy-in-view",
+        )?;
+        check(
+            (0.0..=1.0).contains(&self.imitation_from_coverage),
+            "imitation_from_coverage",
+            self.imitation_from_coverage,
+            "must be 0 to 1",
         )?;
         check(
             matches!(
@@ -684,7 +696,11 @@ pub fn minibatch_gradients(
             if imitate && settings.imitating[r] {
                 for a in 0..ACTIONS {
                     let at = row * ACTIONS + a;
-                    let diff = cache.mean.out[at] - batch.expert[sample * ACTIONS + a];
+                    let label = batch.expert[sample * ACTIONS + a];
+                    if label.is_nan() {
+                        continue; // `expert::NO_LABEL`: the expert says nothing here.
+                    }
+                    let diff = cache.mean.out[at] - label;
                     report.imitation += settings.imitation * diff * diff / (n_total * components);
                     dmean[at] += 2.0 * settings.imitation * diff / (n_total * components);
                 }
@@ -1085,14 +1101,7 @@ pub fn collect_chunk(
                 .par_iter()
                 .zip(rollout.experts.par_iter_mut())
                 .zip(labels.par_chunks_mut(slots * ACTIONS))
-                .for_each(|((world, expert), out)| {
-                    let mut actions: Vec<Action> = vec![[0.0; 2]; slots];
-                    expert.act(world, &mut actions);
-                    for (pair, action) in out.chunks_exact_mut(ACTIONS).zip(&actions) {
-                        pair[0] = mapping.invert(action[0]);
-                        pair[1] = mapping.invert(action[1]);
-                    }
-                });
+                .for_each(|((world, expert), out)| expert.label(world, mapping, out));
         }
         // One decision of every world in parallel (the action held for `decision_period` steps);
         // ended episodes keep their final observation and reset.

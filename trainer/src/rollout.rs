@@ -34,7 +34,7 @@ pub struct Rollout {
     pub endgame: EndgameStarts,
     /// One imitation expert per world ([`Hyperparameters::imitation_expert`]), reset with its world's
     /// episodes; empty without one.
-    pub experts: Vec<Box<dyn tender_agents::Planner>>,
+    pub experts: Vec<crate::expert::Expert>,
 }
 
 /// End-game starts ([`Hyperparameters::endgame_starts`], [`Hyperparameters::endgame_holes`]).
@@ -195,8 +195,11 @@ impl Rollout {
         if !hyper.imitation_expert.is_empty() {
             for world in &rollout.worlds {
                 // `validate` has checked the name.
-                let mut expert = tender_agents::planner_by_name(&hyper.imitation_expert)
-                    .expect("a validated planner name");
+                let mut expert = crate::expert::Expert::new(
+                    &hyper.imitation_expert,
+                    hyper.imitation_from_coverage,
+                )
+                .expect("a validated expert name");
                 expert.reset(world);
                 rollout.experts.push(expert);
             }

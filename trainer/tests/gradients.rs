@@ -828,3 +828,47 @@ fn imitation_reaches_only_the_roles_it_names() {
     assert_eq!(stations[0], none[0], "the workers' actor does not imitate");
     assert_ne!(stations[1], none[1], "the stations' actor does");
 }
+
+#[test]
+fn unlabelled_samples_add_nothing_to_imitation() {
+    let mut r = rng(97);
+    let mut nets = Networks::new(98);
+    let team = Team {
+        workers: 2,
+        stations: 1,
+    };
+    nets.critic.observe_team_sizes(&[0.0; 3], 3);
+    let mut buffer = poca_buffer(&mut nets, team, 3, &mut r);
+    let run = |buffer: &UpdateBuffer, imitation: f32| {
+        let settings = StepSettings {
+            epsilon: 0.2,
+            beta: 5e-3,
+            streams: STREAMS,
+            total_samples: 9,
+            use_curiosity: false,
+            imitation,
+            imitating: [true, true],
+        };
+        let mut copy = nets.clone();
+        copy.zero_grad();
+        let report =
+            minibatch_gradients(&mut copy, team, buffer, settings, &mut Workspace::default());
+        let mut grads = [Vec::new(), Vec::new()];
+        for (g, actor) in grads.iter_mut().zip(copy.actors.iter_mut()) {
+            actor.visit("", &mut |_, p| g.extend_from_slice(&p.grad));
+        }
+        (grads, report.imitation)
+    };
+    let (none, _) = run(&buffer, 0.0);
+    // No label for the workers (slots 0 and 1 of every team step): the expert said nothing about them.
+    let slots = team.slots();
+    for (i, label) in buffer.expert.iter_mut().enumerate() {
+        if (i / ACTIONS) % slots < team.workers {
+            *label = tender_trainer::expert::NO_LABEL;
+        }
+    }
+    let (masked, imitation) = run(&buffer, 2.0);
+    assert!(imitation.is_finite() && imitation > 0.0, "{imitation}");
+    assert_eq!(masked[0], none[0], "unlabelled workers are not pulled");
+    assert_ne!(masked[1], none[1], "the labelled station is");
+}

@@ -2,12 +2,14 @@
 //! the policy visited, and training with the term brings the actors' means towards them, against the same
 //! run without it.
 
+use glam::Vec2;
 use tender_agents::planner_by_name;
+use tender_trainer::expert::{Expert, GREEDY_IN_VIEW};
 use tender_trainer::nets::{ACTIONS, ActorCache};
 use tender_trainer::poca::{
     Chunk, Hyperparameters, Networks, Rollout, Team, Trainer, collect_chunk,
 };
-use tender_world::{Action, Role, Scenario};
+use tender_world::{Action, EnergyMode, Role, Scenario, World};
 
 const TINY: &str = include_str!("data/tiny-square.toml");
 
@@ -131,4 +133,61 @@ fn training_with_the_term_brings_the_actors_towards_the_expert() {
         after[0],
         after[1]
     );
+}
+
+/// Labels of one world's state from a fresh expert, `[agent][ACTIONS]`.
+fn labels(name: &str, from_coverage: f32, world: &World) -> Vec<f32> {
+    let hyper = Hyperparameters::default();
+    let mut expert = Expert::new(name, from_coverage).expect("a known expert");
+    expert.reset(world);
+    let mut out = vec![0.0; world.agent_count() * ACTIONS];
+    expert.label(world, hyper.action_mapping, &mut out);
+    out
+}
+
+#[test]
+fn greedy_in_view_labels_a_worker_only_when_its_target_is_in_its_perception_image() {
+    let (scenario, _) = setup("");
+    let fresh = || {
+        let mut world = World::new(scenario.clone(), EnergyMode::Hard);
+        world.reset(3);
+        world
+    };
+    let worker = |labels: &[f32]| labels[..ACTIONS].to_vec();
+    let station = |labels: &[f32]| labels[ACTIONS..2 * ACTIONS].to_vec();
+    // At the start uncovered ground is all around the worker: its label is greedy's action.
+    let world = fresh();
+    let all = labels("greedy", 0.0, &world);
+    let in_view = labels(GREEDY_IN_VIEW, 0.0, &world);
+    assert!(all.iter().all(|a| a.is_finite()));
+    assert_eq!(in_view, all, "target in view: the same labels as greedy's");
+    // Only a hole in the far corner left: greedy heads there, 11 m ahead and to the left of a worker at
+    // (1, 1) facing +x, beyond the perception image's 5 m: no label for the worker; the station keeps its.
+    let mut world = fresh();
+    world.precover_except(&[(Vec2::new(11.0, 11.0), 0.6)]);
+    world.place_agent(0, Vec2::new(1.0, 1.0), 0.0);
+    let far = labels(GREEDY_IN_VIEW, 0.0, &world);
+    assert!(worker(&far).iter().all(|a| a.is_nan()), "{far:?}");
+    assert!(station(&far).iter().all(|a| a.is_finite()), "{far:?}");
+    assert!(labels("greedy", 0.0, &world).iter().all(|a| a.is_finite()));
+    // The same hole 3 m away (beside the station at (9, 9)): labelled.
+    world.place_agent(0, Vec2::new(8.0, 10.0), 0.0);
+    let near = labels(GREEDY_IN_VIEW, 0.0, &world);
+    assert!(near.iter().all(|a| a.is_finite()), "{near:?}");
+    // An exhausted worker heads for a station, which is not uncovered ground in view: no label.
+    world.set_charge(0, 0.0);
+    let exhausted = labels(GREEDY_IN_VIEW, 0.0, &world);
+    assert!(
+        worker(&exhausted).iter().all(|a| a.is_nan()),
+        "{exhausted:?}"
+    );
+    // Below `imitation_from_coverage` no agent is labelled, whatever the expert.
+    let world = fresh();
+    assert!(world.coverage() < 0.5);
+    for name in ["greedy", GREEDY_IN_VIEW] {
+        assert!(
+            labels(name, 0.5, &world).iter().all(|a| a.is_nan()),
+            "{name}"
+        );
+    }
 }
