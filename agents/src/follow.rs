@@ -12,7 +12,7 @@
 
 use glam::Vec2;
 
-use tender_world::{Action, World};
+use tender_world::{Action, Role, World};
 
 use crate::route::{
     Mover, REACHED, RETURN_TRIP_FACTOR, SHADOW_DISTANCE, dock_approach, make_way, must_return,
@@ -133,9 +133,14 @@ pub(crate) fn worker_action(
         return [0.0, 0.0];
     }
     let p = world.position(w);
-    if route
-        .trip_checked_at
-        .is_none_or(|at| world.steps() >= at + route.trip_wait)
+    // A returning worker of a team whose stations move needs no trip: it heads for the nearest station by
+    // straight line and no longer asks whether to turn back. Measured anyway, its searches to far stations
+    // (each busy with another worker) were most of mobile-BCD's time on a 400 x 300 m field.
+    let trip_needed = !route.returning || route.stations_stay;
+    if trip_needed
+        && route
+            .trip_checked_at
+            .is_none_or(|at| world.steps() >= at + route.trip_wait)
     {
         let m = world.worker_count();
         let lengths: Vec<(usize, f32)> = (m..m + world.station_count())
@@ -314,6 +319,8 @@ impl Followers {
         self.routes = routes;
         self.mover = Some(mover);
         self.greedy.reset(world);
+        // The mop-up drives workers only (the stations keep their own rules): skip greedy's station paths.
+        self.greedy.plan_only(Role::Worker);
     }
 
     /// Every worker's action: ride when docked, return in time, follow the route, then mop up.

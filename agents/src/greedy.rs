@@ -25,6 +25,17 @@ const LOOKAHEAD: usize = 8;
 struct Track {
     path: Vec<usize>,
     goal: Option<usize>,
+    /// The goal is a window target ([`GreedyPlanner::target`]) that no earlier worker had claimed when it
+    /// was searched: such a track may be kept across re-plans ([`GreedyPlanner::kept_track`]).
+    keepable: bool,
+}
+
+impl Track {
+    const NONE: Track = Track {
+        path: Vec::new(),
+        goal: None,
+        keepable: false,
+    };
 }
 
 /// See the module documentation.
@@ -39,8 +50,12 @@ pub struct GreedyPlanner {
     uncovered: Vec<u32>,
     /// ... as of these covered words (empty: count again).
     counted_covered: Vec<u64>,
-    /// Per navigation cell: uncovered points within reach (a square window of cells).
+    /// Per navigation cell: uncovered points in the square window of cells around it.
+    window: Vec<u32>,
+    /// Per navigation cell: uncovered points within reach (a free, allowed cell with `window > 0`) ...
     target: Vec<bool>,
+    /// ... and how many cells are targets.
+    target_count: usize,
     last_plan_step: Option<u32>,
     /// Per navigation cell: an uncovered point lies within the cover radius (less a margin), for the points
     /// no window target reaches (beside a wall, covered from its other side); built on demand.
@@ -82,17 +97,28 @@ impl GreedyPlanner {
         let map = world.map();
         let raster = &map.raster;
         // Counted once per episode (and after a change of `allowed`), then kept up to date from the points
-        // covered since: a whole-raster count every re-plan was most of greedy's time on a 400 x 300 m field.
+        // covered since: a whole-raster count every re-plan was most of greedy's time on a 400 x 300 m field,
+        // and so were the window sums over the whole grid, now updated around each newly covered point.
         let covered = &world.covered().words;
         let recount = self.counted_covered.len() != covered.len();
         if recount {
             self.uncovered.clear();
             self.uncovered.resize(g.len(), 0);
         }
+        // The window must lie inside the cover disc of a worker standing at the window's centre cell: a
+        // window corner beyond the cover radius made cells whose uncovered points a worker standing there
+        // never covers, and it stood there for good (a generated ring yard with cover radius 1.45 m,
+        // `tender eval --generated`).
+        let radius = world.scenario().workers.cover_radius;
+        let inside_disc = (radius / (g.resolution * std::f32::consts::SQRT_2) - 0.5).floor();
+        let reach = ((TARGET_REACH * radius / g.resolution) as usize)
+            .max(1)
+            .min(inside_disc.max(0.0) as usize);
+        let (cols, rows) = (g.cols, g.rows);
         let wpr = map.coverable.words_per_row;
         for row in 0..raster.rows {
             let y = raster.centre(0, row)[1];
-            let nr = (((y - g.origin[1]) / g.resolution) as usize).min(g.rows - 1);
+            let nr = (((y - g.origin[1]) / g.resolution) as usize).min(rows - 1);
             for word in 0..wpr {
                 let i = row * wpr + word;
                 let mut bits = if recount {
@@ -107,23 +133,32 @@ impl GreedyPlanner {
                     let col = word * 64 + bits.trailing_zeros() as usize;
                     bits &= bits - 1;
                     let x = raster.centre(col, row)[0];
-                    let nc = (((x - g.origin[0]) / g.resolution) as usize).min(g.cols - 1);
-                    let count = &mut self.uncovered[nr * g.cols + nc];
-                    *count = if recount { *count + 1 } else { *count - 1 };
+                    let nc = (((x - g.origin[0]) / g.resolution) as usize).min(cols - 1);
+                    if recount {
+                        self.uncovered[nr * cols + nc] += 1;
+                        continue;
+                    }
+                    self.uncovered[nr * cols + nc] -= 1;
+                    // The point leaves the window of every cell around its own.
+                    for r in nr.saturating_sub(reach)..(nr + reach + 1).min(rows) {
+                        for c in nc.saturating_sub(reach)..(nc + reach + 1).min(cols) {
+                            let cell = r * cols + c;
+                            self.window[cell] -= 1;
+                            if self.window[cell] == 0 && self.target[cell] {
+                                self.target[cell] = false;
+                                self.target_count -= 1;
+                            }
+                        }
+                    }
                 }
             }
         }
         self.counted_covered.clone_from(covered);
-        // Window sums by a 2-D prefix sum. The window must lie inside the cover disc of a worker standing at
-        // the window's centre cell: a window corner beyond the cover radius made cells whose uncovered points
-        // a worker standing there never covers, and it stood there for good (a generated ring yard with
-        // cover radius 1.45 m, `tender eval --generated`).
-        let radius = world.scenario().workers.cover_radius;
-        let inside_disc = (radius / (g.resolution * std::f32::consts::SQRT_2) - 0.5).floor();
-        let reach = ((TARGET_REACH * radius / g.resolution) as usize)
-            .max(1)
-            .min(inside_disc.max(0.0) as usize);
-        let (cols, rows) = (g.cols, g.rows);
+        self.near_target_fresh = false;
+        if !recount {
+            return;
+        }
+        // Window sums by a 2-D prefix sum.
         let mut prefix = vec![0u32; (cols + 1) * (rows + 1)];
         for r in 0..rows {
             for c in 0..cols {
@@ -133,27 +168,24 @@ impl GreedyPlanner {
                     - prefix[r * (cols + 1) + c];
             }
         }
-        self.near_target_fresh = false;
+        self.window.clear();
+        self.window.resize(g.len(), 0);
         self.target.clear();
         self.target.resize(g.len(), false);
         for r in 0..rows {
             for c in 0..cols {
-                if !nav.free[r * cols + c]
-                    || self
-                        .allowed
-                        .as_ref()
-                        .is_some_and(|a| !a.cells[r * cols + c])
-                {
-                    continue;
-                }
                 let (r0, r1) = (r.saturating_sub(reach), (r + reach + 1).min(rows));
                 let (c0, c1) = (c.saturating_sub(reach), (c + reach + 1).min(cols));
                 let sum = prefix[r1 * (cols + 1) + c1] + prefix[r0 * (cols + 1) + c0]
                     - prefix[r0 * (cols + 1) + c1]
                     - prefix[r1 * (cols + 1) + c0];
-                self.target[r * cols + c] = sum > 0;
+                self.window[r * cols + c] = sum;
+                let standable = nav.free[r * cols + c]
+                    && self.allowed.as_ref().is_none_or(|a| a.cells[r * cols + c]);
+                self.target[r * cols + c] = standable && sum > 0;
             }
         }
+        self.target_count = self.target.iter().filter(|&&t| t).count();
     }
 
     /// Marks the navigation cells within the cover radius (less [`COVER_MARGIN`]) of an uncovered point:
@@ -206,10 +238,7 @@ impl GreedyPlanner {
         let nav = self.worker_nav.as_mut().expect("reset first");
         let p = world.position(worker);
         let Some(start) = nav.nearest_free(p) else {
-            self.tracks[worker] = Track {
-                path: Vec::new(),
-                goal: None,
-            };
+            self.tracks[worker] = Track::NONE;
             return;
         };
         let limit = nav.grid.len();
@@ -218,6 +247,7 @@ impl GreedyPlanner {
                 .filter_map(|s| nav.nearest_free(world.position(world.worker_count() + s)))
                 .collect();
             nav.search(start, |c| stations.contains(&c), limit)
+                .map(|path| (path, false))
         } else {
             let spacing = world.scenario().workers.cover_radius * 1.5;
             let target = &self.target;
@@ -228,11 +258,28 @@ impl GreedyPlanner {
                     .iter()
                     .all(|o| o.distance_squared(q) > spacing * spacing)
             };
+            // The last plan's goal while it is still the nearest: along a breadth-first path the cells
+            // ahead get nearer by exactly the steps made and every other cell by at most that, and the
+            // targets only go (points are never uncovered again), so a goal that is still an unclaimed
+            // target is still a nearest one (up to ties) for a worker still on the path.
+            if let Some(kept) =
+                Self::kept_track(&self.tracks[worker], start, |c| target[c] && unclaimed(c))
+            {
+                self.tracks[worker] = kept;
+                return;
+            }
+            let any_target = self.target_count > 0;
+            let mut path = any_target
+                .then(|| nav.search(start, |c| target[c] && unclaimed(c), limit))
+                .flatten()
+                .map(|path| (path, true));
+            if path.is_none() && any_target {
+                path = nav
+                    .search(start, |c| target[c], limit)
+                    .map(|path| (path, false));
+            }
             // When no window target is reachable, a cell near an uncovered point counts: a point beside a
             // wall may be in no window on this side of it (and the far side out of reach).
-            let mut path = nav
-                .search(start, |c| target[c] && unclaimed(c), limit)
-                .or_else(|| nav.search(start, |c| target[c], limit));
             if path.is_none() {
                 if !self.near_target_fresh {
                     Self::mark_near_targets(
@@ -246,15 +293,36 @@ impl GreedyPlanner {
                 let near = &self.near_target;
                 path = nav
                     .search(start, |c| near[c] && unclaimed(c), limit)
-                    .or_else(|| nav.search(start, |c| near[c], limit));
+                    .or_else(|| nav.search(start, |c| near[c], limit))
+                    .map(|path| (path, false));
             }
             path
         };
-        let goal = path.as_ref().and_then(|p| p.last().copied());
+        let (path, keepable) = path.unwrap_or_default();
         self.tracks[worker] = Track {
-            path: path.unwrap_or_default(),
-            goal,
+            goal: path.last().copied(),
+            path,
+            keepable,
         };
+    }
+
+    /// `track` from the worker's cell `start` on, when its goal may be kept ([`Track::keepable`] and
+    /// still `goal_ok`) and `start` is one of the path's first cells.
+    fn kept_track(track: &Track, start: usize, goal_ok: impl Fn(usize) -> bool) -> Option<Track> {
+        let goal = track.goal?;
+        if !track.keepable || !goal_ok(goal) {
+            return None;
+        }
+        let at = track
+            .path
+            .iter()
+            .take(LOOKAHEAD * 4)
+            .position(|&c| c == start)?;
+        Some(Track {
+            path: track.path[at..].to_vec(),
+            goal: Some(goal),
+            keepable: true,
+        })
     }
 
     fn plan_station(&mut self, world: &World, station: usize, target_worker: Option<usize>) {
@@ -263,23 +331,18 @@ impl GreedyPlanner {
         let track = &mut self.tracks[body];
         let (Some(start), Some(worker)) = (nav.nearest_free(world.position(body)), target_worker)
         else {
-            *track = Track {
-                path: Vec::new(),
-                goal: None,
-            };
+            *track = Track::NONE;
             return;
         };
         let Some(goal) = nav.nearest_free(world.position(worker)) else {
-            *track = Track {
-                path: Vec::new(),
-                goal: None,
-            };
+            *track = Track::NONE;
             return;
         };
         let path = nav.path_to(start, goal);
         *track = Track {
             goal: path.as_ref().map(|_| goal),
             path: path.unwrap_or_default(),
+            keepable: false,
         };
     }
 
@@ -365,12 +428,7 @@ impl Planner for GreedyPlanner {
             s.stations.body_radius,
             WALL_MARGIN,
         ));
-        self.tracks = (0..world.agent_count())
-            .map(|_| Track {
-                path: Vec::new(),
-                goal: None,
-            })
-            .collect();
+        self.tracks = (0..world.agent_count()).map(|_| Track::NONE).collect();
         self.last_plan_step = None;
         self.counted_covered.clear();
     }
@@ -476,6 +534,39 @@ impl Planner for GreedyPlanner {
                 }
                 _ => [0.0, 0.0],
             };
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tender_world::{EnergyMode, Scenario};
+
+    /// The window sums and targets kept up to date from the points covered since the last re-plan are the
+    /// ones a count from scratch gives.
+    #[test]
+    fn kept_window_sums_equal_a_fresh_count() {
+        let scenario = Scenario::load("corridor").expect("built-in");
+        let mut world = World::new(scenario, EnergyMode::Hard);
+        world.reset(4);
+        let mut live = GreedyPlanner::default();
+        live.reset(&world);
+        let mut actions = vec![[0.0; 2]; world.agent_count()];
+        for step in 0..1500 {
+            live.act(&world, &mut actions);
+            world.step(&actions);
+            if step % 500 == 499 {
+                let mut fresh = GreedyPlanner::default();
+                fresh.reset(&world);
+                fresh.refresh_targets(&world);
+                live.refresh_targets(&world);
+                assert_eq!(live.uncovered, fresh.uncovered, "step {step}");
+                assert_eq!(live.window, fresh.window, "step {step}");
+                assert_eq!(live.target, fresh.target, "step {step}");
+                assert_eq!(live.target_count, fresh.target_count, "step {step}");
+                assert!(live.target_count > 0 && world.coverage() > 0.05);
+            }
         }
     }
 }

@@ -4,7 +4,7 @@
 
 use glam::Vec2;
 
-use tender_world::{Action, World};
+use tender_world::{Action, Role, World};
 
 use crate::follow::{
     Shadows, WorkerRoute, mop_up_actions, needs_station, remaining, station_actions, worker_action,
@@ -312,6 +312,8 @@ impl Planner for MobileMstc {
         self.build_groups(world);
         self.routes = vec![WorkerRoute::default(); world.worker_count()];
         self.greedy.reset(world);
+        // The mop-up drives workers only (the stations keep their own rules): skip greedy's station paths.
+        self.greedy.plan_only(Role::Worker);
     }
 
     fn act(&mut self, world: &World, actions: &mut [Action]) {

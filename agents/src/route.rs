@@ -125,12 +125,34 @@ pub struct Mover {
 
 /// Whether a disc of `radius` can move straight from `a` to `b` without touching a wall (sampled every 0.1 m).
 pub fn straight_line_clear(world: &World, a: Vec2, b: Vec2, radius: f32) -> bool {
+    let map = world.map();
     let d = a.distance(b);
     let samples = (d / 0.1).ceil().max(1.0) as usize;
-    (1..=samples).all(|i| {
-        let t = i as f32 / samples as f32;
-        world.map().disc_is_free(a + (b - a) * t, radius)
-    })
+    let spacing = d / samples as f32;
+    let mut i = 1;
+    while i <= samples {
+        let q = a + (b - a) * (i as f32 / samples as f32);
+        // The raster's clearance bound at `q` holds for every point of its cell, and a point `k`
+        // samples on is at most `k x spacing` nearer a wall: those samples are free too, without asking.
+        // The same answer as asking every sample, with far fewer questions on open ground.
+        let bound = map.raster.cell_of(q).map_or(-1.0, |(col, row)| {
+            map.clearance_lower_bound[row * map.raster.cols + col]
+        });
+        if bound >= radius {
+            let free_ahead = if spacing > 0.0 {
+                ((bound - radius) / spacing) as usize
+            } else {
+                samples
+            };
+            i += 1 + free_ahead;
+            continue;
+        }
+        if !map.disc_is_free(q, radius) {
+            return false;
+        }
+        i += 1;
+    }
+    true
 }
 
 impl Mover {
