@@ -11,6 +11,7 @@ pub mod grid;
 pub mod mixed;
 pub mod mobile_bcd;
 pub mod mobile_mstc;
+pub mod mop_up;
 pub mod mstc;
 pub mod nav;
 pub mod reach;

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use tender_agents::mixed::MixedTeam;
+use tender_agents::mop_up::{MOP_UP_SUFFIX, MopUp};
 use tender_agents::{PLANNER_NAMES, Planner, planner_by_name};
 use tender_trainer::LearnedPlanner;
 use tender_world::Scenario;
@@ -14,7 +15,8 @@ use tender_world::Scenario;
 #[derive(clap::Args, Clone, Debug)]
 pub struct PlannerArgs {
     /// Planner: greedy, mobile-bcd, static-mstc, mobile-mstc, learned; or a mixed team, `WORKERS/STATIONS`
-    /// (e.g. `learned/greedy`: the learned workers with greedy's stations).
+    /// (e.g. `learned/greedy`: the learned workers with greedy's stations); either with `+mop-up` (e.g.
+    /// `learned+mop-up`): a worker that stops finding new ground follows greedy's mop-up from then on.
     #[arg(long, default_value = "greedy")]
     pub planner: String,
     /// Policy file for `--planner learned` (default: the shipped `policies/<scenario>.tck` of the scenario).
@@ -59,12 +61,21 @@ pub fn shipped_policy(scenario: &str) -> PathBuf {
     dir.join(format!("{scenario}.tck"))
 }
 
+/// A spec without its `+mop-up` suffix, and whether it had one.
+fn split_mop_up(spec: &str) -> (&str, bool) {
+    match spec.strip_suffix(MOP_UP_SUFFIX) {
+        Some(team) => (team, true),
+        None => (spec, false),
+    }
+}
+
 /// Checks a planner spec's names without building it: an error names the unknown one and lists the known.
 pub fn check_spec(spec: &str) -> Result<()> {
+    let (spec, _) = split_mop_up(spec);
     for half in halves(spec)? {
         if !names().contains(&half) {
             bail!(
-                "unknown planner `{half}`; available: {} (or WORKERS/STATIONS, e.g. `learned/greedy`)",
+                "unknown planner `{half}`; available: {} (or WORKERS/STATIONS, e.g. `learned/greedy`; either with `+mop-up`)",
                 names().join(", ")
             );
         }
@@ -74,7 +85,10 @@ pub fn check_spec(spec: &str) -> Result<()> {
 
 /// Whether a spec has a `learned` half (or is `learned`): the planners that take `--checkpoint`.
 pub fn uses_learned(spec: &str) -> bool {
-    spec.split('/').any(|half| half == "learned")
+    split_mop_up(spec)
+        .0
+        .split('/')
+        .any(|half| half == "learned")
 }
 
 /// The planner names of a spec: one (`greedy`), or the workers' and the stations' of a mixed team
@@ -89,6 +103,21 @@ fn halves(spec: &str) -> Result<Vec<&str>> {
 
 /// The planner of a spec ([`PlannerArgs::planner`]); `checkpoint` is for its `learned` half or halves.
 pub fn make(
+    spec: &str,
+    checkpoint: Option<&Path>,
+    scenario: &Scenario,
+) -> Result<Box<dyn Planner>> {
+    let (team, mop_up) = split_mop_up(spec);
+    let planner = make_team(team, checkpoint, scenario)?;
+    Ok(if mop_up {
+        Box::new(MopUp::new(planner))
+    } else {
+        planner
+    })
+}
+
+/// The planner of a spec without `+mop-up`.
+fn make_team(
     spec: &str,
     checkpoint: Option<&Path>,
     scenario: &Scenario,

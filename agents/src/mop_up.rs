@@ -1,0 +1,130 @@
+//! A team planner with the baselines' mop-up: an inner planner drives the team, and a worker that stops
+//! finding new ground (less than [`MOP_UP_AREA`] covered in [`MOP_UP_IDLE_SECONDS`] of being free to work)
+//! follows greedy's nearest-uncovered rule from then on, as every baseline's workers do once their routes
+//! are done (`README.md`, "Planners"). Made for the learned team, whose workers cover most of a campus
+//! sooner than the baselines and then leave slivers along walls that they never come back for
+//! (`docs/learning.md`); its stations stay the inner planner's.
+
+use glam::Vec2;
+use tender_world::{Action, Role, World};
+
+use crate::{GreedyPlanner, Planner};
+
+/// What a planner spec ends with to get the mop-up (`learned+mop-up`).
+pub const MOP_UP_SUFFIX: &str = "+mop-up";
+/// Simulated seconds of being free to work (not docked, not exhausted) ...
+pub const MOP_UP_IDLE_SECONDS: f32 = 60.0;
+/// ... in which a worker covering less than this many square metres of new ground switches to the mop-up.
+/// A worker at its top speed sweeps about a hundred times as much in that time on open ground.
+pub const MOP_UP_AREA: f32 = 1.0;
+
+/// See the module documentation.
+pub struct MopUp {
+    inner: Box<dyn Planner>,
+    greedy: GreedyPlanner,
+    mop_up: Vec<Action>,
+    /// Per worker: points covered since its last progress mark ...
+    progress: Vec<u32>,
+    /// ... free steps since then ...
+    idle_steps: Vec<u32>,
+    /// ... and whether it has switched to the mop-up (for the rest of the episode).
+    switched: Vec<bool>,
+    /// Whether this planner plans the workers at all ([`Planner::plan_only`]).
+    workers_planned: bool,
+}
+
+impl MopUp {
+    pub fn new(inner: Box<dyn Planner>) -> MopUp {
+        let mut greedy = GreedyPlanner::default();
+        greedy.plan_only(Role::Worker);
+        MopUp {
+            inner,
+            greedy,
+            mop_up: Vec::new(),
+            progress: Vec::new(),
+            idle_steps: Vec::new(),
+            switched: Vec::new(),
+            workers_planned: true,
+        }
+    }
+
+    /// Which workers have switched to the mop-up so far.
+    pub fn switched(&self) -> &[bool] {
+        &self.switched
+    }
+
+    /// Counts the last step's new ground of every worker still driven by the inner planner.
+    fn count_progress(&mut self, world: &World) {
+        let s = world.scenario();
+        let res = s.sim.raster_resolution;
+        let enough = (MOP_UP_AREA / (res * res)).ceil() as u32;
+        let patience = (MOP_UP_IDLE_SECONDS / s.sim.dt).round() as u32;
+        let credit = world.coverage_credit();
+        for w in 0..world.worker_count() {
+            if self.switched[w] || world.docked_on(w).is_some() || world.is_exhausted(w) {
+                continue;
+            }
+            self.progress[w] += credit[w];
+            if self.progress[w] >= enough {
+                self.progress[w] = 0;
+                self.idle_steps[w] = 0;
+            } else {
+                self.idle_steps[w] += 1;
+                self.switched[w] = self.idle_steps[w] >= patience;
+            }
+        }
+    }
+}
+
+impl Planner for MopUp {
+    fn name(&self) -> &'static str {
+        "mop-up"
+    }
+
+    fn reset(&mut self, world: &World) {
+        self.inner.reset(world);
+        self.greedy.reset(world);
+        let m = world.worker_count();
+        self.progress = vec![0; m];
+        self.idle_steps = vec![0; m];
+        self.switched = vec![false; m];
+    }
+
+    fn act(&mut self, world: &World, actions: &mut [Action]) {
+        self.inner.act(world, actions);
+        if !self.workers_planned {
+            return;
+        }
+        self.count_progress(world);
+        if self.switched.iter().any(|&s| s) {
+            self.mop_up.clear();
+            self.mop_up.resize(actions.len(), [0.0, 0.0]);
+            self.greedy.act(world, &mut self.mop_up);
+            for (w, _) in self.switched.iter().enumerate().filter(|(_, s)| **s) {
+                actions[w] = self.mop_up[w];
+            }
+        }
+    }
+
+    fn plan_only(&mut self, role: Role) {
+        self.inner.plan_only(role);
+        self.workers_planned = role == Role::Worker;
+    }
+
+    fn waits(&self) -> u32 {
+        self.inner.waits()
+    }
+
+    fn give_up(&self, world: &World) -> Option<String> {
+        // Once every worker mops up, greedy's reach decides what is beyond the team.
+        if !self.switched.is_empty() && self.switched.iter().all(|&s| s) {
+            self.greedy.give_up(world)
+        } else {
+            self.inner.give_up(world)
+        }
+    }
+
+    fn planned_paths(&self) -> Vec<(usize, Vec<Vec2>)> {
+        self.inner.planned_paths()
+    }
+}
