@@ -307,7 +307,10 @@ impl GreedyPlanner {
     }
 
     /// `track` from the worker's cell `start` on, when its goal may be kept ([`Track::keepable`] and
-    /// still `goal_ok`) and `start` is one of the path's first cells.
+    /// still `goal_ok`) and the worker has moved on along the path since it was planned (`start` is one of
+    /// the path's first cells, not the first): a worker that makes no way (a jam in a door) searches again,
+    /// and the claims of the others may send it elsewhere (kept without progress, the tracks of a greedy
+    /// team in a hall of lanes jammed it at one door, gen-lanes-medium-2).
     fn kept_track(track: &Track, start: usize, goal_ok: impl Fn(usize) -> bool) -> Option<Track> {
         let goal = track.goal?;
         if !track.keepable || !goal_ok(goal) {
@@ -317,7 +320,8 @@ impl GreedyPlanner {
             .path
             .iter()
             .take(LOOKAHEAD * 4)
-            .position(|&c| c == start)?;
+            .position(|&c| c == start)
+            .filter(|&at| at > 0)?;
         Some(Track {
             path: track.path[at..].to_vec(),
             goal: Some(goal),
