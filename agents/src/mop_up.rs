@@ -59,12 +59,11 @@ impl MopUp {
         let res = s.sim.raster_resolution;
         let enough = (MOP_UP_AREA / (res * res)).ceil() as u32;
         let patience = (MOP_UP_IDLE_SECONDS / s.sim.dt).round() as u32;
-        let credit = world.coverage_credit();
-        for w in 0..world.worker_count() {
+        for (w, &credit) in world.coverage_credit().iter().enumerate() {
             if self.switched[w] || world.docked_on(w).is_some() || world.is_exhausted(w) {
                 continue;
             }
-            self.progress[w] += credit[w];
+            self.progress[w] += credit;
             if self.progress[w] >= enough {
                 self.progress[w] = 0;
                 self.idle_steps[w] = 0;

@@ -317,17 +317,18 @@ fn shipped_star_policy_runs_out_of_the_box_and_a_missing_one_is_named() {
         coverage > 10.0,
         "the shipped policy covers something in 30 s: {stdout}"
     );
+    // A scenario without a shipped policy (every built-in test case has one).
     let (ok, _, stderr) = tender(&[
         "run",
         "--scenario",
-        "cuhksz-1",
+        TINY,
         "--planner",
         "learned",
         "--max-steps",
         "10",
     ]);
     assert!(
-        !ok && stderr.contains("no shipped policy for scenario `cuhksz-1`"),
+        !ok && stderr.contains("no shipped policy for scenario `tiny-square`"),
         "{stderr}"
     );
 }
