@@ -788,78 +788,60 @@ fn centralized_ppo_network_matches_finite_differences() {
     );
 }
 
-#[test]
-fn imitation_reaches_only_the_roles_it_names() {
-    let mut r = rng(95);
-    let mut nets = Networks::new(96);
+/// The set-up of the imitation tests: networks and a labelled buffer of 3 team steps (2 workers, 1 station).
+fn imitation_setup(seed: u64) -> (Networks, Team, UpdateBuffer) {
+    let mut r = rng(seed);
+    let mut nets = Networks::new(seed + 1);
     let team = Team {
         workers: 2,
         stations: 1,
     };
     nets.critic.observe_team_sizes(&[0.0; 3], 3);
     let buffer = poca_buffer(&mut nets, team, 3, &mut r);
-    let gradients = |imitation: f32, imitating: [bool; 2]| {
-        let settings = StepSettings {
-            epsilon: 0.2,
-            beta: 5e-3,
-            streams: STREAMS,
-            total_samples: 9,
-            use_curiosity: false,
-            imitation,
-            imitating,
-        };
-        let mut copy = nets.clone();
-        copy.zero_grad();
-        minibatch_gradients(
-            &mut copy,
-            team,
-            &buffer,
-            settings,
-            &mut Workspace::default(),
-        );
-        let mut grads = [Vec::new(), Vec::new()];
-        for (g, actor) in grads.iter_mut().zip(copy.actors.iter_mut()) {
-            actor.visit("", &mut |_, p| g.extend_from_slice(&p.grad));
-        }
-        grads
+    (nets, team, buffer)
+}
+
+/// Each actor's gradient of the POCA objective with the imitation term at `imitation` for the roles in
+/// `imitating`, and the term's value.
+fn imitation_gradients(
+    nets: &Networks,
+    team: Team,
+    buffer: &UpdateBuffer,
+    imitation: f32,
+    imitating: [bool; 2],
+) -> ([Vec<f32>; 2], f32) {
+    let settings = StepSettings {
+        epsilon: 0.2,
+        beta: 5e-3,
+        streams: STREAMS,
+        total_samples: 9,
+        use_curiosity: false,
+        imitation,
+        imitating,
     };
-    let none = gradients(0.0, [true, true]);
-    let stations = gradients(2.0, [false, true]);
+    let mut copy = nets.clone();
+    copy.zero_grad();
+    let report = minibatch_gradients(&mut copy, team, buffer, settings, &mut Workspace::default());
+    let mut grads = [Vec::new(), Vec::new()];
+    for (g, actor) in grads.iter_mut().zip(copy.actors.iter_mut()) {
+        actor.visit("", &mut |_, p| g.extend_from_slice(&p.grad));
+    }
+    (grads, report.imitation)
+}
+
+#[test]
+fn imitation_reaches_only_the_roles_it_names() {
+    let (nets, team, buffer) = imitation_setup(95);
+    let (none, _) = imitation_gradients(&nets, team, &buffer, 0.0, [true, true]);
+    let (stations, _) = imitation_gradients(&nets, team, &buffer, 2.0, [false, true]);
     assert_eq!(stations[0], none[0], "the workers' actor does not imitate");
     assert_ne!(stations[1], none[1], "the stations' actor does");
 }
 
 #[test]
 fn unlabelled_samples_add_nothing_to_imitation() {
-    let mut r = rng(97);
-    let mut nets = Networks::new(98);
-    let team = Team {
-        workers: 2,
-        stations: 1,
-    };
-    nets.critic.observe_team_sizes(&[0.0; 3], 3);
-    let mut buffer = poca_buffer(&mut nets, team, 3, &mut r);
-    let run = |buffer: &UpdateBuffer, imitation: f32| {
-        let settings = StepSettings {
-            epsilon: 0.2,
-            beta: 5e-3,
-            streams: STREAMS,
-            total_samples: 9,
-            use_curiosity: false,
-            imitation,
-            imitating: [true, true],
-        };
-        let mut copy = nets.clone();
-        copy.zero_grad();
-        let report =
-            minibatch_gradients(&mut copy, team, buffer, settings, &mut Workspace::default());
-        let mut grads = [Vec::new(), Vec::new()];
-        for (g, actor) in grads.iter_mut().zip(copy.actors.iter_mut()) {
-            actor.visit("", &mut |_, p| g.extend_from_slice(&p.grad));
-        }
-        (grads, report.imitation)
-    };
-    let (none, _) = run(&buffer, 0.0);
+    let (nets, team, mut buffer) = imitation_setup(97);
+    let (none, _) = imitation_gradients(&nets, team, &buffer, 0.0, [true, true]);
     // No label for the workers (slots 0 and 1 of every team step): the expert said nothing about them.
     let slots = team.slots();
     for (i, label) in buffer.expert.iter_mut().enumerate() {
@@ -867,7 +849,7 @@ fn unlabelled_samples_add_nothing_to_imitation() {
             *label = tender_trainer::expert::NO_LABEL;
         }
     }
-    let (masked, imitation) = run(&buffer, 2.0);
+    let (masked, imitation) = imitation_gradients(&nets, team, &buffer, 2.0, [true, true]);
     assert!(imitation.is_finite() && imitation > 0.0, "{imitation}");
     assert_eq!(masked[0], none[0], "unlabelled workers are not pulled");
     assert_ne!(masked[1], none[1], "the labelled station is");
