@@ -355,7 +355,9 @@ fn cluster_up_ends_by_itself_after_its_episodes() {
 #[test]
 fn agents_of_a_killed_world_server_exit_with_a_clear_message() {
     let name = cluster("server-killed");
-    let mut server = world_server(&name, "cuhksz-1", "5000");
+    // Several episodes: greedy's incremental end game drives a whole cuhksz-1 episode (30,600 steps) in
+    // under the 2.5 s before the kill, and a server that ended its one episode is not a dead server.
+    let mut server = world_server_with(&name, "cuhksz-1", "5000", &["--episodes", "4"]);
     let agents: Vec<Process> = ["worker", "station"]
         .iter()
         .map(|role| agent(&name, role, "greedy", &[]))
@@ -365,9 +367,12 @@ fn agents_of_a_killed_world_server_exit_with_a_clear_message() {
     server.wait().unwrap();
     let killed = Instant::now();
     for agent in agents {
-        let (ok, _, stderr) = finish(agent, Duration::from_secs(10));
+        let (ok, stdout, stderr) = finish(agent, Duration::from_secs(10));
         let took = killed.elapsed();
-        assert!(!ok, "an agent of a dead server must not end as a success");
+        assert!(
+            !ok,
+            "an agent of a dead server must not end as a success: {stdout}{stderr}"
+        );
         assert!(
             stderr.contains("world-server is gone"),
             "unclear message: {stderr}"
