@@ -26,7 +26,7 @@ struct Track {
     path: Vec<usize>,
     goal: Option<usize>,
     /// The goal is a window target ([`GreedyPlanner::target`]) that no earlier worker had claimed when it
-    /// was searched: such a track may be kept across re-plans ([`GreedyPlanner::kept_track`]).
+    /// was searched: such a track may be kept across re-plans ([`GreedyPlanner::keep_track`]).
     keepable: bool,
 }
 
@@ -262,10 +262,9 @@ impl GreedyPlanner {
             // ahead get nearer by exactly the steps made and every other cell by at most that, and the
             // targets only go (points are never uncovered again), so a goal that is still an unclaimed
             // target is still a nearest one (up to ties) for a worker still on the path.
-            if let Some(kept) =
-                Self::kept_track(&self.tracks[worker], start, |c| target[c] && unclaimed(c))
-            {
-                self.tracks[worker] = kept;
+            if Self::keep_track(&mut self.tracks[worker], start, |c| {
+                target[c] && unclaimed(c)
+            }) {
                 return;
             }
             let any_target = self.target_count > 0;
@@ -306,27 +305,26 @@ impl GreedyPlanner {
         };
     }
 
-    /// `track` from the worker's cell `start` on, when its goal may be kept ([`Track::keepable`] and
-    /// still `goal_ok`) and the worker has moved on along the path since it was planned (`start` is one of
-    /// the path's first cells, not the first): a worker that makes no way (a jam in a door) searches again,
-    /// and the claims of the others may send it elsewhere (kept without progress, the tracks of a greedy
-    /// team in a hall of lanes jammed it at one door, gen-lanes-medium-2).
-    fn kept_track(track: &Track, start: usize, goal_ok: impl Fn(usize) -> bool) -> Option<Track> {
-        let goal = track.goal?;
-        if !track.keepable || !goal_ok(goal) {
-            return None;
+    /// Trims `track` to start at the worker's cell `start` and says `true`, when its goal may be kept
+    /// ([`Track::keepable`] and still `goal_ok`) and the worker has moved on along the path since it was
+    /// planned (`start` is one of the path's first cells, not the first): a worker that makes no way (a jam
+    /// in a door) searches again, and the claims of the others may send it elsewhere (kept without progress,
+    /// the tracks of a greedy team in a hall of lanes jammed it at one door, gen-lanes-medium-2).
+    fn keep_track(track: &mut Track, start: usize, goal_ok: impl Fn(usize) -> bool) -> bool {
+        if !track.keepable || !track.goal.is_some_and(&goal_ok) {
+            return false;
         }
-        let at = track
+        let Some(at) = track
             .path
             .iter()
             .take(LOOKAHEAD * 4)
             .position(|&c| c == start)
-            .filter(|&at| at > 0)?;
-        Some(Track {
-            path: track.path[at..].to_vec(),
-            goal: Some(goal),
-            keepable: true,
-        })
+            .filter(|&at| at > 0)
+        else {
+            return false;
+        };
+        track.path.drain(..at);
+        true
     }
 
     fn plan_station(&mut self, world: &World, station: usize, target_worker: Option<usize>) {
