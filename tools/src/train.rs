@@ -11,7 +11,6 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use tender_trainer::central::CentralTrainer;
 use tender_trainer::checkpoint::{Checkpoint, CheckpointMeta};
-use tender_trainer::episodes::GoalCurriculum;
 use tender_trainer::planner::{Acting, EvalOutcome, evaluate_actors};
 use tender_trainer::poca::{Learner, Networks, Trainer};
 use tender_world::Scenario;
@@ -724,7 +723,7 @@ fn run_stage(
         );
         learner.updates = updates;
         learner.goals =
-            GoalCurriculum::new(&hyper.coverage_goals, hyper.goal_promotion, goal_level);
+            hyper.goal_curriculum(goal_level);
         let description = RunDescription {
             scenario_text: scenario.text.clone(),
             scenario_source: scenario.source.clone(),

@@ -282,7 +282,7 @@ impl CentralTrainer {
             finished: Vec::new(),
             clocks: vec![EpisodeClock::default(); envs],
             shaping: FrontierShaping::for_worlds(&map, hyper.frontier_shaping, envs),
-            goals: GoalCurriculum::new(&hyper.coverage_goals, hyper.goal_promotion, 0),
+            goals: hyper.goal_curriculum(0),
             hyper,
         };
         trainer.observe();

@@ -190,10 +190,11 @@ pub struct GoalCurriculum {
 }
 
 impl GoalCurriculum {
-    /// `goals` below 1.0, rising; 1.0 is appended. `level` resumes a saved curriculum.
-    pub fn new(goals: &[f64], promote_at: f32, level: usize) -> GoalCurriculum {
-        let mut all: Vec<f64> = goals.iter().copied().filter(|&g| g < 1.0).collect();
-        all.push(1.0);
+    /// `goals` below `last`, rising; `last` (the episode's success, 1.0 unless training a sweep for a
+    /// mop-up: `Hyperparameters::success_coverage`) is appended. `level` resumes a saved curriculum.
+    pub fn new(goals: &[f64], last: f64, promote_at: f32, level: usize) -> GoalCurriculum {
+        let mut all: Vec<f64> = goals.iter().copied().filter(|&g| g < last).collect();
+        all.push(last);
         GoalCurriculum {
             level: level.min(all.len() - 1),
             goals: all,

@@ -81,6 +81,11 @@ pub struct Hyperparameters {
     /// Success rate over the last [`crate::episodes::GOAL_WINDOW`] episodes that raises the coverage goal.
     #[serde(default = "default_goal_promotion")]
     pub goal_promotion: f32,
+    /// Coverage at which a training episode ends as a success, the last coverage goal (ours; 1.0, full
+    /// coverage, by default). Below 1.0 the team learns a sweep that hands the rest to a mop-up
+    /// (`--planner learned+mop-up`, `agents/src/mop_up.rs`), which is how it is then evaluated.
+    #[serde(default = "default_success_coverage")]
+    pub success_coverage: f64,
     /// Train in hard energy (a worker with no charge stops, as at evaluation) instead of soft.
     #[serde(default)]
     pub hard_energy: bool,
@@ -145,6 +150,9 @@ fn legacy_action_mapping() -> ActionMapping {
 fn default_goal_promotion() -> f32 {
     0.8
 }
+fn default_success_coverage() -> f64 {
+    1.0
+}
 fn default_endgame_holes() -> u32 {
     8
 }
@@ -179,6 +187,7 @@ impl Default for Hyperparameters {
             stall_decisions: 0,
             coverage_goals: Vec::new(),
             goal_promotion: default_goal_promotion(),
+            success_coverage: default_success_coverage(),
             hard_energy: false,
             mark_uncovered: false,
             frontier_shaping: 0.0,
@@ -306,6 +315,18 @@ impl Hyperparameters {
             "must be rising values in (0, 1) (full coverage is always the last goal)",
         )?;
         check(
+            self.success_coverage > 0.0 && self.success_coverage <= 1.0,
+            "success_coverage",
+            self.success_coverage,
+            "must be in (0, 1]",
+        )?;
+        check(
+            goals.iter().all(|g| *g < self.success_coverage),
+            "coverage_goals",
+            format!("{goals:?}"),
+            "must be below success_coverage",
+        )?;
+        check(
             unit(self.goal_promotion),
             "goal_promotion",
             self.goal_promotion,
@@ -378,6 +399,16 @@ impl Hyperparameters {
             return self.imitation_strength;
         }
         self.imitation_strength * (1.0 - step as f32 / self.imitation_steps as f32).max(0.0)
+    }
+
+    /// The coverage-goal curriculum of these hyperparameters, at `level` (0: a new one; else resumed).
+    pub fn goal_curriculum(&self, level: usize) -> GoalCurriculum {
+        GoalCurriculum::new(
+            &self.coverage_goals,
+            self.success_coverage,
+            self.goal_promotion,
+            level,
+        )
     }
 
     /// The training-episode settings of these hyperparameters.
@@ -1235,7 +1266,7 @@ impl Learner {
     ) -> Learner {
         Learner {
             team: Team::of(scenario),
-            goals: GoalCurriculum::new(&hyper.coverage_goals, hyper.goal_promotion, 0),
+            goals: hyper.goal_curriculum(0),
             hyper,
             nets,
             buffer: UpdateBuffer::default(),
@@ -1555,7 +1586,7 @@ impl Trainer {
     /// Resumes the coverage-goal curriculum at `level` (rollout and learner alike).
     pub fn set_goal_level(&mut self, level: usize) {
         let h = &self.learner.hyper;
-        self.learner.goals = GoalCurriculum::new(&h.coverage_goals, h.goal_promotion, level);
+        self.learner.goals = h.goal_curriculum(level);
         self.rollout.goals = self.learner.goals.clone();
     }
 

@@ -187,7 +187,7 @@ impl Rollout {
             clocks,
             shaping: FrontierShaping::for_worlds(&worlds_map, hyper.frontier_shaping, envs),
             rules: hyper.episode_rules(),
-            goals: GoalCurriculum::new(&hyper.coverage_goals, hyper.goal_promotion, 0),
+            goals: hyper.goal_curriculum(0),
             observation: hyper.observation_options(),
             endgame,
             experts: Vec::new(),

@@ -171,7 +171,7 @@ fn reaching_the_coverage_goal_is_a_success_with_the_finish_bonus() {
 
 #[test]
 fn the_goal_curriculum_rises_after_a_window_of_successes() {
-    let mut goals = GoalCurriculum::new(&[0.9, 0.97], 0.75, 0);
+    let mut goals = GoalCurriculum::new(&[0.9, 0.97], 1.0, 0.75, 0);
     assert_eq!(goals.goal(), 0.9);
     for i in 0..GOAL_WINDOW - 1 {
         assert!(
@@ -187,18 +187,52 @@ fn the_goal_curriculum_rises_after_a_window_of_successes() {
     }
     assert_eq!(goals.goal(), 0.97);
     // A rate just under the threshold does not promote; the last goal is full coverage and stays.
-    let mut goals = GoalCurriculum::new(&[0.9], 0.75, 0);
+    let mut goals = GoalCurriculum::new(&[0.9], 1.0, 0.75, 0);
     let successes = (GOAL_WINDOW as f64 * 0.75).ceil() as usize - 1;
     for i in 0..GOAL_WINDOW {
         assert!(!goals.record(i < successes));
     }
     assert_eq!(goals.goal(), 0.9);
-    let mut top = GoalCurriculum::new(&[0.9], 0.5, 1);
+    let mut top = GoalCurriculum::new(&[0.9], 1.0, 0.5, 1);
     assert_eq!(top.goal(), 1.0);
     for _ in 0..2 * GOAL_WINDOW {
         top.record(true);
     }
     assert_eq!((top.goal(), top.level()), (1.0, 1));
+}
+
+#[test]
+fn a_success_coverage_below_one_is_the_last_goal_and_stays() {
+    // A sweep trained for a mop-up: goals at or above the success coverage are dropped, and every
+    // success keeps the goal where it is (full coverage is never appended).
+    let mut goals = GoalCurriculum::new(&[0.9, 0.98], 0.95, 0.5, 0);
+    assert_eq!(goals.goal(), 0.9);
+    for _ in 0..GOAL_WINDOW {
+        goals.record(true);
+    }
+    assert_eq!((goals.goal(), goals.level()), (0.95, 1));
+    for _ in 0..4 * GOAL_WINDOW {
+        assert!(!goals.record(true));
+    }
+    assert_eq!(goals.goal(), 0.95);
+    let hyper = Hyperparameters {
+        success_coverage: 0.98,
+        ..Hyperparameters::default()
+    };
+    assert_eq!(hyper.goal_curriculum(0).goal(), 0.98);
+    for bad in [0.0, 1.5, f64::NAN] {
+        let hyper = Hyperparameters {
+            success_coverage: bad,
+            ..Hyperparameters::default()
+        };
+        assert_eq!(hyper.validate().unwrap_err().0, "success_coverage", "{bad}");
+    }
+    let goals_above = Hyperparameters {
+        coverage_goals: vec![0.99],
+        success_coverage: 0.98,
+        ..Hyperparameters::default()
+    };
+    assert_eq!(goals_above.validate().unwrap_err().0, "coverage_goals");
 }
 
 #[test]

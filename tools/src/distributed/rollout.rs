@@ -12,7 +12,6 @@ use anyhow::{Context, Result, bail};
 
 use tender_runtime::WeightsHeader;
 use tender_runtime::training::{RolloutPorts, SendOutcome};
-use tender_trainer::episodes::GoalCurriculum;
 use tender_trainer::nets::Actor;
 use tender_trainer::poca::{Chunk, Hyperparameters, Networks, Rollout, Team, collect_chunk};
 
@@ -386,7 +385,7 @@ fn load_weights(active: &mut Active, header: &WeightsHeader, payload: &[f32]) ->
         && level != rollout.goals.level()
     {
         let h = &active.hyper;
-        rollout.goals = GoalCurriculum::new(&h.coverage_goals, h.goal_promotion, level);
+        rollout.goals = h.goal_curriculum(level);
     }
     Ok(header.shutdown == 1)
 }
