@@ -1,6 +1,7 @@
 //! A team planner with the baselines' mop-up: an inner planner drives the team, and a worker that stops
-//! finding new ground (less than [`MOP_UP_AREA`] covered in [`MOP_UP_IDLE_SECONDS`] of being free to work)
-//! follows greedy's nearest-uncovered rule from then on, as every baseline's workers do once their routes
+//! finding new ground (less than [`MopUpRule::area`] covered in [`MopUpRule::idle_seconds`] of being free
+//! to work; by default [`MOP_UP_AREA`] in [`MOP_UP_IDLE_SECONDS`]) follows greedy's nearest-uncovered rule
+//! from then on, as every baseline's workers do once their routes
 //! are done (`README.md`, "Planners"). Made for the learned team, whose workers cover most of a campus
 //! sooner than the baselines and then leave slivers along walls that they never come back for
 //! (`docs/learning.md`); its stations stay the inner planner's.
@@ -10,7 +11,8 @@ use tender_world::{Action, Role, World};
 
 use crate::{GreedyPlanner, Planner};
 
-/// What a planner spec ends with to get the mop-up (`learned+mop-up`).
+/// What a planner spec ends with to get the mop-up (`learned+mop-up`, or `learned+mop-up:SECONDS:AREA`
+/// for another rule: [`MopUpRule::parse`]).
 pub const MOP_UP_SUFFIX: &str = "+mop-up";
 /// Simulated seconds of being free to work (not docked, not exhausted) ...
 pub const MOP_UP_IDLE_SECONDS: f32 = 60.0;
@@ -18,9 +20,56 @@ pub const MOP_UP_IDLE_SECONDS: f32 = 60.0;
 /// A worker at its top speed sweeps about a hundred times as much in that time on open ground.
 pub const MOP_UP_AREA: f32 = 1.0;
 
+/// When a worker switches: less than `area` square metres of new ground in `idle_seconds` of being free.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MopUpRule {
+    pub idle_seconds: f32,
+    pub area: f32,
+}
+
+impl Default for MopUpRule {
+    fn default() -> MopUpRule {
+        MopUpRule {
+            idle_seconds: MOP_UP_IDLE_SECONDS,
+            area: MOP_UP_AREA,
+        }
+    }
+}
+
+impl MopUpRule {
+    /// The rule of what follows [`MOP_UP_SUFFIX`] in a spec: nothing (the default rule) or
+    /// `:SECONDS:AREA` (e.g. `:30:5`: less than 5 m² in 30 s), both positive and finite.
+    pub fn parse(rest: &str) -> Result<MopUpRule, String> {
+        if rest.is_empty() {
+            return Ok(MopUpRule::default());
+        }
+        let bad = || {
+            format!(
+                "`{MOP_UP_SUFFIX}{rest}`: expected `{MOP_UP_SUFFIX}` or `{MOP_UP_SUFFIX}:SECONDS:AREA` \
+                 (e.g. `{MOP_UP_SUFFIX}:30:5`: a worker covering less than 5 m² in 30 s of being free \
+                 switches), both positive numbers"
+            )
+        };
+        let fields: Vec<&str> = rest.strip_prefix(':').ok_or_else(bad)?.split(':').collect();
+        let [seconds, area] = fields[..] else {
+            return Err(bad());
+        };
+        let number = |text: &str| {
+            text.parse::<f32>()
+                .ok()
+                .filter(|x| x.is_finite() && *x > 0.0)
+        };
+        match (number(seconds), number(area)) {
+            (Some(idle_seconds), Some(area)) => Ok(MopUpRule { idle_seconds, area }),
+            _ => Err(bad()),
+        }
+    }
+}
+
 /// See the module documentation.
 pub struct MopUp {
     inner: Box<dyn Planner>,
+    rule: MopUpRule,
     greedy: GreedyPlanner,
     mop_up: Vec<Action>,
     /// Per worker: points covered since its last progress mark ...
@@ -34,11 +83,17 @@ pub struct MopUp {
 }
 
 impl MopUp {
+    /// The default rule ([`MOP_UP_AREA`] in [`MOP_UP_IDLE_SECONDS`]).
     pub fn new(inner: Box<dyn Planner>) -> MopUp {
+        MopUp::with_rule(inner, MopUpRule::default())
+    }
+
+    pub fn with_rule(inner: Box<dyn Planner>, rule: MopUpRule) -> MopUp {
         let mut greedy = GreedyPlanner::default();
         greedy.plan_only(Role::Worker);
         MopUp {
             inner,
+            rule,
             greedy,
             mop_up: Vec::new(),
             progress: Vec::new(),
@@ -57,8 +112,8 @@ impl MopUp {
     fn count_progress(&mut self, world: &World) {
         let s = world.scenario();
         let res = s.sim.raster_resolution;
-        let enough = (MOP_UP_AREA / (res * res)).ceil() as u32;
-        let patience = (MOP_UP_IDLE_SECONDS / s.sim.dt).round() as u32;
+        let enough = (self.rule.area / (res * res)).ceil() as u32;
+        let patience = (self.rule.idle_seconds / s.sim.dt).round() as u32;
         for (w, &credit) in world.coverage_credit().iter().enumerate() {
             if self.switched[w] || world.docked_on(w).is_some() || world.is_exhausted(w) {
                 continue;

@@ -1,7 +1,7 @@
 //! The mop-up wrapper (`MopUp`, `--planner P+mop-up`): a worker that stops finding new ground follows
 //! greedy's nearest-uncovered rule from then on; workers that keep covering stay with the inner planner.
 
-use tender_agents::mop_up::{MOP_UP_IDLE_SECONDS, MopUp};
+use tender_agents::mop_up::{MOP_UP_IDLE_SECONDS, MopUp, MopUpRule};
 use tender_agents::{Planner, planner_by_name};
 use tender_world::{Action, EnergyMode, Scenario, World};
 
@@ -77,4 +77,45 @@ fn workers_that_keep_covering_stay_with_the_inner_planner() {
         b.step(&y);
     }
     assert!(wrapped.switched().iter().all(|&s| !s));
+}
+
+#[test]
+fn a_rule_asking_for_more_ground_sooner_switches_a_slow_worker_that_the_default_keeps() {
+    // Greedy's own workers on star cover far more than 1 m² a minute, so the default rule never switches
+    // them; a rule that asks for more ground than a worker can cover in its window switches every worker
+    // once that window has passed.
+    let (seconds, area) = (5.0, 1000.0);
+    let strict = MopUpRule::parse(&format!(":{seconds}:{area}")).unwrap();
+    assert_eq!(
+        strict,
+        MopUpRule {
+            idle_seconds: seconds,
+            area
+        }
+    );
+    let mut default = MopUp::new(planner_by_name("greedy").unwrap());
+    let mut wrapped = MopUp::with_rule(planner_by_name("greedy").unwrap(), strict);
+    let (mut a, mut b) = (world("star"), world("star"));
+    default.reset(&a);
+    wrapped.reset(&b);
+    let mut actions = vec![[0.0, 0.0]; a.agent_count()];
+    for _ in 0..100 {
+        default.act(&a, &mut actions);
+        a.step(&actions);
+        wrapped.act(&b, &mut actions);
+        b.step(&actions);
+    }
+    assert!(default.switched().iter().all(|&s| !s));
+    assert!(wrapped.switched().iter().all(|&s| s));
+}
+
+#[test]
+fn a_mop_up_rule_is_two_positive_numbers() {
+    assert_eq!(MopUpRule::parse("").unwrap(), MopUpRule::default());
+    for bad in [
+        ":30", ":30:5:1", "30:5", ":0:5", ":30:-1", ":x:5", ":30:inf", ":30:",
+    ] {
+        let err = MopUpRule::parse(bad).unwrap_err();
+        assert!(err.contains(bad), "{bad}: {err}");
+    }
 }

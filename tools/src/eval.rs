@@ -38,9 +38,13 @@ pub struct EvalArgs {
     /// Policy file for `learned` (default: the shipped `policies/<scenario>.tck` of each scenario).
     #[arg(long)]
     checkpoint: Option<PathBuf>,
-    /// Seeds 0..N per scenario and planner.
+    /// Seeds per scenario and planner: world seeds `--first-seed` onwards (0..N by default, the test seeds).
     #[arg(long, default_value_t = 10)]
     seeds: u64,
+    /// World seed of the first run (e.g. 2000: `tender select`'s seeds, to tune on episodes apart from the
+    /// test seeds 0-9).
+    #[arg(long, default_value_t = 0)]
+    first_seed: u64,
     /// Also write one CSV row per run to this file.
     #[arg(long)]
     csv: Option<PathBuf>,
@@ -304,7 +308,10 @@ fn run_all(
 ) -> Result<Vec<Run>> {
     let jobs: Vec<(usize, usize, u64)> = pairs
         .iter()
-        .flat_map(|&(s, p)| (0..args.seeds).map(move |seed| (s, p, seed)))
+        .flat_map(|&(s, p)| {
+            (args.first_seed..args.first_seed.saturating_add(args.seeds))
+                .map(move |seed| (s, p, seed))
+        })
         .collect();
     let bar = ProgressBar::new(jobs.len() as u64);
     bar.set_style(

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use tender_agents::mixed::MixedTeam;
-use tender_agents::mop_up::{MOP_UP_SUFFIX, MopUp};
+use tender_agents::mop_up::{MOP_UP_SUFFIX, MopUp, MopUpRule};
 use tender_agents::{PLANNER_NAMES, Planner, planner_by_name};
 use tender_trainer::LearnedPlanner;
 use tender_world::Scenario;
@@ -16,7 +16,8 @@ use tender_world::Scenario;
 pub struct PlannerArgs {
     /// Planner: greedy, mobile-bcd, static-mstc, mobile-mstc, learned; or a mixed team, `WORKERS/STATIONS`
     /// (e.g. `learned/greedy`: the learned workers with greedy's stations); either with `+mop-up` (e.g.
-    /// `learned+mop-up`): a worker that stops finding new ground follows greedy's mop-up from then on.
+    /// `learned+mop-up`): a worker that stops finding new ground (less than 1 m² in 60 s of being free)
+    /// follows greedy's mop-up from then on; `+mop-up:SECONDS:AREA` for another rule.
     #[arg(long, default_value = "greedy")]
     pub planner: String,
     /// Policy file for `--planner learned` (default: the shipped `policies/<scenario>.tck` of the scenario).
@@ -61,17 +62,30 @@ pub fn shipped_policy(scenario: &str) -> PathBuf {
     dir.join(format!("{scenario}.tck"))
 }
 
-/// A spec without its `+mop-up` suffix, and whether it had one.
-fn split_mop_up(spec: &str) -> (&str, bool) {
-    match spec.strip_suffix(MOP_UP_SUFFIX) {
-        Some(team) => (team, true),
-        None => (spec, false),
+/// A spec without its `+mop-up[:SECONDS:AREA]` suffix, and the mop-up rule if it had one.
+fn split_mop_up(spec: &str) -> Result<(&str, Option<MopUpRule>)> {
+    match spec.find(MOP_UP_SUFFIX) {
+        Some(at) => {
+            let rule = MopUpRule::parse(&spec[at + MOP_UP_SUFFIX.len()..])
+                .map_err(|e| anyhow::anyhow!(e))?;
+            Ok((&spec[..at], Some(rule)))
+        }
+        None => Ok((spec, None)),
+    }
+}
+
+/// For a spec that is the learned team alone, with or without the mop-up (`tender select --planner`):
+/// the mop-up's rule, if any. Anything else is an error naming the spec.
+pub fn learned_mop_up(spec: &str) -> Result<Option<MopUpRule>> {
+    match split_mop_up(spec)? {
+        ("learned", rule) => Ok(rule),
+        _ => bail!("`{spec}`: expected `learned` or `learned{MOP_UP_SUFFIX}[:SECONDS:AREA]`"),
     }
 }
 
 /// Checks a planner spec's names without building it: an error names the unknown one and lists the known.
 pub fn check_spec(spec: &str) -> Result<()> {
-    let (spec, _) = split_mop_up(spec);
+    let (spec, _) = split_mop_up(spec)?;
     for half in halves(spec)? {
         if !names().contains(&half) {
             bail!(
@@ -85,10 +99,8 @@ pub fn check_spec(spec: &str) -> Result<()> {
 
 /// Whether a spec has a `learned` half (or is `learned`): the planners that take `--checkpoint`.
 pub fn uses_learned(spec: &str) -> bool {
-    split_mop_up(spec)
-        .0
-        .split('/')
-        .any(|half| half == "learned")
+    let team = split_mop_up(spec).map_or(spec, |(team, _)| team);
+    team.split('/').any(|half| half == "learned")
 }
 
 /// The planner names of a spec: one (`greedy`), or the workers' and the stations' of a mixed team
@@ -107,12 +119,11 @@ pub fn make(
     checkpoint: Option<&Path>,
     scenario: &Scenario,
 ) -> Result<Box<dyn Planner>> {
-    let (team, mop_up) = split_mop_up(spec);
+    let (team, mop_up) = split_mop_up(spec)?;
     let planner = make_team(team, checkpoint, scenario)?;
-    Ok(if mop_up {
-        Box::new(MopUp::new(planner))
-    } else {
-        planner
+    Ok(match mop_up {
+        Some(rule) => Box::new(MopUp::with_rule(planner, rule)),
+        None => planner,
     })
 }
 

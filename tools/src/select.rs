@@ -11,8 +11,11 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
+use tender_agents::Planner;
+use tender_agents::mop_up::MopUp;
+use tender_trainer::LearnedPlanner;
 use tender_trainer::checkpoint::Checkpoint;
-use tender_trainer::planner::{evaluate_actors, load_actors};
+use tender_trainer::planner::{evaluate_actors, evaluate_planner, load_actors};
 use tender_world::Scenario;
 
 use crate::train::summarize;
@@ -41,6 +44,10 @@ pub struct SelectArgs {
     /// Also write one CSV row per policy to this file.
     #[arg(long)]
     csv: Option<PathBuf>,
+    /// How each policy plays: `learned` (the team as it is), or `learned+mop-up[:SECONDS:AREA]` (with
+    /// greedy's mop-up after it: `--planner` of `tender run`), to pick a sweep for the mop-up.
+    #[arg(long, default_value = "learned")]
+    planner: String,
 }
 
 /// One policy's result.
@@ -80,6 +87,8 @@ pub fn run(args: SelectArgs) -> Result<()> {
     if args.seeds == 0 {
         bail!("--seeds 0: evaluate at least one episode per policy");
     }
+    let mop_up = crate::planners::learned_mop_up(&args.planner)
+        .map_err(|e| anyhow::anyhow!("--planner: {e:#}"))?;
     let files = policy_files(&args.policies)?;
     let seeds: Vec<u64> = (args.first_seed..args.first_seed.saturating_add(args.seeds)).collect();
     let mut scenario: Option<Scenario> = match &args.scenario {
@@ -107,7 +116,18 @@ pub fn run(args: SelectArgs) -> Result<()> {
         };
         let actors = load_actors(&checkpoint)
             .with_context(|| format!("{}: no MA-POCA actors", path.display()))?;
-        let outcomes = evaluate_actors(&actors, checkpoint.header.acting(), scenario, &seeds);
+        let acting = checkpoint.header.acting();
+        let outcomes = match mop_up {
+            None => evaluate_actors(&actors, acting, scenario, &seeds),
+            Some(rule) => {
+                let name = scenario.name.clone();
+                let make = || -> Box<dyn Planner> {
+                    let team = LearnedPlanner::new(actors.clone(), acting, name.clone());
+                    Box::new(MopUp::with_rule(Box::new(team), rule))
+                };
+                evaluate_planner(make, scenario, &seeds)
+            }
+        };
         let (t_finish, finished, coverage) = summarize(&outcomes);
         ranked.push(Ranked {
             path: path.clone(),
@@ -165,8 +185,9 @@ pub fn run(args: SelectArgs) -> Result<()> {
             .then(y.coverage.total_cmp(&x.coverage))
     });
     println!(
-        "{} policies, world seeds {}..{} (best first: most episodes finished, then mean T_finish, then coverage)",
+        "{} policies as `{}`, world seeds {}..{} (best first: most episodes finished, then mean T_finish, then coverage)",
         ranked.len(),
+        args.planner,
         seeds[0],
         seeds[seeds.len() - 1]
     );

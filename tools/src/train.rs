@@ -722,8 +722,7 @@ fn run_stage(
             seed.wrapping_add(updates),
         );
         learner.updates = updates;
-        learner.goals =
-            hyper.goal_curriculum(goal_level);
+        learner.goals = hyper.goal_curriculum(goal_level);
         let description = RunDescription {
             scenario_text: scenario.text.clone(),
             scenario_source: scenario.source.clone(),

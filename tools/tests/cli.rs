@@ -254,6 +254,37 @@ fn eval_prints_a_table_and_writes_the_csv() {
     assert_eq!(csv_t_finish, json_t_finish);
     let (ok, _, stderr) = tender(&["eval", "--planners", "nope"]);
     assert!(!ok && stderr.contains("nope"), "{stderr}");
+    // Tuning seeds apart from the test seeds, and a mop-up rule after a planner.
+    let (ok, _, stderr) = tender(&[
+        "eval",
+        "--scenarios",
+        "star",
+        "--planners",
+        "greedy+mop-up:30:5",
+        "--seeds",
+        "2",
+        "--first-seed",
+        "2000",
+        "--csv",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let seeds: Vec<&str> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(2).unwrap())
+        .collect();
+    assert_eq!(seeds, ["2000", "2001"], "{text}");
+    assert!(
+        text.lines()
+            .skip(1)
+            .all(|l| l.contains("greedy+mop-up:30:5")),
+        "{text}"
+    );
+    let (ok, _, stderr) = tender(&["eval", "--planners", "greedy+mop-up:0:5"]);
+    assert!(!ok && stderr.contains("+mop-up:0:5"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
     std::fs::remove_dir_all(dir).unwrap();
 }
 

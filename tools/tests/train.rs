@@ -684,6 +684,30 @@ fn kept_policies_are_ranked_by_select_and_the_best_is_copied() {
     let winner_path = winner["best: ".len()..].split(" -> ").next().unwrap();
     assert!(first_row.contains(winner_path), "{stdout}");
 
+    // The same policies with the mop-up after them: every policy still ranked, the rule in the header.
+    let (ok, stdout, stderr) = tender(&[
+        "select",
+        out.join("policies").to_str().unwrap(),
+        "--scenario",
+        TINY,
+        "--seeds",
+        "2",
+        "--planner",
+        "learned+mop-up:30:5",
+    ]);
+    assert!(ok, "{stdout}{stderr}");
+    assert!(stdout.contains("as `learned+mop-up:30:5`"), "{stdout}");
+    assert_eq!(
+        stdout.lines().filter(|l| l.starts_with("| ")).count(),
+        kept.len() + 1,
+        "a header and one row per policy: {stdout}"
+    );
+    let (ok, _, stderr) = tender(&["select", kept[0].to_str().unwrap(), "--planner", "greedy"]);
+    assert!(
+        !ok && stderr.contains("--planner") && stderr.contains("greedy"),
+        "{stderr}"
+    );
+
     // Bad input: a file that is no checkpoint, an empty folder.
     let junk = dir.join("junk.tck");
     std::fs::write(&junk, b"not a checkpoint").unwrap();

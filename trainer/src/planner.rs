@@ -171,6 +171,22 @@ pub fn evaluate_actors(
     scenario: &tender_world::Scenario,
     seeds: &[u64],
 ) -> Vec<EvalOutcome> {
+    let name = scenario.name.clone();
+    evaluate_planner(
+        || Box::new(LearnedPlanner::new(actors.clone(), acting, name.clone())),
+        scenario,
+        seeds,
+    )
+}
+
+/// Runs a planner made by `make` (a fresh one per episode) in hard energy mode, one episode per seed, in
+/// parallel: [`evaluate_actors`] with the learned team as it is, `tender select --planner` with a rule
+/// after it (`learned+mop-up`).
+pub fn evaluate_planner(
+    make: impl Fn() -> Box<dyn Planner> + Sync,
+    scenario: &tender_world::Scenario,
+    seeds: &[u64],
+) -> Vec<EvalOutcome> {
     use rayon::prelude::*;
     let scenario = std::sync::Arc::new(scenario.clone());
     let map = std::sync::Arc::new(tender_world::Map::build(&scenario));
@@ -183,7 +199,7 @@ pub fn evaluate_actors(
                 tender_world::EnergyMode::Hard,
             );
             world.reset(seed);
-            let mut planner = LearnedPlanner::new(actors.clone(), acting, scenario.name.clone());
+            let mut planner = make();
             planner.reset(&world);
             let mut actions = vec![[0.0f32; 2]; world.agent_count()];
             while !world.terminated() && !world.truncated() {
