@@ -15,10 +15,15 @@ use crate::{GreedyPlanner, Planner};
 /// for another rule: [`MopUpRule::parse`]).
 pub const MOP_UP_SUFFIX: &str = "+mop-up";
 /// Simulated seconds of being free to work (not docked, not exhausted) ...
-pub const MOP_UP_IDLE_SECONDS: f32 = 60.0;
+///
+/// With [`MOP_UP_AREA`], tuned on world seeds 2000-2019 (apart from the test seeds 0-9) of corridor and the
+/// two campus maps with their shipped policies, out of a grid of 10-120 s and 1-100 m² (`docs/learning.md`,
+/// "The mop-up's rule, tuned"); the first rule, 1 m² in 60 s, was 5-12% slower on the campus.
+pub const MOP_UP_IDLE_SECONDS: f32 = 40.0;
 /// ... in which a worker covering less than this many square metres of new ground switches to the mop-up.
-/// A worker at its top speed sweeps about a hundred times as much in that time on open ground.
-pub const MOP_UP_AREA: f32 = 1.0;
+/// A campus worker at its top speed sweeps about eight times as much in that time on open ground
+/// (a 4 m cover width at 1 m/s).
+pub const MOP_UP_AREA: f32 = 20.0;
 
 /// When a worker switches: less than `area` square metres of new ground in `idle_seconds` of being free.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -81,8 +81,8 @@ fn workers_that_keep_covering_stay_with_the_inner_planner() {
 
 #[test]
 fn a_rule_asking_for_more_ground_sooner_switches_a_slow_worker_that_the_default_keeps() {
-    // Greedy's own workers on star cover far more than 1 m² a minute, so the default rule never switches
-    // them; a rule that asks for more ground than a worker can cover in its window switches every worker
+    // In 10 s, a quarter of the default window, the default rule cannot switch greedy's star workers; a
+    // rule that asks for more ground than a worker can cover in its window switches every worker
     // once that window has passed.
     let (seconds, area) = (5.0, 1000.0);
     let strict = MopUpRule::parse(&format!(":{seconds}:{area}")).unwrap();

@@ -16,7 +16,7 @@ use tender_world::Scenario;
 pub struct PlannerArgs {
     /// Planner: greedy, mobile-bcd, static-mstc, mobile-mstc, learned; or a mixed team, `WORKERS/STATIONS`
     /// (e.g. `learned/greedy`: the learned workers with greedy's stations); either with `+mop-up` (e.g.
-    /// `learned+mop-up`): a worker that stops finding new ground (less than 1 m² in 60 s of being free)
+    /// `learned+mop-up`): a worker that stops finding new ground (less than 20 m² in 40 s of being free)
     /// follows greedy's mop-up from then on; `+mop-up:SECONDS:AREA` for another rule.
     #[arg(long, default_value = "greedy")]
     pub planner: String,
