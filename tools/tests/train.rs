@@ -657,13 +657,20 @@ fn kept_policies_are_ranked_by_select_and_the_best_is_copied() {
 
     let best = dir.join("selected.tck");
     let csv = dir.join("select.csv");
-    let (ok, stdout, stderr) = tender(&[
-        "select",
-        out.join("policies").to_str().unwrap(),
-        "--scenario",
-        TINY,
-        "--seeds",
-        "2",
+    let kept_dir = out.join("policies");
+    let select_kept = |extra: &[&str]| {
+        let mut args = vec![
+            "select",
+            kept_dir.to_str().unwrap(),
+            "--scenario",
+            TINY,
+            "--seeds",
+            "2",
+        ];
+        args.extend_from_slice(extra);
+        tender(&args)
+    };
+    let (ok, stdout, stderr) = select_kept(&[
         "--out",
         best.to_str().unwrap(),
         "--csv",
@@ -685,16 +692,7 @@ fn kept_policies_are_ranked_by_select_and_the_best_is_copied() {
     assert!(first_row.contains(winner_path), "{stdout}");
 
     // The same policies with the mop-up after them: every policy still ranked, the rule in the header.
-    let (ok, stdout, stderr) = tender(&[
-        "select",
-        out.join("policies").to_str().unwrap(),
-        "--scenario",
-        TINY,
-        "--seeds",
-        "2",
-        "--planner",
-        "learned+mop-up:30:5",
-    ]);
+    let (ok, stdout, stderr) = select_kept(&["--planner", "learned+mop-up:30:5"]);
     assert!(ok, "{stdout}{stderr}");
     assert!(stdout.contains("as `learned+mop-up:30:5`"), "{stdout}");
     assert_eq!(
