@@ -120,11 +120,15 @@ pub fn make(
     scenario: &Scenario,
 ) -> Result<Box<dyn Planner>> {
     let (team, mop_up) = split_mop_up(spec)?;
-    let planner = make_team(team, checkpoint, scenario)?;
-    Ok(match mop_up {
+    Ok(with_mop_up(make_team(team, checkpoint, scenario)?, mop_up))
+}
+
+/// `planner` with the mop-up after it when there is a rule, else `planner` itself.
+pub fn with_mop_up(planner: Box<dyn Planner>, rule: Option<MopUpRule>) -> Box<dyn Planner> {
+    match rule {
         Some(rule) => Box::new(MopUp::with_rule(planner, rule)),
         None => planner,
-    })
+    }
 }
 
 /// The planner of a spec without `+mop-up`.

@@ -11,11 +11,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use tender_agents::Planner;
-use tender_agents::mop_up::MopUp;
 use tender_trainer::LearnedPlanner;
 use tender_trainer::checkpoint::Checkpoint;
-use tender_trainer::planner::{evaluate_actors, evaluate_planner, load_actors};
+use tender_trainer::planner::{evaluate_planner, load_actors};
 use tender_world::Scenario;
 
 use crate::train::summarize;
@@ -117,17 +115,12 @@ pub fn run(args: SelectArgs) -> Result<()> {
         let actors = load_actors(&checkpoint)
             .with_context(|| format!("{}: no MA-POCA actors", path.display()))?;
         let acting = checkpoint.header.acting();
-        let outcomes = match mop_up {
-            None => evaluate_actors(&actors, acting, scenario, &seeds),
-            Some(rule) => {
-                let name = scenario.name.clone();
-                let make = || -> Box<dyn Planner> {
-                    let team = LearnedPlanner::new(actors.clone(), acting, name.clone());
-                    Box::new(MopUp::with_rule(Box::new(team), rule))
-                };
-                evaluate_planner(make, scenario, &seeds)
-            }
+        let name = scenario.name.clone();
+        let make = || {
+            let team = LearnedPlanner::new(actors.clone(), acting, name.clone());
+            crate::planners::with_mop_up(Box::new(team), mop_up)
         };
+        let outcomes = evaluate_planner(make, scenario, &seeds);
         let (t_finish, finished, coverage) = summarize(&outcomes);
         ranked.push(Ranked {
             path: path.clone(),

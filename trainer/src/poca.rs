@@ -312,7 +312,7 @@ impl Hyperparameters {
                 && goals.windows(2).all(|w| w[0] < w[1]),
             "coverage_goals",
             format!("{goals:?}"),
-            "must be rising values in (0, 1) (full coverage is always the last goal)",
+            "must be rising values in (0, 1) (success_coverage, 1.0 by default, is always the last goal)",
         )?;
         check(
             self.success_coverage > 0.0 && self.success_coverage <= 1.0,
