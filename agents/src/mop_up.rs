@@ -71,9 +71,12 @@ impl MopUpRule {
     }
 }
 
-/// See the module documentation.
-pub struct MopUp {
-    inner: Box<dyn Planner>,
+/// The mop-up's takeover on its own, without an inner planner: it watches every worker's new ground and,
+/// once a worker switches, drives it with greedy's nearest-uncovered rule for the rest of the episode. The
+/// [`MopUp`] planner puts it after its inner planner; the trainer puts it after the policy in its training
+/// worlds, so that training episodes end the way evaluated ones do (`tender_trainer`'s `mop_up_seconds`).
+/// Call [`MopUpTakeover::act`] once per world step, after whatever else chose the actions.
+pub struct MopUpTakeover {
     rule: MopUpRule,
     greedy: GreedyPlanner,
     mop_up: Vec<Action>,
@@ -83,34 +86,57 @@ pub struct MopUp {
     idle_steps: Vec<u32>,
     /// ... and whether it has switched to the mop-up (for the rest of the episode).
     switched: Vec<bool>,
-    /// Whether this planner plans the workers at all ([`Planner::plan_only`]).
-    workers_planned: bool,
 }
 
-impl MopUp {
-    /// The default rule ([`MOP_UP_AREA`] in [`MOP_UP_IDLE_SECONDS`]).
-    pub fn new(inner: Box<dyn Planner>) -> MopUp {
-        MopUp::with_rule(inner, MopUpRule::default())
-    }
-
-    pub fn with_rule(inner: Box<dyn Planner>, rule: MopUpRule) -> MopUp {
+impl MopUpTakeover {
+    pub fn new(rule: MopUpRule) -> MopUpTakeover {
         let mut greedy = GreedyPlanner::default();
         greedy.plan_only(Role::Worker);
-        MopUp {
-            inner,
+        MopUpTakeover {
             rule,
             greedy,
             mop_up: Vec::new(),
             progress: Vec::new(),
             idle_steps: Vec::new(),
             switched: Vec::new(),
-            workers_planned: true,
         }
+    }
+
+    pub fn rule(&self) -> MopUpRule {
+        self.rule
+    }
+
+    /// Called after every reset of the world: no worker has switched.
+    pub fn reset(&mut self, world: &World) {
+        self.greedy.reset(world);
+        let m = world.worker_count();
+        self.progress = vec![0; m];
+        self.idle_steps = vec![0; m];
+        self.switched = vec![false; m];
     }
 
     /// Which workers have switched to the mop-up so far.
     pub fn switched(&self) -> &[bool] {
         &self.switched
+    }
+
+    /// Counts the last step's new ground of every worker not yet switched, then writes greedy's action over
+    /// `actions` (`[agent]`) for every switched worker; the other agents' actions are left as they are.
+    pub fn act(&mut self, world: &World, actions: &mut [Action]) {
+        self.count_progress(world);
+        if self.switched.iter().any(|&s| s) {
+            self.mop_up.clear();
+            self.mop_up.resize(actions.len(), [0.0, 0.0]);
+            self.greedy.act(world, &mut self.mop_up);
+            for (w, _) in self.switched.iter().enumerate().filter(|(_, s)| **s) {
+                actions[w] = self.mop_up[w];
+            }
+        }
+    }
+
+    /// Greedy's verdict on what is beyond the team, once every worker mops up.
+    fn give_up(&self, world: &World) -> Option<String> {
+        self.greedy.give_up(world)
     }
 
     /// Counts the last step's new ground of every worker still driven by the inner planner.
@@ -135,6 +161,34 @@ impl MopUp {
     }
 }
 
+/// See the module documentation.
+pub struct MopUp {
+    inner: Box<dyn Planner>,
+    takeover: MopUpTakeover,
+    /// Whether this planner plans the workers at all ([`Planner::plan_only`]).
+    workers_planned: bool,
+}
+
+impl MopUp {
+    /// The default rule ([`MOP_UP_AREA`] in [`MOP_UP_IDLE_SECONDS`]).
+    pub fn new(inner: Box<dyn Planner>) -> MopUp {
+        MopUp::with_rule(inner, MopUpRule::default())
+    }
+
+    pub fn with_rule(inner: Box<dyn Planner>, rule: MopUpRule) -> MopUp {
+        MopUp {
+            inner,
+            takeover: MopUpTakeover::new(rule),
+            workers_planned: true,
+        }
+    }
+
+    /// Which workers have switched to the mop-up so far.
+    pub fn switched(&self) -> &[bool] {
+        self.takeover.switched()
+    }
+}
+
 impl Planner for MopUp {
     fn name(&self) -> &'static str {
         "mop-up"
@@ -142,26 +196,13 @@ impl Planner for MopUp {
 
     fn reset(&mut self, world: &World) {
         self.inner.reset(world);
-        self.greedy.reset(world);
-        let m = world.worker_count();
-        self.progress = vec![0; m];
-        self.idle_steps = vec![0; m];
-        self.switched = vec![false; m];
+        self.takeover.reset(world);
     }
 
     fn act(&mut self, world: &World, actions: &mut [Action]) {
         self.inner.act(world, actions);
-        if !self.workers_planned {
-            return;
-        }
-        self.count_progress(world);
-        if self.switched.iter().any(|&s| s) {
-            self.mop_up.clear();
-            self.mop_up.resize(actions.len(), [0.0, 0.0]);
-            self.greedy.act(world, &mut self.mop_up);
-            for (w, _) in self.switched.iter().enumerate().filter(|(_, s)| **s) {
-                actions[w] = self.mop_up[w];
-            }
+        if self.workers_planned {
+            self.takeover.act(world, actions);
         }
     }
 
@@ -176,8 +217,9 @@ impl Planner for MopUp {
 
     fn give_up(&self, world: &World) -> Option<String> {
         // Once every worker mops up, greedy's reach decides what is beyond the team.
-        if !self.switched.is_empty() && self.switched.iter().all(|&s| s) {
-            self.greedy.give_up(world)
+        let switched = self.takeover.switched();
+        if !switched.is_empty() && switched.iter().all(|&s| s) {
+            self.takeover.give_up(world)
         } else {
             self.inner.give_up(world)
         }

@@ -628,6 +628,13 @@ fn run_stage(
             hyper.imitation_expert
         );
     }
+    if stage.centralized && hyper.mop_up_seconds > 0.0 {
+        bail!(
+            "stage {}: mop_up_seconds = {} is for the decentralized actors; the centralized ablation has one joint policy (set it to 0)",
+            stage.index,
+            hyper.mop_up_seconds
+        );
+    }
     if let (true, Some(from)) = (stage.centralized, from) {
         bail!(
             "{}: the centralized ablation trains from scratch (it neither starts from nor resumes a checkpoint); give it a new folder",
@@ -737,6 +744,12 @@ fn run_stage(
             bail!(
                 "imitation_expert = {:?}: the expert's labels are computed in-process only; train without --rollout-workers/--cluster, or leave it empty",
                 hyper.imitation_expert
+            );
+        }
+        if hyper.mop_up_seconds > 0.0 {
+            bail!(
+                "mop_up_seconds = {}: the training worlds' mop-up runs in-process only; train without --rollout-workers/--cluster, or set it to 0",
+                hyper.mop_up_seconds
             );
         }
         println!(

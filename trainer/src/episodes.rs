@@ -24,6 +24,7 @@
 use std::collections::VecDeque;
 use std::sync::Arc;
 
+use tender_agents::mop_up::MopUpTakeover;
 use tender_world::{Action, Frontier, FrontierGraph, World};
 
 /// Training-episode settings, taken from the hyperparameters.
@@ -121,6 +122,23 @@ pub fn step_decision(
     clock: &mut EpisodeClock,
     shaping: Option<&mut FrontierShaping>,
 ) -> Decision {
+    let mut held = actions.to_vec();
+    step_decision_with(world, &mut held, rules, goal, clock, shaping, None)
+}
+
+/// [`step_decision`] with the training worlds' mop-up (`Hyperparameters::mop_up_seconds`): before every
+/// world step `takeover` counts the workers' new ground and drives each switched worker with greedy's
+/// rule. `actions` keeps the policy's actions of the other agents; a switched worker's entry holds the
+/// rule's action of the decision's last step when this returns.
+pub fn step_decision_with(
+    world: &mut World,
+    actions: &mut [Action],
+    rules: EpisodeRules,
+    goal: f64,
+    clock: &mut EpisodeClock,
+    shaping: Option<&mut FrontierShaping>,
+    mut takeover: Option<&mut MopUpTakeover>,
+) -> Decision {
     let mut shaping = shaping.filter(|_| rules.frontier_shaping != 0.0);
     let before = shaping
         .as_mut()
@@ -128,6 +146,9 @@ pub fn step_decision(
     let mut decision = Decision::default();
     let mut newly_covered = 0u64;
     for _ in 0..rules.decision_period.max(1) {
+        if let Some(takeover) = takeover.as_deref_mut() {
+            takeover.act(world, actions);
+        }
         let result = world.step(actions);
         decision.reward += result.reward;
         decision.steps += 1;

@@ -35,6 +35,10 @@ pub enum FollowError {
         "imitation_expert = {0:?}: the expert's labels are computed in-process only; leave it empty to train on a live cluster"
     )]
     Imitation(String),
+    #[error(
+        "mop_up_seconds = {0}: the training worlds' mop-up runs in-process only; set it to 0 to train on a live cluster"
+    )]
+    MopUp(f32),
 }
 
 /// What a follower met, over its life.
@@ -105,6 +109,9 @@ impl Follower {
         }
         if !hyper.imitation_expert.is_empty() {
             return Err(FollowError::Imitation(hyper.imitation_expert.clone()));
+        }
+        if hyper.mop_up_seconds > 0.0 {
+            return Err(FollowError::MopUp(hyper.mop_up_seconds));
         }
         let mut hyper = hyper.clone();
         hyper.envs = envs;

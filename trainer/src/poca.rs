@@ -11,9 +11,10 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use tender_world::{Action, EnergyMode, Role, Scenario};
 
-use crate::episodes::{EpisodeRules, GoalCurriculum, step_decision};
+use crate::episodes::{EpisodeRules, GoalCurriculum, step_decision_with};
 use crate::nets::*;
 use crate::nn::*;
+use tender_agents::mop_up::MopUpTakeover;
 // The data layout, the training worlds and the two-core plumbing live beside this file; re-exported so
 // that `poca::*` is the whole algorithm's interface.
 use crate::parallel::over_caches;
@@ -139,6 +140,18 @@ pub struct Hyperparameters {
     /// end game only, where the team's own sweep is better than the expert's.
     #[serde(default)]
     pub imitation_from_coverage: f32,
+    /// The mop-up in the training worlds (ours; 0, off, by default): a worker that covers less than
+    /// `mop_up_area` square metres in this many simulated seconds of being free to work is driven by
+    /// greedy's nearest-uncovered rule for the rest of its training episode
+    /// ([`tender_agents::mop_up::MopUpTakeover`], the rule `--planner learned+mop-up` evaluates with), and
+    /// its decisions from then on are left out of its actor's loss (the critic still sees the team's
+    /// state). Training episodes then end the way evaluated ones do, with the finish bonus. In-process
+    /// training only.
+    #[serde(default)]
+    pub mop_up_seconds: f32,
+    /// The mop-up's area, in square metres (see `mop_up_seconds`).
+    #[serde(default = "default_mop_up_area")]
+    pub mop_up_area: f32,
 }
 
 fn legacy_decision_period() -> u32 {
@@ -158,6 +171,9 @@ fn default_endgame_holes() -> u32 {
 }
 fn default_imitation_strength() -> f32 {
     1.0
+}
+fn default_mop_up_area() -> f32 {
+    tender_agents::mop_up::MOP_UP_AREA
 }
 fn default_imitation_roles() -> String {
     "both".to_string()
@@ -199,6 +215,8 @@ impl Default for Hyperparameters {
             imitation_steps: 0,
             imitation_roles: default_imitation_roles(),
             imitation_from_coverage: 0.0,
+            mop_up_seconds: 0.0,
+            mop_up_area: default_mop_up_area(),
         }
     }
 }
@@ -378,7 +396,27 @@ impl Hyperparameters {
             self.imitation_strength,
             "must be finite and at least 0",
         )?;
+        check(
+            self.mop_up_seconds.is_finite() && (0.0..=1e6).contains(&self.mop_up_seconds),
+            "mop_up_seconds",
+            self.mop_up_seconds,
+            "must be 0 (off) to 1000000 simulated seconds",
+        )?;
+        check(
+            self.mop_up_area.is_finite() && self.mop_up_area > 0.0,
+            "mop_up_area",
+            self.mop_up_area,
+            "must be a positive number of square metres",
+        )?;
         Ok(())
+    }
+
+    /// The training worlds' mop-up rule, or `None` with `mop_up_seconds` 0 (off).
+    pub fn mop_up_rule(&self) -> Option<tender_agents::mop_up::MopUpRule> {
+        (self.mop_up_seconds > 0.0).then_some(tender_agents::mop_up::MopUpRule {
+            idle_seconds: self.mop_up_seconds,
+            area: self.mop_up_area,
+        })
     }
 
     /// Whether each role's actor (`Role::index`) imitates the expert ([`Hyperparameters::imitation_roles`]).
@@ -704,6 +742,9 @@ pub fn minibatch_gradients(
             let (g, k) = (row / count, row % count);
             let slot = team.slot(role, k);
             let sample = g * slots + slot;
+            if !batch.acting.is_empty() && batch.acting[sample] == 0.0 {
+                continue; // The mop-up drove this agent (`Hyperparameters::mop_up_seconds`).
+            }
             let advantage = batch.advantages[sample];
             for a in 0..ACTIONS {
                 let raw = batch.actions[sample * ACTIONS + a];
@@ -867,6 +908,10 @@ pub struct Chunk {
     /// `[t][env][slot][ACTIONS]` the imitation expert's actions in raw units
     /// ([`Hyperparameters::imitation_expert`]); empty without one. Not part of the trajectory message.
     pub expert: Vec<f32>,
+    /// `[t][env][slot]` 1 where the agent's policy chose the action, 0 where the training worlds' mop-up
+    /// drove it ([`Hyperparameters::mop_up_seconds`]; its `actions` entry is then the rule's action in raw
+    /// units); empty without a mop-up. Not part of the trajectory message.
+    pub acting: Vec<f32>,
 }
 
 /// A chunk borrowed from wherever it lies (a [`Chunk`], or a shared-memory sample read in place).
@@ -885,6 +930,8 @@ pub struct ChunkView<'a> {
     pub episodes: &'a [f32],
     /// Empty, or the expert's actions ([`Chunk::expert`]).
     pub expert: &'a [f32],
+    /// Empty, or who acted ([`Chunk::acting`]).
+    pub acting: &'a [f32],
 }
 
 impl Chunk {
@@ -902,6 +949,7 @@ impl Chunk {
             final_obs: [&self.final_obs[0], &self.final_obs[1]],
             episodes: &self.episodes,
             expert: &self.expert,
+            acting: &self.acting,
         }
     }
 
@@ -918,6 +966,7 @@ impl Chunk {
             final_station_obs,
             &mut self.episodes,
             &mut self.expert,
+            &mut self.acting,
         ] {
             v.clear();
         }
@@ -1006,6 +1055,16 @@ impl ChunkView<'_> {
                 self.expert.len(),
                 rows * slots * ACTIONS
             ));
+        }
+        if !self.acting.is_empty() && self.acting.len() != rows * slots {
+            return Err(format!(
+                "acting flags: {} floats, the shape says {} (or none)",
+                self.acting.len(),
+                rows * slots
+            ));
+        }
+        if let Some(bad) = self.acting.iter().find(|v| !matches!(v, 0.0 | 1.0)) {
+            return Err(format!("an acting flag of {bad} (0 or 1)"));
         }
         let sections = [
             self.obs[0],
@@ -1134,26 +1193,52 @@ pub fn collect_chunk(
                 .zip(labels.par_chunks_mut(slots * ACTIONS))
                 .for_each(|((world, expert), out)| expert.label(world, mapping, out));
         }
-        // One decision of every world in parallel (the action held for `decision_period` steps);
-        // ended episodes keep their final observation and reset.
+        // Who acts: a worker the mop-up switched before this decision is the rule's, not the policy's.
+        if !rollout.takeovers.is_empty() {
+            chunk.acting.resize((t + 1) * envs * slots, 1.0);
+            for (e, takeover) in rollout.takeovers.iter().enumerate() {
+                for (w, _) in takeover.switched().iter().enumerate().filter(|(_, s)| **s) {
+                    chunk.acting[(t * envs + e) * slots + w] = 0.0;
+                }
+            }
+        }
+        // One decision of every world in parallel (the action held for `decision_period` steps, a switched
+        // worker driven by the mop-up); ended episodes keep their final observation and reset.
         let (rules, goal) = (rollout.rules, rollout.goals.goal());
+        let mut takeovers: Vec<Option<&mut MopUpTakeover>> = if rollout.takeovers.is_empty() {
+            (0..envs).map(|_| None).collect()
+        } else {
+            rollout.takeovers.iter_mut().map(Some).collect()
+        };
         let results: Vec<_> = rollout
             .worlds
             .par_iter_mut()
             .zip(rollout.clocks.par_iter_mut())
             .zip(rollout.shaping.par_iter_mut())
-            .enumerate()
-            .map(|(e, ((world, clock), shaping))| {
-                step_decision(
+            .zip(env_actions.par_chunks_mut(slots))
+            .zip(takeovers.par_iter_mut())
+            .map(|((((world, clock), shaping), actions), takeover)| {
+                step_decision_with(
                     world,
-                    &env_actions[e * slots..(e + 1) * slots],
+                    actions,
                     rules,
                     goal,
                     clock,
                     shaping.as_mut(),
+                    takeover.as_deref_mut(),
                 )
             })
             .collect();
+        // What the mop-up did, in raw units, is what the critic sees of a switched worker.
+        if !chunk.acting.is_empty() {
+            for i in t * envs * slots..(t + 1) * envs * slots {
+                if chunk.acting[i] == 0.0 {
+                    let action = env_actions[i - t * envs * slots];
+                    chunk.actions[i * ACTIONS] = mapping.invert(action[0]);
+                    chunk.actions[i * ACTIONS + 1] = mapping.invert(action[1]);
+                }
+            }
+        }
         let mut ended = Vec::new();
         for (e, result) in results.iter().enumerate() {
             let i = t * envs + e;
@@ -1474,6 +1559,17 @@ impl Learner {
             buffer.expert.extend_from_slice(chunk.expert);
         } else {
             buffer.expert.clear();
+        }
+        // Acting flags likewise; a chunk without them is all the policy's.
+        if !chunk.acting.is_empty() || !buffer.acting.is_empty() {
+            buffer.acting.resize(buffer.team_steps * slots, 1.0);
+            if chunk.acting.len() == rows * slots {
+                buffer.acting.extend_from_slice(chunk.acting);
+            } else {
+                buffer
+                    .acting
+                    .resize((buffer.team_steps + rows) * slots, 1.0);
+            }
         }
         buffer.team_steps += rows;
         self.agent_steps += (rows * slots) as u64;

@@ -35,6 +35,9 @@ pub struct Rollout {
     /// One imitation expert per world ([`Hyperparameters::imitation_expert`]), reset with its world's
     /// episodes; empty without one.
     pub experts: Vec<crate::expert::Expert>,
+    /// One mop-up per world ([`Hyperparameters::mop_up_seconds`]), reset with its world's episodes; empty
+    /// without one.
+    pub takeovers: Vec<tender_agents::mop_up::MopUpTakeover>,
 }
 
 /// End-game starts ([`Hyperparameters::endgame_starts`], [`Hyperparameters::endgame_holes`]).
@@ -191,7 +194,15 @@ impl Rollout {
             observation: hyper.observation_options(),
             endgame,
             experts: Vec::new(),
+            takeovers: Vec::new(),
         };
+        if let Some(rule) = hyper.mop_up_rule() {
+            for world in &rollout.worlds {
+                let mut takeover = tender_agents::mop_up::MopUpTakeover::new(rule);
+                takeover.reset(world);
+                rollout.takeovers.push(takeover);
+            }
+        }
         if !hyper.imitation_expert.is_empty() {
             for world in &rollout.worlds {
                 // `validate` has checked the name.
@@ -208,11 +219,14 @@ impl Rollout {
         rollout
     }
 
-    /// Resets world `e` to episode `seed` ([`begin_episode`]) with its expert, if any.
+    /// Resets world `e` to episode `seed` ([`begin_episode`]) with its expert and its mop-up, if any.
     pub(crate) fn begin(&mut self, e: usize, seed: u64) {
         self.clocks[e].late_start = begin_episode(&mut self.worlds[e], seed, self.endgame);
         if let Some(expert) = self.experts.get_mut(e) {
             expert.reset(&self.worlds[e]);
+        }
+        if let Some(takeover) = self.takeovers.get_mut(e) {
+            takeover.reset(&self.worlds[e]);
         }
     }
 

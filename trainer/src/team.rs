@@ -71,6 +71,9 @@ pub struct UpdateBuffer {
     pub advantages: Vec<f32>,
     /// `(team_steps · slots, ACTIONS)` the imitation expert's actions, or empty.
     pub expert: Vec<f32>,
+    /// `(team_steps · slots)`: 1 where the agent's own policy chose the action, 0 where the training
+    /// worlds' mop-up drove it (left out of the actor's loss); empty: the policy chose every action.
+    pub acting: Vec<f32>,
 }
 
 impl UpdateBuffer {
@@ -120,6 +123,11 @@ pub fn gather_into(buffer: &UpdateBuffer, team: Team, picked: &[usize], out: &mu
         out.expert.clear();
     } else {
         per_slot(&mut out.expert, &buffer.expert, slots * ACTIONS);
+    }
+    if buffer.acting.is_empty() {
+        out.acting.clear();
+    } else {
+        per_slot(&mut out.acting, &buffer.acting, slots);
     }
 }
 

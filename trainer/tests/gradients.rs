@@ -609,6 +609,7 @@ fn poca_buffer(
         old_baselines: Vec::new(),
         advantages: random_vec(team_steps * slots, r),
         expert: random_vec(team_steps * slots * ACTIONS, r),
+        acting: Vec::new(),
     };
     let (v, b) = critic_in_batches(&nets.critic, team, &buffer.obs, &buffer.actions, team_steps);
     buffer.old_values = v
@@ -853,4 +854,36 @@ fn unlabelled_samples_add_nothing_to_imitation() {
     assert!(imitation.is_finite() && imitation > 0.0, "{imitation}");
     assert_eq!(masked[0], none[0], "unlabelled workers are not pulled");
     assert_ne!(masked[1], none[1], "the labelled station is");
+}
+
+#[test]
+fn samples_the_mop_up_drove_leave_the_actor_alone() {
+    let (nets, team, mut buffer) = imitation_setup(99);
+    let slots = team.slots();
+    // Worker 0 was the mop-up's at every team step (`Hyperparameters::mop_up_seconds`).
+    buffer.acting = (0..buffer.team_steps * slots)
+        .map(|i| if i % slots == 0 { 0.0 } else { 1.0 })
+        .collect();
+    let (masked, _) = imitation_gradients(&nets, team, &buffer, 2.0, [true, true]);
+    // Whatever those samples say (advantage, action, log-prob, label), the actors' gradients stay.
+    let mut changed = buffer.clone();
+    for g in 0..changed.team_steps {
+        let sample = g * slots;
+        changed.advantages[sample] += 3.0;
+        for a in 0..ACTIONS {
+            changed.actions[sample * ACTIONS + a] -= 0.7;
+            changed.log_probs[sample * ACTIONS + a] += 0.4;
+            changed.expert[sample * ACTIONS + a] += 1.5;
+        }
+    }
+    let (again, _) = imitation_gradients(&nets, team, &changed, 2.0, [true, true]);
+    assert_eq!(again, masked, "masked samples add nothing to either actor");
+    // Without the mask the same change moves the workers' actor: the test can fail.
+    changed.acting.clear();
+    buffer.acting.clear();
+    let (plain, _) = imitation_gradients(&nets, team, &buffer, 2.0, [true, true]);
+    let (moved, _) = imitation_gradients(&nets, team, &changed, 2.0, [true, true]);
+    assert_ne!(moved[0], plain[0]);
+    assert_ne!(plain[0], masked[0], "the mask removed worker 0's samples");
+    assert_eq!(plain[1], masked[1], "the station's samples are untouched");
 }

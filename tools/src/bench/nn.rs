@@ -149,6 +149,7 @@ pub fn run(args: NnBenchArgs) -> Result<()> {
         old_baselines: vec![0.4; team_step_batch * team.slots() * STREAMS],
         advantages: vec![0.3; team_step_batch * team.slots()],
         expert: Vec::new(),
+        acting: Vec::new(),
     };
     let settings = StepSettings {
         epsilon: 0.2,

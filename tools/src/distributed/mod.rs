@@ -191,8 +191,9 @@ pub fn chunk_view<'a>(
         final_index: sections.final_index,
         final_obs: [sections.final_worker_obs, sections.final_station_obs],
         episodes: sections.episodes,
-        // Imitation labels are computed in-process only.
+        // Imitation labels and the mop-up are in-process only.
         expert: &[],
+        acting: &[],
     };
     view.check(team)?;
     Ok(view)
