@@ -52,7 +52,7 @@ class TenderStateHeader(ctypes.Structure):
         ("shutdown", ctypes.c_uint32),
         ("actions_len", ctypes.c_uint32),
         ("energy", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("first_world", ctypes.c_uint32),
     ]
 
     @staticmethod
@@ -65,7 +65,7 @@ class TenderObservationHeader(ctypes.Structure):
         ("protocol_version", ctypes.c_uint32),
         ("worlds", ctypes.c_uint32),
         ("floats_per_world", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("first_world", ctypes.c_uint32),
         ("server_step", ctypes.c_uint64),
     ]
 
@@ -81,7 +81,7 @@ class TenderActionHeader(ctypes.Structure):
         ("role", ctypes.c_uint32),
         ("worlds", ctypes.c_uint32),
         ("agents", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("first_world", ctypes.c_uint32),
         ("server_step", ctypes.c_uint64),
     ]
 
@@ -211,6 +211,9 @@ class Agent:
         self.observation_subscriber = self.observation_service.subscriber_builder().create() if policy else None
         self.publisher = None
         self._observation_sample = None
+        # A sample received while looking ahead (`_next_state`, `_observations`), taken next.
+        self._state_ahead = None
+        self._observation_ahead = None
         self.mirrors: list = []
         self.planners: list = []
         self.last_state = time.monotonic()
@@ -251,17 +254,25 @@ class Agent:
                 raise _tender.TenderError(f"cluster {self.cluster}: no world-server published a scenario")
             time.sleep(0.005)
 
-    def _newest(self, subscriber):
-        """The newest waiting sample; older ones are stale and returned to the publisher at once (a
-        subscriber may borrow only a few samples at a time)."""
-        newest = None
-        while True:
-            sample = subscriber.receive()
-            if sample is None:
-                return newest
-            if newest is not None:
-                newest.delete()
-            newest = sample
+    def _next_state(self):
+        """The state to answer: the oldest waiting, unless the next one waiting is a newer state of the
+        same worlds (the older is stale and returned at once). A pipelining server (`--pipeline`) has one
+        state of each half of its batch in flight; at most two samples are held at a time, as the Rust agent
+        does (runtime/src/agent.rs)."""
+        current, self._state_ahead = self._state_ahead, None
+        if current is None:
+            current = self.state_subscriber.receive()
+        while current is not None:
+            following = self.state_subscriber.receive()
+            if following is None:
+                break
+            if following.user_header().contents.first_world == current.user_header().contents.first_world:
+                current.delete()
+                current = following
+            else:
+                self._state_ahead = following
+                break
+        return current
 
     def _check_version(self, version: int) -> None:
         if version != self.protocol_version:
@@ -285,7 +296,7 @@ class Agent:
         while True:
             if state is not None:
                 state.delete()
-            state = self._newest(self.state_subscriber)
+            state = self._next_state()
             if state is None:
                 if self._idle():
                     return self._totals()
@@ -295,7 +306,7 @@ class Agent:
             self.last_state = time.monotonic()
             h = state.user_header().contents
             self._check_version(h.protocol_version)
-            worlds = h.worlds
+            worlds, first_world = h.worlds, h.first_world
             if h.snapshot_len != snapshot_len or h.actions_len != agents * applied or state.header.number_of_elements != worlds * (snapshot_len + agents * applied):
                 self.rejected += 1
                 continue
@@ -322,10 +333,10 @@ class Agent:
                 actions[:] = answer
             else:
                 blocks = payload_array(state, ctypes.c_uint8, np.uint8).reshape(worlds, snapshot_len + agents * applied)
-                self._plan(blocks, snapshot_len, first, count, actions)
+                self._plan(blocks, first_world, snapshot_len, first, count, actions)
             state.delete()
             state = None
-            self._send(actions, worlds, count, server_step)
+            self._send(actions, worlds, first_world, count, server_step)
             last_answered = server_step
             self.answered += 1
 
@@ -337,15 +348,23 @@ class Agent:
             self._observation_sample = None
         deadline = time.monotonic() + 1.0
         while time.monotonic() < deadline:
-            sample = self._newest(self.observation_subscriber)
+            # In order: a pipelining server publishes each half's observations, so the next sample may
+            # be the other half's (kept for its state) rather than a stale one.
+            sample, self._observation_ahead = self._observation_ahead, None
+            if sample is None:
+                sample = self.observation_subscriber.receive()
             if sample is None:
                 time.sleep(0.0002)
                 continue
             h = sample.user_header().contents
             self._check_version(h.protocol_version)
-            if h.server_step != server_step:
+            if h.server_step < server_step:
                 sample.delete()
                 continue
+            if h.server_step > server_step:
+                # This state's observations were overwritten before we read them: skip the state.
+                self._observation_ahead = sample
+                return None
             if h.worlds != worlds or h.floats_per_world != obs_per_world or sample.header.number_of_elements != worlds * obs_per_world:
                 sample.delete()
                 self.rejected += 1
@@ -359,11 +378,12 @@ class Agent:
             "publishes none (started with --no-observations?); use --planner, or start it without that flag"
         )
 
-    def _plan(self, blocks: np.ndarray, snapshot_len: int, first: int, count: int, actions: np.ndarray) -> None:
-        while len(self.mirrors) < blocks.shape[0]:
+    def _plan(self, blocks: np.ndarray, first_world: int, snapshot_len: int, first: int, count: int, actions: np.ndarray) -> None:
+        while len(self.mirrors) < first_world + blocks.shape[0]:
             self.mirrors.append(_tender.World.from_toml(self.scenario_text, f"cluster {self.cluster}"))
             self.planners.append(None)
-        for w, block in enumerate(blocks):
+        for i, block in enumerate(blocks):
+            w = first_world + i
             mirror = self.mirrors[w]
             try:
                 mirror.restore_snapshot(block[:snapshot_len])
@@ -376,11 +396,11 @@ class Agent:
             if episode != mirror.episode:
                 planner.reset(mirror)
                 self.planners[w][1] = mirror.episode
-            actions[w] = planner.act(mirror)[first : first + count]
+            actions[i] = planner.act(mirror)[first : first + count]
 
-    def _send(self, actions: np.ndarray, worlds: int, count: int, server_step: int) -> None:
+    def _send(self, actions: np.ndarray, worlds: int, first_world: int, count: int, server_step: int) -> None:
         if self.publisher is None:
-            self.publisher = self.action_service.publisher_builder().initial_max_slice_len(max(1, worlds * count * 2)).create()
+            self.publisher = self.action_service.publisher_builder().initial_max_slice_len((worlds + 1) * count * 2)  # a pipeline's halves differ by a world.create()
         sample = self.publisher.loan_slice_uninit(worlds * count * 2)
         header = sample.user_header().contents
         header.protocol_version = self.protocol_version
@@ -388,7 +408,7 @@ class Agent:
         header.role = 0 if self.role == "worker" else 1
         header.worlds = worlds
         header.agents = count
-        header.reserved = 0
+        header.first_world = first_world
         header.server_step = server_step
         payload_array(sample, ctypes.c_float, np.float32)[:] = actions.ravel()
         sample.assume_init().send()

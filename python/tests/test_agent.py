@@ -106,6 +106,27 @@ def test_python_worker_beside_a_rust_station_finishes_like_tender_run():
     assert episode["t_finish"] == json.loads(run.stdout)["t_finish"]
 
 
+def test_python_worker_answers_a_pipelined_server_like_a_sequential_one():
+    # Three worlds in two halves (`--pipeline`): the Python worker answers each half's samples, every
+    # episode is the sequential server's, none with a miss.
+    runs = []
+    for pipeline in ([], ["--pipeline"]):
+        name = cluster(f"pipeline-{len(pipeline)}")
+        server = world_server(name, "star", "1000", "--worlds", "3", "--episodes", "3", *pipeline)
+        station = rust_agent(name, "station")
+        worker = python_agent(name, "worker", "--planner", "greedy")
+        code, out, err = finish(server)
+        assert code == 0, err
+        for p in (station, worker):
+            c, _, e = finish(p, 30)
+            assert c == 0, e
+        episodes = sorted(json.loads(out)["episodes"], key=lambda e: e["world"])
+        assert len(episodes) == 3, out
+        assert all(e["misses"] == [0, 0, 0] and e["t_finish"] is not None for e in episodes), out
+        runs.append(episodes)
+    assert runs[0] == runs[1]
+
+
 def test_live_swap_across_languages_rust_python_rust():
     # Six corridor episodes (greedy takes 10,977 steps each, `tender run --scenario corridor --planner greedy`):
     # far more than the 3.7 s of swapping below can use up on a fast machine (one corridor episode alone was
@@ -173,10 +194,11 @@ def test_a_policy_agent_reads_the_observations_and_its_actions_drive(tmp_path):
 def test_an_agent_of_another_protocol_version_is_refused():
     name = cluster("version")
     server = world_server(name, "star", "20", "--steps", "200", "--startup-timeout", "3")
-    worker = python_agent(name, "worker", "--planner", "greedy", "--protocol-version", "2")
+    other = agent_module.PROTOCOL_VERSION + 1
+    worker = python_agent(name, "worker", "--planner", "greedy", "--protocol-version", str(other))
     code, _, err = finish(worker, 30)
     assert code == 1
-    assert "protocol version 1, this agent version 2" in err
+    assert f"protocol version {agent_module.PROTOCOL_VERSION}, this agent version {other}" in err
     finish(server, 60)
 
 

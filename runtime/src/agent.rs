@@ -41,8 +41,12 @@ pub struct AgentStats {
 
 /// One state of the server's worlds, as a driver sees it.
 pub struct ServerState<'a> {
-    /// The server's step counter ([`StateHeader::server_step`]): it rises by one per step over all episodes.
+    /// The server's publication counter ([`StateHeader::server_step`]): it rises by one per published state
+    /// over all episodes (per step, or per half-step of a pipelining server).
     pub server_step: u64,
+    /// Index in the server's batch of the first world here: `worlds[i]` is world `first_world + i`
+    /// (0 unless the server pipelines, [`StateHeader::first_world`]).
+    pub first_world: usize,
     pub energy: EnergyMode,
     /// Each world's snapshot ([`World::restore_snapshot`]) and the actions applied in the step that led to
     /// it (every agent's, as [`crate::read_applied_actions`] decodes them).
@@ -58,8 +62,9 @@ pub struct Answer {
     pub stop: bool,
 }
 
-/// What answers the server's states: writes, for each world, an action for every agent of the team (the
-/// entries of roles this process does not answer for are ignored).
+/// What answers the server's states: writes, for each world of the state (`actions[i]` for
+/// `state.worlds[i]`), an action for every agent of the team (the entries of roles this process does not
+/// answer for are ignored).
 pub trait TeamDriver {
     fn act(
         &mut self,
@@ -87,7 +92,7 @@ impl<F: Fn(&Scenario) -> Result<Box<dyn Planner>, String>> TeamDriver for Planne
         state: &ServerState<'_>,
         actions: &mut [Vec<Action>],
     ) -> Result<Answer, RuntimeError> {
-        while self.mirrors.len() < state.worlds.len() {
+        while self.mirrors.len() < state.first_world + state.worlds.len() {
             self.mirrors.push(World::with_map(
                 self.base.scenario_arc().clone(),
                 self.base.map_arc().clone(),
@@ -103,7 +108,8 @@ impl<F: Fn(&Scenario) -> Result<Box<dyn Planner>, String>> TeamDriver for Planne
             self.last_steps.push(u32::MAX);
         }
         let mut rejected = 0;
-        for (w, (snapshot, _)) in state.worlds.iter().enumerate() {
+        for (i, (snapshot, _)) in state.worlds.iter().enumerate() {
+            let w = state.first_world + i;
             let mirror = &mut self.mirrors[w];
             if mirror.restore_snapshot(snapshot).is_err() {
                 rejected += 1;
@@ -114,7 +120,7 @@ impl<F: Fn(&Scenario) -> Result<Box<dyn Planner>, String>> TeamDriver for Planne
                 self.planners[w].reset(mirror);
             }
             self.last_steps[w] = mirror.steps();
-            self.planners[w].act(mirror, &mut actions[w]);
+            self.planners[w].act(mirror, &mut actions[i]);
         }
         Ok(Answer {
             rejected,
@@ -213,13 +219,28 @@ pub fn run_driver<D: TeamDriver>(
     let mut stats = AgentStats::default();
     let mut last_answered = 0u64;
     let mut last_server_check = Instant::now();
+    // A state received while looking ahead, answered next.
+    let mut ahead = None;
     loop {
-        // The newest state; older ones are stale.
-        let mut newest = None;
-        while let Some(sample) = ipc(state_subscriber.receive(), "receive state")? {
-            newest = Some(sample);
+        // The state to answer: the oldest waiting, unless the next one waiting is a newer state of the same
+        // worlds (the older is then stale). A pipelining server has one state of each half of its batch in
+        // flight; at most two samples are held at once (iceoryx2's default borrow limit).
+        let mut current = match ahead.take() {
+            Some(sample) => Some(sample),
+            None => ipc(state_subscriber.receive(), "receive state")?,
+        };
+        while let Some(held) = &current {
+            let Some(next) = ipc(state_subscriber.receive(), "receive state")? else {
+                break;
+            };
+            if next.user_header().first_world == held.user_header().first_world {
+                current = Some(next);
+            } else {
+                ahead = Some(next);
+                break;
+            }
         }
-        let Some(sample) = newest else {
+        let Some(sample) = current else {
             if idle(last_state) {
                 return Ok(stats);
             }
@@ -273,12 +294,15 @@ pub fn run_driver<D: TeamDriver>(
             continue;
         }
         let worlds = h.worlds as usize;
+        let first_world = h.first_world as usize;
         if publishers.is_empty() {
             for (role, range) in &ranges {
                 publishers.push(ipc(
                     services.actions[role.index()]
                         .publisher_builder()
                         .initial_max_slice_len(worlds * range.len() * 2)
+                        // A pipelining server's halves of an odd batch differ by one world.
+                        .allocation_strategy(iceoryx2::prelude::AllocationStrategy::PowerOfTwo)
                         .create(),
                     "action publisher",
                 )?);
@@ -287,6 +311,7 @@ pub fn run_driver<D: TeamDriver>(
         all_actions.resize_with(worlds, || vec![[0.0, 0.0]; agents]);
         let state = ServerState {
             server_step: h.server_step,
+            first_world,
             energy: h.energy_mode(),
             worlds: sample
                 .payload()
@@ -302,6 +327,7 @@ pub fn run_driver<D: TeamDriver>(
             let mut out = ipc(publisher.loan_slice(worlds * per_world), "loan actions")?;
             let mut header = ActionHeader::new(*role, worlds, range.len(), h.server_step);
             header.protocol_version = config.protocol_version;
+            header.first_world = h.first_world;
             *out.user_header_mut() = header;
             let payload = out.payload_mut();
             for (w, world_actions) in all_actions.iter().enumerate() {

@@ -32,7 +32,9 @@ pub mod training;
 use iceoryx2::prelude::*;
 
 /// Bumped on any change of a message layout or meaning; peers with another version are rejected.
-pub const PROTOCOL_VERSION: u32 = 1;
+/// Version 2: `first_world` in the state, observation and action headers (a pipelining server sends each
+/// half of its batch in its own samples).
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// Header of a `state` sample.
 #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
@@ -54,7 +56,10 @@ pub struct StateHeader {
     pub actions_len: u32,
     /// 0 hard, 1 soft energy: observers that step their own copy need it.
     pub energy: u32,
-    pub reserved: u32,
+    /// Index, in the server's batch, of the first world of this sample (0 unless the server pipelines:
+    /// `ServerConfig::pipeline`, each half of the batch in its own samples); the payload holds `worlds`
+    /// worlds from there.
+    pub first_world: u32,
 }
 
 /// Header of an `observations` sample.
@@ -66,7 +71,8 @@ pub struct ObservationHeader {
     pub worlds: u32,
     /// Floats of one world's observations (`World::observations_len`).
     pub floats_per_world: u32,
-    pub reserved: u32,
+    /// Index of the first world of this sample in the server's batch (see [`StateHeader::first_world`]).
+    pub first_world: u32,
     pub server_step: u64,
 }
 
@@ -82,7 +88,9 @@ pub struct ActionHeader {
     pub worlds: u32,
     /// Agents of this role per world; the payload is `worlds * agents * 2` floats.
     pub agents: u32,
-    pub reserved: u32,
+    /// Index of the first world these actions are for, echoed from the state
+    /// ([`StateHeader::first_world`]).
+    pub first_world: u32,
     /// The `server_step` of the state these actions answer.
     pub server_step: u64,
 }
@@ -424,7 +432,7 @@ impl StateHeader {
                 tender_world::EnergyMode::Hard => 0,
                 tender_world::EnergyMode::Soft => 1,
             },
-            reserved: 0,
+            first_world: 0,
         }
     }
 
@@ -471,7 +479,7 @@ impl ActionHeader {
             role: role.index() as u32,
             worlds: worlds as u32,
             agents: agents as u32,
-            reserved: 0,
+            first_world: 0,
             server_step,
         }
     }
@@ -696,7 +704,7 @@ pub fn message_layouts() -> Vec<(&'static str, usize, usize, Vec<FieldLayout>)> 
                 shutdown,
                 actions_len,
                 energy,
-                reserved
+                first_world
             ]
         ),
         layout!(
@@ -705,7 +713,7 @@ pub fn message_layouts() -> Vec<(&'static str, usize, usize, Vec<FieldLayout>)> 
                 protocol_version,
                 worlds,
                 floats_per_world,
-                reserved,
+                first_world,
                 server_step
             ]
         ),
@@ -717,7 +725,7 @@ pub fn message_layouts() -> Vec<(&'static str, usize, usize, Vec<FieldLayout>)> 
                 role,
                 worlds,
                 agents,
-                reserved,
+                first_world,
                 server_step
             ]
         ),

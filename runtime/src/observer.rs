@@ -84,11 +84,21 @@ impl StateObserver {
             while let Some(sample) = ipc(self.subscriber.receive(), "receive state")? {
                 let h: StateHeader = *sample.user_header();
                 let block = h.block_len();
-                if !h.is_well_formed(sample.payload().len()) || world >= h.worlds as usize {
+                if !h.is_well_formed(sample.payload().len()) {
                     self.rejected += 1;
                     continue;
                 }
-                let bytes = &sample.payload()[world * block..(world + 1) * block];
+                // A pipelining server sends each half of its batch in its own samples.
+                let Some(index) = world
+                    .checked_sub(h.first_world as usize)
+                    .filter(|&i| i < h.worlds as usize)
+                else {
+                    if h.first_world == 0 {
+                        self.rejected += 1; // a batch without this world at all
+                    }
+                    continue;
+                };
+                let bytes = &sample.payload()[index * block..(index + 1) * block];
                 let (snapshot, actions) = bytes.split_at(h.snapshot_len as usize);
                 return Ok(Some(Observed {
                     server_step: h.server_step,

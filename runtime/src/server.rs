@@ -37,6 +37,23 @@ pub struct ServerConfig {
     pub publish_observations: bool,
     /// How the server sleeps while it waits for actions.
     pub wake_up: crate::WakeUp,
+    /// Step the batch as two halves in a pipeline (with at least two worlds): the server steps one half
+    /// while the agents plan for the other, instead of a ping-pong of the whole batch. Every world's
+    /// episode is the same, step for step, as without it ([`pipeline_groups`]).
+    pub pipeline: bool,
+}
+
+/// The groups of worlds a server publishes and steps in turn: the whole batch, or with `pipeline` (and
+/// at least two worlds) its two halves. Stepped in this order every step (group 0 of step s, group 1 of
+/// step s, group 0 of step s + 1, ...), every world still takes its steps in the same order relative to
+/// every other world, and episodes that end in one step take the next seeds in world order, so a
+/// pipelined run is the sequential one, episode for episode.
+pub fn pipeline_groups(worlds: usize, pipeline: bool) -> Vec<std::ops::Range<usize>> {
+    if pipeline && worlds >= 2 {
+        vec![0..worlds / 2, worlds / 2..worlds]
+    } else {
+        std::iter::once(0..worlds).collect()
+    }
 }
 
 /// One finished episode.
@@ -180,6 +197,7 @@ fn count_misses(
 /// Steps every world with its agents' actions; a finished episode is reported (with its misses) and its
 /// world reset with the next seed. Returns how many episodes finished.
 fn step_worlds(
+    first_world: usize,
     worlds: &mut [World],
     actions: &[Action],
     misses: &mut [Vec<u64>],
@@ -194,7 +212,7 @@ fn step_worlds(
         stats.steps += 1;
         if world.terminated() || world.truncated() {
             on_episode(&EpisodeReport {
-                world: i,
+                world: first_world + i,
                 seed: world.seed(),
                 steps: world.steps(),
                 t_finish: world.t_finish(),
@@ -268,10 +286,20 @@ pub fn run(
     let mut actions: Vec<Action> = vec![[0.0, 0.0]; worlds_n * agents];
     let mut finished = 0u64;
     let mut next_seed = config.seed + worlds_n as u64;
-    let mut server_step = 0u64;
-    loop {
-        server_step += 1;
-        let step_start = Instant::now();
+    let groups = pipeline_groups(worlds_n, config.pipeline);
+    // Every publication (one group's state) has its own `server_step`, rising by one; the agents echo it.
+    let mut publication = 0u64;
+    let mut pending = vec![(0u64, Instant::now()); groups.len()];
+    // Answers that came in for another group than the one gathered (kept until their group's turn).
+    let mut early: Vec<EarlyAnswer> = Vec::new();
+    let mut publish_group = |g: usize,
+                             worlds: &[World],
+                             actions: &[Action],
+                             pending: &mut [(u64, Instant)]|
+     -> Result<(), RuntimeError> {
+        publication += 1;
+        let range = groups[g].clone();
+        pending[g] = (publication, Instant::now());
         // Delivers the scenario (history 1) to agents that joined since the last step.
         ipc(
             scenario_publisher.update_connections(),
@@ -281,93 +309,143 @@ pub fn run(
             &state_publisher,
             &obs_publisher,
             &Publication {
-                worlds: &worlds,
-                applied: &actions,
-                server_step,
+                worlds: &worlds[range.clone()],
+                first_world: range.start,
+                applied: &actions[range.start * agents..range.end * agents],
+                server_step: publication,
                 snapshot_len,
                 obs_len,
                 shutdown: false,
                 with_observations: config.publish_observations,
             },
         )?;
-        ipc(notifier.notify(), "notify step")?;
-
-        // Gather actions until every role answered or the deadline passed.
-        let wait = if server_step == 1 {
-            config.startup_timeout
-        } else {
-            config.action_timeout
-        };
-        let deadline = Instant::now() + wait;
-        let mut answered = [false; 2];
-        actions.fill([0.0, 0.0]);
-        loop {
-            for (role, range) in &roles {
-                let subscriber = &action_subscribers[role.index()];
-                while let Some(sample) = ipc(subscriber.receive(), "receive actions")? {
-                    let h = *sample.user_header();
-                    if !h.accepts(*role, worlds_n, range.len(), sample.payload().len()) {
-                        if h.protocol_version != crate::PROTOCOL_VERSION && !warned_version {
-                            warned_version = true;
-                            eprintln!(
-                                "world-server {}: refusing actions of protocol version {} (this server speaks {}): \
-                                 an agent of another tender build is attached",
-                                config.cluster,
-                                h.protocol_version,
-                                crate::PROTOCOL_VERSION
+        ipc(notifier.notify(), "notify step").map(|_| ())
+    };
+    for g in 0..groups.len() {
+        publish_group(g, &worlds, &actions, &mut pending)?;
+    }
+    let mut step = 0u64;
+    'steps: loop {
+        step += 1;
+        for (g, range) in groups.iter().enumerate() {
+            let (expected, published_at) = pending[g];
+            // Gather this group's actions until every role answered or the deadline passed.
+            let wait = if step == 1 {
+                config.startup_timeout
+            } else {
+                config.action_timeout
+            };
+            let deadline = Instant::now() + wait;
+            let mut answered = [false; 2];
+            let group_actions = &mut actions[range.start * agents..range.end * agents];
+            group_actions.fill([0.0, 0.0]);
+            early.retain(|answer| answer.server_step >= expected);
+            for answer in early.iter().filter(|a| a.server_step == expected) {
+                let (role, role_range) = &roles[answer.role_slot];
+                crate::read_role_actions(&answer.payload, role_range, agents, group_actions);
+                answered[role.index()] = true;
+            }
+            loop {
+                for (slot, (role, role_range)) in roles.iter().enumerate() {
+                    let subscriber = &action_subscribers[role.index()];
+                    while !answered[role.index()] {
+                        let Some(sample) = ipc(subscriber.receive(), "receive actions")? else {
+                            break;
+                        };
+                        let h = *sample.user_header();
+                        let fits = groups.iter().position(|r| {
+                            h.first_world as usize == r.start
+                                && h.accepts(
+                                    *role,
+                                    r.len(),
+                                    role_range.len(),
+                                    sample.payload().len(),
+                                )
+                        });
+                        let Some(answer_group) = fits else {
+                            if h.protocol_version != crate::PROTOCOL_VERSION && !warned_version {
+                                warned_version = true;
+                                eprintln!(
+                                    "world-server {}: refusing actions of protocol version {} (this server speaks {}): \
+                                     an agent of another tender build is attached",
+                                    config.cluster,
+                                    h.protocol_version,
+                                    crate::PROTOCOL_VERSION
+                                );
+                            }
+                            stats.rejected += 1;
+                            continue;
+                        };
+                        if h.server_step == expected && answer_group == g {
+                            crate::read_role_actions(
+                                sample.payload(),
+                                role_range,
+                                agents,
+                                group_actions,
                             );
+                            answered[role.index()] = true;
+                        } else if h.server_step > expected
+                            && h.server_step == pending[answer_group].0
+                        {
+                            // The other group's answer, come in first: kept for its turn.
+                            early.push(EarlyAnswer {
+                                server_step: h.server_step,
+                                role_slot: slot,
+                                payload: sample.payload().to_vec(),
+                            });
                         }
-                        stats.rejected += 1;
-                        continue;
+                        // Anything else is a late answer to an earlier publication.
                     }
-                    if h.server_step != server_step {
-                        continue; // a late answer to an earlier step
-                    }
-                    crate::read_role_actions(sample.payload(), range, agents, &mut actions);
-                    answered[role.index()] = true;
                 }
+                if roles.iter().all(|(r, _)| answered[r.index()]) {
+                    break;
+                }
+                let now = Instant::now();
+                if now >= deadline {
+                    break;
+                }
+                peer_wait.wait(
+                    &listener,
+                    (deadline - now).min(CONNECT_POLL),
+                    actions_waiting,
+                    "wait for actions",
+                )?;
+                // Agents that attach now get the scenario and the latest state from the publishers' history.
+                ipc(
+                    scenario_publisher.update_connections(),
+                    "scenario connections",
+                )?;
+                ipc(state_publisher.update_connections(), "state connections")?;
+                ipc(
+                    obs_publisher.update_connections(),
+                    "observation connections",
+                )?;
             }
-            if roles.iter().all(|(r, _)| answered[r.index()]) {
-                break;
+            if step == 1 {
+                // Timing starts once the agents are attached.
+                if g == 0 {
+                    start = Instant::now();
+                }
+            } else {
+                stats.record_round_trip(published_at.elapsed().as_secs_f32() * 1e6);
             }
-            let now = Instant::now();
-            if now >= deadline {
-                break;
+            count_misses(&roles, answered, &mut misses[range.clone()]);
+            finished += step_worlds(
+                range.start,
+                &mut worlds[range.clone()],
+                &actions[range.start * agents..range.end * agents],
+                &mut misses[range.clone()],
+                &mut next_seed,
+                &mut stats,
+                &mut on_episode,
+            );
+            let last_group = g + 1 == groups.len();
+            if last_group
+                && (finished >= config.episodes || config.max_steps.is_some_and(|max| step >= max))
+            {
+                break 'steps;
             }
-            peer_wait.wait(
-                &listener,
-                (deadline - now).min(CONNECT_POLL),
-                actions_waiting,
-                "wait for actions",
-            )?;
-            // Agents that attach now get the scenario and the latest state from the publishers' history.
-            ipc(
-                scenario_publisher.update_connections(),
-                "scenario connections",
-            )?;
-            ipc(state_publisher.update_connections(), "state connections")?;
-            ipc(
-                obs_publisher.update_connections(),
-                "observation connections",
-            )?;
-        }
-        if server_step == 1 {
-            // Timing starts once the agents are attached.
-            start = Instant::now();
-        } else {
-            stats.record_round_trip(step_start.elapsed().as_secs_f32() * 1e6);
-        }
-        count_misses(&roles, answered, &mut misses);
-        finished += step_worlds(
-            &mut worlds,
-            &actions,
-            &mut misses,
-            &mut next_seed,
-            &mut stats,
-            &mut on_episode,
-        );
-        if finished >= config.episodes || config.max_steps.is_some_and(|max| server_step >= max) {
-            break;
+            publish_group(g, &worlds, &actions, &mut pending)?;
         }
     }
     // Tell the agents we are done.
@@ -376,8 +454,9 @@ pub fn run(
         &obs_publisher,
         &Publication {
             worlds: &worlds,
+            first_world: 0,
             applied: &actions,
-            server_step: server_step + 1,
+            server_step: publication + 1,
             snapshot_len,
             obs_len,
             shutdown: true,
@@ -390,13 +469,23 @@ pub fn run(
     Ok(stats)
 }
 
+/// One role's answer for another group than the one being gathered, copied out of its sample.
+struct EarlyAnswer {
+    server_step: u64,
+    /// Index into the server's role list.
+    role_slot: usize,
+    payload: Vec<f32>,
+}
+
 type StatePublisher = iceoryx2::port::publisher::Publisher<ipc::Service, [u8], StateHeader>;
 type ObservationPublisher =
     iceoryx2::port::publisher::Publisher<ipc::Service, [f32], ObservationHeader>;
 
 /// What one publication carries.
 struct Publication<'a> {
+    /// The worlds of this sample, from index `first_world` of the batch.
     worlds: &'a [World],
+    first_world: usize,
     /// Actions applied in the last step, world-major.
     applied: &'a [Action],
     server_step: u64,
@@ -416,7 +505,7 @@ fn publish(
     let actions_len = agents * crate::APPLIED_ACTION_BYTES;
     let block = snapshot_len + actions_len;
     let mut sample = ipc(state.loan_slice(worlds.len() * block), "loan state")?;
-    *sample.user_header_mut() = StateHeader::new(
+    let mut header = StateHeader::new(
         worlds.len(),
         snapshot_len,
         agents,
@@ -424,6 +513,8 @@ fn publish(
         p.shutdown,
         worlds[0].energy_mode(),
     );
+    header.first_world = p.first_world as u32;
+    *sample.user_header_mut() = header;
     for (i, (world, chunk)) in worlds
         .iter()
         .zip(sample.payload_mut().chunks_mut(block))
@@ -445,7 +536,7 @@ fn publish(
         protocol_version: PROTOCOL_VERSION,
         worlds: worlds.len() as u32,
         floats_per_world: obs_len as u32,
-        reserved: 0,
+        first_world: p.first_world as u32,
         server_step: p.server_step,
     };
     for (world, chunk) in worlds.iter().zip(sample.payload_mut().chunks_mut(obs_len)) {

@@ -23,6 +23,7 @@ fn wrong_version_and_wrong_shape_actions_are_rejected_and_counted() {
         max_steps: None,
         publish_observations: true,
         wake_up: Default::default(),
+        pipeline: false,
     };
     let node = create_node("tender-protocol-test").unwrap();
     let services = open_services(&node, &cluster).unwrap();
@@ -53,7 +54,7 @@ fn wrong_version_and_wrong_shape_actions_are_rejected_and_counted() {
                 role: 0,
                 worlds: 1,
                 agents: if flip { 2 } else { 1 },
-                reserved: 0,
+                first_world: 0,
                 server_step: 1,
             };
             sample.payload_mut().copy_from_slice(&[1.0, 0.0, 1.0, 0.0]);

@@ -148,7 +148,7 @@ pub fn state_sample(data: &[u8]) -> Reached {
         shutdown: w[6],
         actions_len: w[7],
         energy: w[8],
-        reserved: w[9],
+        first_world: w[9],
     };
     let payload = &data[40..];
     let template = mirror();
@@ -190,7 +190,7 @@ pub fn action_sample(data: &[u8]) -> Reached {
         role: w[2],
         worlds: w[3],
         agents: w[4],
-        reserved: w[5],
+        first_world: w[5],
         server_step: w[6] as u64 | ((w[7] as u64) << 32),
     };
     let floats: Vec<f32> = data[32..]
@@ -599,7 +599,7 @@ pub fn seeds() -> Vec<Seed> {
         header.shutdown,
         header.actions_len,
         header.energy,
-        header.reserved,
+        header.first_world,
     ]
     .iter()
     .flat_map(|w| w.to_le_bytes())
@@ -617,7 +617,7 @@ pub fn seeds() -> Vec<Seed> {
             h.role,
             h.worlds,
             h.agents,
-            h.reserved,
+            h.first_world,
             h.server_step as u32,
             (h.server_step >> 32) as u32,
         ]

@@ -94,6 +94,38 @@ fn cross_process_episode_equals_the_single_process_run() {
 }
 
 #[test]
+fn a_pipelined_world_server_plays_every_episode_as_the_sequential_one() {
+    // Three worlds: the pipeline's halves are one world and two. The same episodes (world, seed, steps,
+    // T_finish, coverage), none with a miss.
+    let mut runs = Vec::new();
+    for pipeline in [false, true] {
+        let name = cluster(&format!("pipeline-{pipeline}"));
+        let mut extra = vec!["--worlds", "3", "--episodes", "3"];
+        if pipeline {
+            extra.push("--pipeline");
+        }
+        let server = world_server_with(&name, "star", "5000", &extra);
+        let agents = agents(&name, "greedy");
+        let (ok, stdout, stderr) = finish(server, Duration::from_secs(120));
+        for a in agents {
+            let (agent_ok, _, agent_err) = finish(a, Duration::from_secs(30));
+            assert!(agent_ok, "{agent_err}");
+        }
+        assert!(ok, "{stderr}");
+        let mut episodes: Vec<serde_json::Value> =
+            json(&stdout)["episodes"].as_array().unwrap().clone();
+        assert_eq!(episodes.len(), 3, "{stdout}");
+        for e in &episodes {
+            assert!(e["t_finish"].is_f64(), "{stdout}");
+            assert_eq!(e["misses"], serde_json::json!([0, 0, 0]), "{stdout}");
+        }
+        episodes.sort_by_key(|e| e["world"].as_u64());
+        runs.push(episodes);
+    }
+    assert_eq!(runs[0], runs[1]);
+}
+
+#[test]
 fn one_agent_process_for_the_whole_team_finishes_like_two() {
     // `--role team`: one process answers for both roles, with planners that plan the whole team (mobile
     // MSTC*'s stations follow its workers' plan, which one role's process alone must rebuild).
@@ -228,14 +260,30 @@ fn a_killed_world_server_leaves_nothing_that_stops_the_next_one() {
 
 #[test]
 fn a_live_recording_of_a_cluster_replays_and_verifies() {
-    let name = cluster("record");
-    let dir = common::temp_dir("live-record");
+    live_recording_replays_and_verifies("record", &[], "0");
+}
+
+#[test]
+fn a_live_recording_of_a_pipelined_cluster_replays_and_verifies() {
+    // World 1 of two: the pipeline's second half, in samples of its own.
+    live_recording_replays_and_verifies(
+        "record-pipeline",
+        &["--worlds", "2", "--episodes", "2", "--pipeline"],
+        "1",
+    );
+}
+
+fn live_recording_replays_and_verifies(label: &str, server_args: &[&str], world: &str) {
+    let name = cluster(label);
+    let dir = common::temp_dir(&format!("live-{label}"));
     let file = dir.join("live.mcap");
-    let server = world_server(&name, "star", "5000");
+    let server = world_server_with(&name, "star", "5000", server_args);
     let recorder = spawn(&[
         "record",
         "--cluster",
         &name,
+        "--world",
+        world,
         "--out",
         file.to_str().unwrap(),
         "--idle-exit",
@@ -255,9 +303,16 @@ fn a_live_recording_of_a_cluster_replays_and_verifies() {
     assert!(ok && replayed.contains("verify: OK"), "{replayed}{stderr}");
     let recorded = json(&recorded);
     if recorded["ended"] == "episode finished" {
+        let served = json(&served);
+        let episode = served["episodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|e| e["world"].as_u64().map(|w| w.to_string()).as_deref() == Some(world))
+            .unwrap_or_else(|| panic!("no episode of world {world}: {served}"))
+            .clone();
         assert_eq!(
-            recorded["t_finish"],
-            first_episode(&served)["t_finish"],
+            recorded["t_finish"], episode["t_finish"],
             "{recorded} vs {served}"
         );
     } else {
@@ -391,7 +446,10 @@ fn an_agent_of_another_protocol_version_exits_with_a_clear_error() {
     let (ok, _, stderr) = finish(refused, Duration::from_secs(20));
     assert!(!ok, "the agent of another version must fail");
     assert!(
-        stderr.contains("protocol version 1") && stderr.contains("version 999"),
+        stderr.contains(&format!(
+            "protocol version {}",
+            tender_runtime::PROTOCOL_VERSION
+        )) && stderr.contains("version 999"),
         "unclear message: {stderr}"
     );
     let mut server = server;

@@ -130,6 +130,8 @@ struct Cluster<'a> {
     observations: bool,
     recorder: bool,
     wake_up: WakeUp,
+    /// The world-server pipelines its batch (`--pipeline`).
+    pipeline: bool,
 }
 
 /// The plain measurement that the rows vary: `--wake-up`, no observations, no recorder.
@@ -142,6 +144,7 @@ fn plain_cluster<'a>(args: &'a IpcBenchArgs, scenario: &'a str, worlds: usize) -
         observations: false,
         recorder: false,
         wake_up: args.wake_up,
+        pipeline: false,
     }
 }
 
@@ -177,6 +180,7 @@ fn cross_process_rate(c: Cluster) -> Result<Measured> {
         observations,
         recorder,
         wake_up,
+        pipeline,
     } = c;
     let exe = std::env::current_exe()?;
     let cpu_before = children_cpu_seconds();
@@ -207,6 +211,11 @@ fn cross_process_rate(c: Cluster) -> Result<Measured> {
             &[][..]
         } else {
             &["--no-observations"][..]
+        })
+        .args(if pipeline {
+            &["--pipeline"][..]
+        } else {
+            &[][..]
         })
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -294,6 +303,7 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
         column("scenario", "scenario", 0),
         column("worlds", "worlds per message", 0),
         column("observations", "observations published", 0),
+        column("pipeline", "pipelined (`--pipeline`)", 0),
         column("in_process", "in-process env-steps/s", 0),
         column("cross_process", "cross-process env-steps/s", 0),
         column("ratio", "ratio", 2),
@@ -309,7 +319,14 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
     for (name, scenario) in args.scenarios.iter().zip(&scenarios) {
         for &worlds in &args.worlds {
             let inside = in_process_rate(scenario, &args.planner, worlds, args.steps)?;
-            for observations in [false, true] {
+            // With two or more worlds, the pipelined server too (its halves are the messages).
+            let pipelines: &[bool] = if worlds >= 2 {
+                &[false, true]
+            } else {
+                &[false]
+            };
+            for (&pipeline, observations) in pipelines.iter().flat_map(|p| [(p, false), (p, true)])
+            {
                 let Measured {
                     rate: across,
                     p50_us: p50,
@@ -317,6 +334,7 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                     ..
                 } = cross_process_rate(Cluster {
                     observations,
+                    pipeline,
                     ..cluster(name, worlds)
                 })?;
                 // The floor right after the row, on the same machine state.
@@ -325,6 +343,7 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                     json!(name),
                     json!(worlds),
                     json!(if observations { "yes" } else { "no" }),
+                    json!(if pipeline { "yes" } else { "no" }),
                     json!(inside),
                     json!(across),
                     json!(across / inside),

@@ -47,6 +47,11 @@ pub struct WorldServerArgs {
     /// US microseconds, then sleep on the event). `tender bench ipc` measures them.
     #[arg(long, default_value_t = tender_runtime::WakeUp::default())]
     wake_up: tender_runtime::WakeUp,
+    /// Step the batch as two halves in a pipeline (with `--worlds` 2 or more): the server steps one half
+    /// while the agents plan for the other. Every episode is the same as without it; `tender bench ipc`
+    /// measures both. Not with `tender rollout --attach`, which trains on whole batches.
+    #[arg(long)]
+    pipeline: bool,
 }
 
 /// One finished episode, as `--json` prints it.
@@ -98,6 +103,7 @@ pub fn run(args: WorldServerArgs) -> Result<()> {
         max_steps: args.steps,
         publish_observations: !args.no_observations,
         wake_up: args.wake_up,
+        pipeline: args.pipeline,
     };
     if !args.json {
         println!(

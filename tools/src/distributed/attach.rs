@@ -88,6 +88,13 @@ impl TeamDriver for AttachDriver<'_, '_> {
         if self.stop.load(Ordering::Relaxed) {
             return Ok(stop);
         }
+        if state.first_world != 0 {
+            return Err(RuntimeError::Planner(
+                "rollout worker: the world-server pipelines its batch (`--pipeline`): a follower trains on \
+                 whole batches; start the world-server without `--pipeline`"
+                    .into(),
+            ));
+        }
         let period = self
             .worker
             .active
