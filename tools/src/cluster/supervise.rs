@@ -36,6 +36,9 @@ pub struct UpArgs {
     /// Also record world 0 with `tender record` into this MCAP file.
     #[arg(long)]
     record: Option<PathBuf>,
+    /// The world-server steps its batch as two halves in a pipeline (`tender world-server --pipeline`).
+    #[arg(long)]
+    pipeline: bool,
 }
 
 #[derive(clap::Args)]
@@ -120,7 +123,7 @@ pub fn up(args: UpArgs) -> Result<()> {
     }
     let s = |v: &str| v.to_string();
     let mut members = Vec::new();
-    let server_args = vec![
+    let mut server_args = vec![
         s("world-server"),
         s("--cluster"),
         args.name.clone(),
@@ -133,6 +136,9 @@ pub fn up(args: UpArgs) -> Result<()> {
         s("--action-timeout"),
         args.action_timeout.to_string(),
     ];
+    if args.pipeline {
+        server_args.push(s("--pipeline"));
+    }
     members.push(Member {
         role: "world-server",
         child: spawn(&server_args)?,
