@@ -400,7 +400,8 @@ class Agent:
 
     def _send(self, actions: np.ndarray, worlds: int, first_world: int, count: int, server_step: int) -> None:
         if self.publisher is None:
-            self.publisher = self.action_service.publisher_builder().initial_max_slice_len((worlds + 1) * count * 2)  # a pipeline's halves differ by a world.create()
+            # A pipelining server's halves of an odd batch differ by one world.
+            self.publisher = self.action_service.publisher_builder().initial_max_slice_len((worlds + 1) * count * 2).create()
         sample = self.publisher.loan_slice_uninit(worlds * count * 2)
         header = sample.user_header().contents
         header.protocol_version = self.protocol_version

@@ -321,13 +321,16 @@ pub fn run(
         )?;
         ipc(notifier.notify(), "notify step").map(|_| ())
     };
-    for g in 0..groups.len() {
-        publish_group(g, &worlds, &actions, &mut pending)?;
-    }
+    // The first state of group 0 only: the agents attach to it (a late joiner is served the newest state
+    // alone), and each later group's first state goes out when its turn comes in step 1.
+    publish_group(0, &worlds, &actions, &mut pending)?;
     let mut step = 0u64;
     'steps: loop {
         step += 1;
         for (g, range) in groups.iter().enumerate() {
+            if step == 1 && g > 0 {
+                publish_group(g, &worlds, &actions, &mut pending)?;
+            }
             let (expected, published_at) = pending[g];
             // Gather this group's actions until every role answered or the deadline passed.
             let wait = if step == 1 {
@@ -339,7 +342,9 @@ pub fn run(
             let mut answered = [false; 2];
             let group_actions = &mut actions[range.start * agents..range.end * agents];
             group_actions.fill([0.0, 0.0]);
-            early.retain(|answer| answer.server_step >= expected);
+            // Only answers to a publication still pending are kept (a group's first state in step 1 goes out
+            // after the next state of the groups before it, so publication order is not gathering order).
+            early.retain(|answer| pending.iter().any(|(p, _)| *p == answer.server_step));
             for answer in early.iter().filter(|a| a.server_step == expected) {
                 let (role, role_range) = &roles[answer.role_slot];
                 crate::read_role_actions(&answer.payload, role_range, agents, group_actions);
@@ -384,9 +389,7 @@ pub fn run(
                                 group_actions,
                             );
                             answered[role.index()] = true;
-                        } else if h.server_step > expected
-                            && h.server_step == pending[answer_group].0
-                        {
+                        } else if answer_group != g && h.server_step == pending[answer_group].0 {
                             // The other group's answer, come in first: kept for its turn.
                             early.push(EarlyAnswer {
                                 server_step: h.server_step,
