@@ -1181,7 +1181,7 @@ mod tests {
         };
         assert!(matches!(
             refused(|h| h.protocol_version = PROTOCOL_VERSION + 1),
-            MessageError::Version { found: 2 }
+            MessageError::Version { found } if found == PROTOCOL_VERSION + 1
         ));
         assert!(matches!(
             refused(|h| h.header_size = 8),
