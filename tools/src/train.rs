@@ -621,6 +621,13 @@ fn run_stage(
             hyper.endgame_starts
         );
     }
+    if stage.centralized && hyper.region_starts > 0.0 {
+        bail!(
+            "stage {}: region_starts = {} is for the decentralized trainer; the centralized ablation starts every episode from the scenario's start (set it to 0)",
+            stage.index,
+            hyper.region_starts
+        );
+    }
     if stage.centralized && !hyper.imitation_expert.is_empty() {
         bail!(
             "stage {}: imitation_expert = {:?} is for the decentralized actors; the centralized ablation has one joint policy (leave it empty)",

@@ -117,6 +117,7 @@ impl Follower {
         hyper.envs = envs;
         hyper.hard_energy = energy == EnergyMode::Hard;
         hyper.endgame_starts = 0.0;
+        hyper.region_starts = 0.0;
         let rollout = Rollout::new(scenario, &hyper, seed);
         let slots = served.slots();
         Ok(Follower {

@@ -107,10 +107,19 @@ pub struct Hyperparameters {
     /// Most holes left uncovered in an end-game start (each start draws 1 to this many).
     #[serde(default = "default_endgame_holes")]
     pub endgame_holes: u32,
-    /// Decisions after which an episode that started late is cut (a truncation), instead of
-    /// `episode_decisions`; 0: the same cap as every episode.
+    /// Decisions after which an episode that started late (an end-game or a part start) is cut (a
+    /// truncation), instead of `episode_decisions`; 0: the same cap as every episode.
     #[serde(default)]
     pub endgame_decisions: u32,
+    /// Fraction of training episodes that are a part of the area ([`crate::rollout::begin_episode`]): all
+    /// of it covered but one disc of `region_radius` metres, the team inside it with full batteries, so
+    /// that a region's sweep is seen to its end (a decomposed task); ours, 0 (off) by default. Drawn
+    /// after the end-game share: `endgame_starts + region_starts` is at most 1.
+    #[serde(default)]
+    pub region_starts: f32,
+    /// Radius of a part start's region, in metres.
+    #[serde(default = "default_region_radius")]
+    pub region_radius: f32,
     /// A planner (`greedy`, `mobile-bcd`, `static-mstc`, `mobile-mstc`), or `greedy-in-view` (greedy,
     /// its workers labelled only when their target lies inside their perception image:
     /// [`crate::expert::GREEDY_IN_VIEW`]), asked, at every decision of the training worlds, what it would do there; its actions are the targets of an imitation term in the
@@ -166,6 +175,10 @@ fn default_goal_promotion() -> f32 {
 fn default_success_coverage() -> f64 {
     1.0
 }
+fn default_region_radius() -> f32 {
+    25.0
+}
+
 fn default_endgame_holes() -> u32 {
     8
 }
@@ -210,6 +223,8 @@ impl Default for Hyperparameters {
             endgame_starts: 0.0,
             endgame_holes: default_endgame_holes(),
             endgame_decisions: 0,
+            region_starts: 0.0,
+            region_radius: default_region_radius(),
             imitation_expert: String::new(),
             imitation_strength: default_imitation_strength(),
             imitation_steps: 0,
@@ -361,6 +376,20 @@ impl Hyperparameters {
             "endgame_starts",
             self.endgame_starts,
             "must be a fraction of the episodes, 0 (off) to 1",
+        )?;
+        check(
+            self.region_starts.is_finite()
+                && (0.0..=1.0).contains(&self.region_starts)
+                && self.endgame_starts + self.region_starts <= 1.0,
+            "region_starts",
+            self.region_starts,
+            "must be a fraction of the episodes, 0 (off) to 1 - endgame_starts",
+        )?;
+        check(
+            self.region_radius.is_finite() && (0.5..=10_000.0).contains(&self.region_radius),
+            "region_radius",
+            self.region_radius,
+            "must be 0.5 to 10000 metres",
         )?;
         check(
             (1..=1000).contains(&self.endgame_holes),

@@ -40,13 +40,19 @@ pub struct Rollout {
     pub takeovers: Vec<tender_agents::mop_up::MopUpTakeover>,
 }
 
-/// End-game starts ([`Hyperparameters::endgame_starts`], [`Hyperparameters::endgame_holes`]).
+/// Starts other than the scenario's: end-game starts ([`Hyperparameters::endgame_starts`],
+/// [`Hyperparameters::endgame_holes`]) and part starts ([`Hyperparameters::region_starts`],
+/// [`Hyperparameters::region_radius`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct EndgameStarts {
     /// Fraction of episodes that start in the end game.
     pub fraction: f32,
     /// Most holes per end-game start.
     pub holes: u32,
+    /// Fraction of episodes that are a part of the area (drawn after the end-game share).
+    pub regions: f32,
+    /// Radius of a part start's region, in metres.
+    pub region_radius: f32,
 }
 
 /// Least and most radius of a hole, in cover radii: from a sliver a worker clips in passing to a patch
@@ -77,17 +83,21 @@ const ENDGAME_SALT: u64 = 0xE17D_6A3E_5EED_0001;
 /// Resets `world` to episode `seed`; with `endgame` on, a drawn share of episodes then starts late: the
 /// workers and stations at drawn free spots, each worker's charge drawn from empty to full, and the area
 /// covered except 1 to `endgame.holes` discs around uncovered coverable points
-/// ([`World::precover_except`]). Every draw flows from `seed`, so an episode is the same whenever it
+/// ([`World::precover_except`]). A further drawn share (`endgame.regions`) is a part of the area: all of
+/// it covered but one disc of `endgame.region_radius` around a drawn uncovered point, the whole team at
+/// drawn free spots inside that disc with full batteries ([`begin_region`]). Every draw flows from `seed`, so an episode is the same whenever it
 /// is played. Returns whether the episode started late.
 pub fn begin_episode(world: &mut World, seed: u64, endgame: EndgameStarts) -> bool {
     use rand::RngExt;
     world.reset(seed);
-    if endgame.fraction <= 0.0 {
+    if endgame.fraction <= 0.0 && endgame.regions <= 0.0 {
         return false;
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ ENDGAME_SALT);
-    if rng.random::<f32>() >= endgame.fraction {
-        return false;
+    let draw = rng.random::<f32>();
+    if draw >= endgame.fraction {
+        return draw < endgame.fraction + endgame.regions
+            && begin_region(world, &mut rng, endgame.region_radius);
     }
     // Bodies anywhere, batteries anywhere from empty to full: the end game of a real episode finds the
     // team spread out and spent.
@@ -119,6 +129,34 @@ pub fn begin_episode(world: &mut World, seed: u64, endgame: EndgameStarts) -> bo
     if !holes.is_empty() {
         world.precover_except(&holes);
     }
+    true
+}
+
+/// A part start (a decomposed task): the area covered but one disc of `radius` metres around a drawn
+/// uncovered point, the team (workers and stations; the scenario's batteries, full) at drawn free spots
+/// inside it, so that the sweep of one region is seen to its end, finish bonus included, many times per
+/// stage. The campus teams sweep for a thousand simulated seconds before any end (`docs/learning.md`).
+/// `false` (the scenario's own start, as reset) when no uncovered point is drawn.
+fn begin_region(world: &mut World, rng: &mut ChaCha8Rng, radius: f32) -> bool {
+    use rand::RngExt;
+    let raster = world.map().raster;
+    let Some(centre) = draw_cell(rng, &raster, |col, row| world.is_uncovered(col, row))
+        .map(|(col, row)| raster.centre(col, row))
+    else {
+        return false;
+    };
+    for agent in 0..world.agent_count() {
+        let spot = draw_cell(rng, &raster, |col, row| {
+            let p = raster.centre(col, row);
+            p.distance(centre) <= radius && world.spot_is_free(agent, p)
+        })
+        .map(|(col, row)| raster.centre(col, row));
+        let heading = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
+        if let Some(p) = spot {
+            world.place_agent(agent, p, heading);
+        }
+    }
+    world.precover_except(&[(centre, radius)]);
     true
 }
 
@@ -171,6 +209,8 @@ impl Rollout {
         let endgame = EndgameStarts {
             fraction: hyper.endgame_starts,
             holes: hyper.endgame_holes,
+            regions: hyper.region_starts,
+            region_radius: hyper.region_radius,
         };
         let mut clocks = vec![EpisodeClock::default(); envs];
         for (i, w) in worlds.iter_mut().enumerate() {

@@ -1,5 +1,6 @@
 //! End-game starts (`Hyperparameters::endgame_starts`): a drawn share of training episodes begins with the
-//! area covered but a few holes; the draws follow the episode seed, and off means a plain reset.
+//! area covered but a few holes; the draws follow the episode seed, and off means a plain reset. Part
+//! starts (`Hyperparameters::region_starts`): the area covered but one region, the team inside it.
 
 use tender_trainer::poca::{Hyperparameters, Rollout};
 use tender_trainer::rollout::{EndgameStarts, begin_episode};
@@ -82,6 +83,7 @@ fn a_fraction_draws_about_that_share_of_late_starts_and_off_is_a_plain_reset() {
     let endgame = EndgameStarts {
         fraction: 0.5,
         holes: 3,
+        ..EndgameStarts::default()
     };
     let late = (0..80u64)
         .filter(|&seed| {
@@ -125,4 +127,91 @@ fn an_endgame_fraction_out_of_range_is_refused_by_name() {
         ..Hyperparameters::default()
     };
     assert_eq!(hyper.validate().expect_err("refused").0, "endgame_holes");
+}
+
+#[test]
+fn a_part_start_leaves_one_region_with_the_whole_team_inside_at_full_charge() {
+    let scenario = Scenario::load("cuhksz-2").unwrap();
+    let radius = 20.0;
+    let hyper = Hyperparameters {
+        envs: 4,
+        region_starts: 1.0,
+        region_radius: radius,
+        ..Hyperparameters::default()
+    };
+    let a = Rollout::new(&scenario, &hyper, 5);
+    let b = Rollout::new(&scenario, &hyper, 5);
+    for (e, (wa, wb)) in a.worlds.iter().zip(&b.worlds).enumerate() {
+        assert!(a.clocks[e].late_start, "env {e}: capped as a late start");
+        assert_eq!(wa.covered().words, wb.covered().words, "env {e}: same seed");
+        // What is left lies in one disc: every uncovered point within `radius` of every other's
+        // disc centre, so no two are more than a diameter apart.
+        let raster = wa.map().raster;
+        let uncovered: Vec<glam::Vec2> = (0..raster.rows)
+            .flat_map(|row| (0..raster.cols).map(move |col| (col, row)))
+            .filter(|&(col, row)| wa.is_uncovered(col, row))
+            .map(|(col, row)| raster.centre(col, row))
+            .collect();
+        assert!(
+            !uncovered.is_empty() && !wa.terminated(),
+            "env {e}: a region is left"
+        );
+        let cell_area = (raster.resolution as f64).powi(2);
+        let left = uncovered.len() as f64 * cell_area;
+        let disc = std::f64::consts::PI * (radius as f64).powi(2);
+        assert!(
+            left <= disc * 1.05,
+            "env {e}: at most a disc's worth left ({left} m2 of {disc})"
+        );
+        for p in &uncovered {
+            for q in uncovered.iter().step_by(97) {
+                assert!(p.distance(*q) <= 2.0 * radius + 0.5, "env {e}: one region");
+            }
+        }
+        // The team stands in that region, every worker full.
+        let near = |p: glam::Vec2| uncovered.iter().any(|u| u.distance(p) <= 2.0 * radius);
+        for agent in 0..wa.agent_count() {
+            assert!(
+                near(wa.position(agent)),
+                "env {e}: agent {agent} in the region"
+            );
+            assert!(wa.spot_is_free(agent, wa.position(agent)), "env {e}: fits");
+        }
+        for worker in 0..wa.worker_count() {
+            assert_eq!(wa.charge(worker), 1.0, "env {e}: worker {worker} full");
+        }
+    }
+    let off = Rollout::new(
+        &scenario,
+        &Hyperparameters {
+            region_starts: 0.0,
+            ..hyper.clone()
+        },
+        5,
+    );
+    assert!(off.worlds.iter().all(|w| w.coverage() < 0.05));
+}
+
+#[test]
+fn part_and_end_game_shares_together_are_at_most_one_and_the_radius_is_checked() {
+    let both = Hyperparameters {
+        endgame_starts: 0.6,
+        region_starts: 0.6,
+        ..Hyperparameters::default()
+    };
+    assert_eq!(both.validate().expect_err("refused").0, "region_starts");
+    for bad in [0.0, -3.0, f32::NAN] {
+        let hyper = Hyperparameters {
+            region_starts: 0.5,
+            region_radius: bad,
+            ..Hyperparameters::default()
+        };
+        assert_eq!(hyper.validate().expect_err("refused").0, "region_radius");
+    }
+    let fine = Hyperparameters {
+        endgame_starts: 0.3,
+        region_starts: 0.7,
+        ..Hyperparameters::default()
+    };
+    assert!(fine.validate().is_ok());
 }
