@@ -12,6 +12,13 @@ use crate::route::Mover;
 /// Lanes reach this fraction of the cover radius: a little overlap absorbs path-following wobble.
 const LANE_OVERLAP: f32 = 0.9;
 
+/// How much shorter (a fraction of the column sweep's route) the row sweep's route must be to be taken
+/// instead of the paper's column sweep. The route's length leaves the stations' trips out: on the campus
+/// the row route is 7% shorter, and measured 2.7% slower on cuhksz-1 and 2% faster on cuhksz-2 (40 seeds
+/// each), so a difference that small says nothing; in a hall of lanes it is about half as long
+/// (`docs/algorithms.md` §5.4). Ours.
+const SWEEP_SWITCH: f32 = 0.2;
+
 /// Free navigation cells reachable from `start`, as a mask.
 fn reachable(nav: &crate::nav::NavGrid, start: Vec2) -> Vec<bool> {
     let mut seen = vec![false; nav.free.len()];
@@ -45,8 +52,8 @@ fn reachable(nav: &crate::nav::NavGrid, start: Vec2) -> Vec<bool> {
     seen
 }
 
-/// mobile-BCD: boustrophedon cells over the workers' free space, lanes spaced by the cover width in
-/// depth-first cell order, split evenly (by length) into one contiguous run per worker; stations always move
+/// mobile-BCD: boustrophedon cells over the workers' free space (swept along the grid's columns, or its
+/// rows where that route is much shorter), lanes spaced by the cover width in depth-first cell order, split evenly (by length) into one contiguous run per worker; stations always move
 /// to the nearest worker that needs a recharge.
 #[derive(Default)]
 pub struct MobileBcd {
@@ -57,41 +64,134 @@ pub struct MobileBcd {
     shadows: Shadows,
     /// Number of boustrophedon cells, for reports.
     pub cells: usize,
+    /// The sweep direction [`MobileBcd::lanes`] chose, for reports.
+    pub sweep: Sweep,
+    /// Route metres of the column and the row sweep ([`route_length`]), for reports.
+    pub sweep_metres: [f32; 2],
+    /// A sweep direction given instead of the chosen one ([`MobileBcd::with_sweep`]).
+    fixed_sweep: Option<Sweep>,
+}
+
+/// Which way the boustrophedon sweep runs: its lanes along the navigation grid's columns (the paper's
+/// column sweep, lanes parallel to y) or along its rows (lanes parallel to x).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Sweep {
+    #[default]
+    Columns,
+    Rows,
+}
+
+/// The lanes (start, end) in visiting order of a sweep in `direction` over the `free` cells of `nav`,
+/// starting in the boustrophedon cell of `start`, and the number of cells. A row sweep is the column sweep
+/// of the transposed grid.
+fn sweep_lanes(
+    nav: &crate::nav::NavGrid,
+    free: &[bool],
+    direction: Sweep,
+    start: Vec2,
+    reach: f32,
+) -> (Vec<[Vec2; 2]>, usize) {
+    let (rows, cols) = (nav.grid.rows, nav.grid.cols);
+    // Sweep-frame (column, row) to a navigation cell.
+    let to_nav = |c: usize, r: usize| match direction {
+        Sweep::Columns => nav.index(c, r),
+        Sweep::Rows => nav.index(r, c),
+    };
+    let (sweep_rows, sweep_cols, mask) = match direction {
+        Sweep::Columns => (rows, cols, free.to_vec()),
+        Sweep::Rows => {
+            let mut t = vec![false; free.len()];
+            for r in 0..rows {
+                for c in 0..cols {
+                    t[c * rows + r] = free[r * cols + c];
+                }
+            }
+            (cols, rows, t)
+        }
+    };
+    let decomposition = crate::bcd::decompose(&mask, sweep_rows, sweep_cols);
+    if decomposition.cells.is_empty() {
+        return (Vec::new(), 0);
+    }
+    let first = nav.nearest_free(start).map_or(0, |cell| {
+        let (col, row) = (cell % cols, cell / cols);
+        let (c, r) = match direction {
+            Sweep::Columns => (col, row),
+            Sweep::Rows => (row, col),
+        };
+        decomposition.label[r * sweep_cols + c] as usize
+    });
+    let mut lanes = Vec::new();
+    let mut last_point = start;
+    for id in crate::bcd::dfs_order(&decomposition, first) {
+        let cell = &decomposition.cells[id];
+        for col in crate::bcd::lane_columns(cell, reach) {
+            let (lo, hi) = cell.intervals[col - cell.first_col];
+            let a = nav.centre_of(to_nav(col, lo));
+            let b = nav.centre_of(to_nav(col, hi));
+            let lane = if last_point.distance(a) <= last_point.distance(b) {
+                [a, b]
+            } else {
+                [b, a]
+            };
+            last_point = lane[1];
+            lanes.push(lane);
+        }
+    }
+    (lanes, decomposition.cells.len())
+}
+
+/// Metres a route of `lanes` drives from `start`: the lanes, the straight moves between them, and a half
+/// turn at the end of each lane counted as the distance the body could have driven while turning.
+fn route_length(lanes: &[[Vec2; 2]], start: Vec2, turn_metres: f32) -> f32 {
+    let mut at = start;
+    let mut total = 0.0;
+    for lane in lanes {
+        total += at.distance(lane[0]) + lane[0].distance(lane[1]) + turn_metres;
+        at = lane[1];
+    }
+    total
 }
 
 impl MobileBcd {
-    /// The lanes (start, end) in visiting order over the free cells of `nav` reachable from worker 0.
+    /// mobile-BCD that always sweeps in `direction`.
+    pub fn with_sweep(direction: Sweep) -> MobileBcd {
+        MobileBcd {
+            fixed_sweep: Some(direction),
+            ..MobileBcd::default()
+        }
+    }
+
+    /// The lanes (start, end) in visiting order over the free cells of `nav` reachable from worker 0: the
+    /// paper's column sweep, or the row sweep where its route is at least [`SWEEP_SWITCH`] shorter
+    /// ([`route_length`]). A sweep across long narrow cells turns every few metres; choosing the
+    /// direction that minimises the turns is Huang, "Optimal line-sweep-based decompositions for coverage
+    /// algorithms", ICRA 2001 (here over the two axes of the grid).
     pub fn lanes(&mut self, world: &World, nav: &crate::nav::NavGrid) -> Vec<[Vec2; 2]> {
-        let free = reachable(nav, world.position(0));
-        let (rows, cols) = (nav.grid.rows, nav.grid.cols);
-        let decomposition = crate::bcd::decompose(&free, rows, cols);
-        self.cells = decomposition.cells.len();
-        if decomposition.cells.is_empty() {
-            return Vec::new();
+        let start = world.position(0);
+        let free = reachable(nav, start);
+        let s = world.scenario();
+        let reach = s.workers.cover_radius * LANE_OVERLAP / nav.grid.resolution;
+        let turn_metres =
+            std::f32::consts::PI * s.workers.max_linear_speed / s.workers.max_angular_speed;
+        let (columns, column_cells) = sweep_lanes(nav, &free, Sweep::Columns, start, reach);
+        let (rows, row_cells) = sweep_lanes(nav, &free, Sweep::Rows, start, reach);
+        let row_metres = route_length(&rows, start, turn_metres);
+        let column_metres = route_length(&columns, start, turn_metres);
+        self.sweep_metres = [column_metres, row_metres];
+        let take_rows = match self.fixed_sweep {
+            Some(direction) => direction == Sweep::Rows,
+            None => !rows.is_empty() && row_metres < (1.0 - SWEEP_SWITCH) * column_metres,
+        };
+        if take_rows {
+            self.sweep = Sweep::Rows;
+            self.cells = row_cells;
+            rows
+        } else {
+            self.sweep = Sweep::Columns;
+            self.cells = column_cells;
+            columns
         }
-        let start = nav
-            .nearest_free(world.position(0))
-            .map_or(0, |c| decomposition.label[c] as usize);
-        let cover = world.scenario().workers.cover_radius;
-        let reach = cover * LANE_OVERLAP / nav.grid.resolution;
-        let mut lanes = Vec::new();
-        let mut last_point = world.position(0);
-        for id in crate::bcd::dfs_order(&decomposition, start) {
-            let cell = &decomposition.cells[id];
-            for col in crate::bcd::lane_columns(cell, reach) {
-                let (lo, hi) = cell.intervals[col - cell.first_col];
-                let a = nav.centre_of(nav.index(col, lo));
-                let b = nav.centre_of(nav.index(col, hi));
-                let lane = if last_point.distance(a) <= last_point.distance(b) {
-                    [a, b]
-                } else {
-                    [b, a]
-                };
-                last_point = lane[1];
-                lanes.push(lane);
-            }
-        }
-        lanes
     }
 }
 

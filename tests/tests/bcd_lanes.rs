@@ -1,5 +1,5 @@
 //! mobile-BCD's lanes reach every free cell: each reachable navigation cell lies within the cover radius of a
-//! lane, on every test case.
+//! lane, on every test case (column sweeps) and in a generated hall of lanes (a row sweep).
 
 use glam::Vec2;
 use tender_agents::MobileBcd;
@@ -19,8 +19,19 @@ fn segment_distance(p: Vec2, a: Vec2, b: Vec2) -> f32 {
 
 #[test]
 fn lanes_reach_every_free_cell() {
-    for name in ["star", "corridor", "cuhksz-1"] {
-        let world = World::new(Scenario::load(name).unwrap(), EnergyMode::Hard);
+    let hall = tender_world::generate::generate(
+        tender_world::generate::Kind::Lanes,
+        tender_world::generate::Size::Small,
+        4,
+    )
+    .unwrap();
+    let scenarios = ["star", "corridor", "cuhksz-1"]
+        .map(|name| Scenario::load(name).unwrap())
+        .into_iter()
+        .chain([hall]);
+    for scenario in scenarios {
+        let name = scenario.name.clone();
+        let world = World::new(scenario, EnergyMode::Hard);
         let s = world.scenario();
         let nav = NavGrid::new(world.map(), 0.5, s.workers.body_radius, 0.05);
         let mut planner = MobileBcd::default();
