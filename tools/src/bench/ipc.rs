@@ -120,6 +120,59 @@ fn in_process_rate(scenario: &Scenario, planner: &str, worlds: usize, steps: u64
     Ok((steps * worlds as u64) as f64 / start.elapsed().as_secs_f64())
 }
 
+/// Microseconds per world step that each role's planning takes in this process, (workers, stations): one
+/// planner per role and world, each planning only its role ([`tender_agents::Planner::plan_only`]), as the
+/// cluster's worker and station agents do. A message's round trip holds the transport and the slower role's
+/// planning of the worlds it carries (the two agents plan in parallel, each after the state arrives and
+/// before its actions leave), so floor plus that planning estimates the least round trip the cluster could
+/// show; an estimate, not a bound, since the floor is measured after the row and moves with the machine.
+fn role_planning_us(
+    scenario: &Scenario,
+    planner: &str,
+    worlds: usize,
+    steps: u64,
+) -> Result<(f64, f64)> {
+    use tender_world::Role;
+    let mut batch = WorldBatch::new(scenario.clone(), EnergyMode::Hard, worlds, 0);
+    let agents = batch.agents_per_world();
+    let build =
+        |role: Role, world: &tender_world::World| -> Result<Box<dyn tender_agents::Planner>> {
+            let mut p = tender_agents::planner_by_name(planner).map_err(anyhow::Error::msg)?;
+            p.plan_only(role);
+            p.reset(world);
+            Ok(p)
+        };
+    let mut planners = Vec::new();
+    for w in batch.worlds() {
+        planners.push([build(Role::Worker, w)?, build(Role::Station, w)?]);
+    }
+    let (mut actions, mut station_actions): (Vec<Action>, Vec<Action>) =
+        (vec![[0.0, 0.0]; agents], vec![[0.0, 0.0]; agents]);
+    let mut spent = [std::time::Duration::ZERO; 2];
+    for _ in 0..steps {
+        for (w, [workers, stations]) in batch.worlds_mut().iter_mut().zip(planners.iter_mut()) {
+            let m = w.worker_count();
+            let t = Instant::now();
+            workers.act(w, &mut actions);
+            spent[0] += t.elapsed();
+            let t = Instant::now();
+            stations.act(w, &mut station_actions);
+            spent[1] += t.elapsed();
+            actions[m..].copy_from_slice(&station_actions[m..]);
+            w.step(&actions);
+            if w.terminated() || w.truncated() {
+                let seed = w.seed() + worlds as u64;
+                w.reset(seed);
+                workers.reset(w);
+                stations.reset(w);
+            }
+        }
+    }
+    let per_world_step =
+        |d: std::time::Duration| d.as_secs_f64() * 1e6 / (steps * worlds as u64) as f64;
+    Ok((per_world_step(spent[0]), per_world_step(spent[1])))
+}
+
 /// One cross-process measurement: what runs.
 #[derive(Clone, Copy)]
 struct Cluster<'a> {
@@ -313,12 +366,20 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
         column("floor_p99_us", "floor p99 (us)", 0),
         column("p50_over_floor", "p50 / floor", 2),
         column("p99_over_floor", "p99 / floor", 2),
+        column(
+            "slower_role_planning_us",
+            "slower role's planning per message, in-process (us)",
+            1,
+        ),
+        column("least_p50_over_floor", "(floor + planning) / floor", 2),
     ];
     report.table("cross_process", None, RATES);
     let cluster = |scenario, worlds| plain_cluster(&args, scenario, worlds);
     for (name, scenario) in args.scenarios.iter().zip(&scenarios) {
         for &worlds in &args.worlds {
             let inside = in_process_rate(scenario, &args.planner, worlds, args.steps)?;
+            let (worker_us, station_us) =
+                role_planning_us(scenario, &args.planner, worlds, args.steps)?;
             // With two or more worlds, the pipelined server too (its halves are the messages).
             let pipelines: &[bool] = if worlds >= 2 {
                 &[false, true]
@@ -339,6 +400,13 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                 })?;
                 // The floor right after the row, on the same machine state.
                 let (floor50, floor99) = transport_floor(args.steps, args.wake_up)?;
+                // A message carries the whole batch, or a pipelined half of it (the larger).
+                let carried = tender_runtime::server::pipeline_groups(worlds, pipeline)
+                    .iter()
+                    .map(|g| g.len())
+                    .max()
+                    .unwrap_or(worlds);
+                let planning = worker_us.max(station_us) * carried as f64;
                 report.row(&[
                     json!(name),
                     json!(worlds),
@@ -353,6 +421,8 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                     json!(floor99),
                     json!(p50 / floor50),
                     json!(p99 / floor99),
+                    json!(planning),
+                    json!((floor50 + planning) / floor50),
                 ]);
             }
         }
