@@ -340,16 +340,23 @@ fn mobile_mstc_sub_regions_follow_the_lanes_of_a_hall() {
 /// it is taken there; the campus keeps the column sweep.
 #[test]
 fn mobile_bcd_sweeps_along_the_lanes_of_a_hall() {
-    let scenario = generate(Kind::Lanes, Size::Small, 4).unwrap();
-    let world = World::new(scenario, EnergyMode::Hard);
-    let nav = tender_agents::nav::NavGrid::new(
-        world.map(),
-        0.5,
-        world.scenario().workers.body_radius,
-        0.05,
+    // mobile-BCD's lanes over the workers' navigation grid of `world`, and the planner that chose them.
+    let lanes_of = |world: &World| {
+        let nav = tender_agents::nav::NavGrid::new(
+            world.map(),
+            0.5,
+            world.scenario().workers.body_radius,
+            0.05,
+        );
+        let mut planner = tender_agents::MobileBcd::default();
+        let lanes = planner.lanes(world, &nav);
+        (planner, lanes)
+    };
+    let hall = World::new(
+        generate(Kind::Lanes, Size::Small, 4).unwrap(),
+        EnergyMode::Hard,
     );
-    let mut planner = tender_agents::MobileBcd::default();
-    let lanes = planner.lanes(&world, &nav);
+    let (planner, lanes) = lanes_of(&hall);
     assert_eq!(planner.sweep, Sweep::Rows, "{:?}", planner.sweep_metres);
     assert!(planner.sweep_metres[1] < 0.6 * planner.sweep_metres[0]);
     // Rows: every lane runs along x.
@@ -365,13 +372,6 @@ fn mobile_bcd_sweeps_along_the_lanes_of_a_hall() {
         tender_world::Scenario::load("cuhksz-1").unwrap(),
         EnergyMode::Hard,
     );
-    let nav = tender_agents::nav::NavGrid::new(
-        campus.map(),
-        0.5,
-        campus.scenario().workers.body_radius,
-        0.05,
-    );
-    let mut planner = tender_agents::MobileBcd::default();
-    planner.lanes(&campus, &nav);
+    let (planner, _) = lanes_of(&campus);
     assert_eq!(planner.sweep, Sweep::Columns, "{:?}", planner.sweep_metres);
 }
