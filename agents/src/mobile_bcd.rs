@@ -53,8 +53,9 @@ fn reachable(nav: &crate::nav::NavGrid, start: Vec2) -> Vec<bool> {
 }
 
 /// mobile-BCD: boustrophedon cells over the workers' free space (swept along the grid's columns, or its
-/// rows where that route is much shorter), lanes spaced by the cover width in depth-first cell order, split evenly (by length) into one contiguous run per worker; stations always move
-/// to the nearest worker that needs a recharge.
+/// rows where that route is much shorter), lanes spaced by the cover width in depth-first cell order,
+/// split evenly (by length) into one contiguous run per worker; stations always move to the nearest worker
+/// that needs a recharge.
 #[derive(Default)]
 pub struct MobileBcd {
     /// What the workers' grid can serve, computed at the first give-up check of an episode.

@@ -85,8 +85,8 @@ const ENDGAME_SALT: u64 = 0xE17D_6A3E_5EED_0001;
 /// covered except 1 to `endgame.holes` discs around uncovered coverable points
 /// ([`World::precover_except`]). A further drawn share (`endgame.regions`) is a part of the area: all of
 /// it covered but one disc of `endgame.region_radius` around a drawn uncovered point, the whole team at
-/// drawn free spots inside that disc with full batteries ([`begin_region`]). Every draw flows from `seed`, so an episode is the same whenever it
-/// is played. Returns whether the episode started late.
+/// drawn free spots inside that disc with full batteries ([`begin_region`]). Every draw flows from
+/// `seed`, so an episode is the same whenever it is played. Returns whether the episode started late.
 pub fn begin_episode(world: &mut World, seed: u64, endgame: EndgameStarts) -> bool {
     use rand::RngExt;
     world.reset(seed);
@@ -102,16 +102,7 @@ pub fn begin_episode(world: &mut World, seed: u64, endgame: EndgameStarts) -> bo
     // Bodies anywhere, batteries anywhere from empty to full: the end game of a real episode finds the
     // team spread out and spent.
     let raster = world.map().raster;
-    for agent in 0..world.agent_count() {
-        let spot = draw_cell(&mut rng, &raster, |col, row| {
-            world.spot_is_free(agent, raster.centre(col, row))
-        })
-        .map(|(col, row)| raster.centre(col, row));
-        let heading = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
-        if let Some(p) = spot {
-            world.place_agent(agent, p, heading);
-        }
-    }
+    scatter_team(world, &mut rng, |_| true);
     for worker in 0..world.worker_count() {
         let charge = rng.random_range(0.0..=1.0f32);
         world.set_charge(worker, charge);
@@ -138,17 +129,26 @@ pub fn begin_episode(world: &mut World, seed: u64, endgame: EndgameStarts) -> bo
 /// stage. The campus teams sweep for a thousand simulated seconds before any end (`docs/learning.md`).
 /// `false` (the scenario's own start, as reset) when no uncovered point is drawn.
 fn begin_region(world: &mut World, rng: &mut ChaCha8Rng, radius: f32) -> bool {
-    use rand::RngExt;
     let raster = world.map().raster;
     let Some(centre) = draw_cell(rng, &raster, |col, row| world.is_uncovered(col, row))
         .map(|(col, row)| raster.centre(col, row))
     else {
         return false;
     };
+    scatter_team(world, rng, |p| p.distance(centre) <= radius);
+    world.precover_except(&[(centre, radius)]);
+    true
+}
+
+/// Every agent to a drawn free spot (a raster cell centre that `within` takes), facing a drawn heading;
+/// an agent for which no spot is drawn stays where it is.
+fn scatter_team(world: &mut World, rng: &mut ChaCha8Rng, within: impl Fn(glam::Vec2) -> bool) {
+    use rand::RngExt;
+    let raster = world.map().raster;
     for agent in 0..world.agent_count() {
         let spot = draw_cell(rng, &raster, |col, row| {
             let p = raster.centre(col, row);
-            p.distance(centre) <= radius && world.spot_is_free(agent, p)
+            within(p) && world.spot_is_free(agent, p)
         })
         .map(|(col, row)| raster.centre(col, row));
         let heading = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
@@ -156,8 +156,6 @@ fn begin_region(world: &mut World, rng: &mut ChaCha8Rng, radius: f32) -> bool {
             world.place_agent(agent, p, heading);
         }
     }
-    world.precover_except(&[(centre, radius)]);
-    true
 }
 
 /// How one training episode ended.
