@@ -416,7 +416,7 @@ pub fn weights_sample(data: &[u8]) -> Reached {
     if crate::distributed::read_actor_weights(&mut actors, &payload).is_err() {
         return Reached::Accepted;
     }
-    let mut obs = vec![0.0; tender_trainer::poca::Team::obs_len(Role::Worker)];
+    let mut obs = vec![0.0; mirror().observation_layout(0).len()];
     mirror().observe(0, &mut obs);
     let mut cache = tender_trainer::nets::ActorCache::default();
     actors[0].forward(&obs, 1, &mut cache);

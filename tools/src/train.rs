@@ -608,9 +608,9 @@ fn run_stage(
     let hyper = stage.hyper.clone();
     let steps = stage.steps;
     let seed = settings.seed;
-    if stage.centralized && hyper.mark_uncovered {
+    if stage.centralized && (hyper.mark_uncovered || hyper.middle_scale) {
         bail!(
-            "stage {}: mark_uncovered is an addition to the decentralized actors' observation; the centralized ablation sees the whole map already (drop one of them)",
+            "stage {}: mark_uncovered and middle_scale are additions to the decentralized actors' observation; the centralized ablation sees the whole map already (drop them or --centralized)",
             stage.index
         );
     }
@@ -652,13 +652,33 @@ fn run_stage(
         &out.join("config.toml"),
         train_config::resolved_text(&settings.source, seed, stage).as_bytes(),
     )?;
-    let mut nets = Networks::new(seed);
+    let mut nets = Networks::observing(seed, hyper.observation_options());
     let mut start_steps = 0;
     let mut updates = 0;
     let mut goal_level = 0;
     let mut previous_rows: Vec<String> = Vec::new();
     if let Some(from) = from {
-        let checkpoint = Checkpoint::read(from)?;
+        let mut checkpoint = Checkpoint::read(from)?;
+        let trained_middle = checkpoint
+            .header
+            .hyperparameters
+            .as_ref()
+            .is_some_and(|h| h.middle_scale);
+        match (trained_middle, hyper.middle_scale) {
+            (false, true) => {
+                let widened = checkpoint.add_middle_scale_channel()?;
+                println!(
+                    "{}: trained without the middle scale; the first layers reading the worker's communication image ({widened} tensors) get zero weights for it",
+                    from.display()
+                );
+            }
+            (true, false) => bail!(
+                "{}: trained with middle_scale = true, and stage {} has middle_scale = false: its workers would lose an image channel they were trained on (set middle_scale = true)",
+                from.display(),
+                stage.index
+            ),
+            _ => {}
+        }
         let resumes = checkpoint.header.scenario == scenario.name
             && checkpoint.header.stage == stage.index
             && checkpoint.header.optimizer_steps.is_some();

@@ -723,3 +723,61 @@ fn kept_policies_are_ranked_by_select_and_the_best_is_copied() {
     assert!(!ok && stderr.contains("no .tck policy files"), "{stderr}");
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn a_stage_adds_the_middle_scale_to_a_policy_trained_without_it_and_never_drops_it() {
+    let dir = temp_dir("middle-scale");
+    // Stage one with the paper's observation.
+    let paper = tiny_config(&dir, "", "");
+    let out = dir.join("paper");
+    let (ok, stdout, stderr) = tender(&[
+        "train",
+        "--config",
+        paper.to_str().unwrap(),
+        "--stage",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stdout}\n{stderr}");
+    let first = out.join("first/best.tck");
+    // Stage two with the middle scale, from it: widened, and recorded in the new checkpoints.
+    let wide_dir = dir.join("wide");
+    std::fs::create_dir_all(&wide_dir).unwrap();
+    let wide = tiny_config(&wide_dir, "middle_scale = true", "");
+    let wide_out = dir.join("wide-run");
+    let (ok, stdout, stderr) = tender(&[
+        "train",
+        "--config",
+        wide.to_str().unwrap(),
+        "--stage",
+        "2",
+        "--from",
+        first.to_str().unwrap(),
+        "--out",
+        wide_out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stdout}\n{stderr}");
+    assert!(stdout.contains("zero weights"), "{stdout}");
+    let checkpoint = tender_trainer::Checkpoint::read(&wide_out.join("second/best.tck")).unwrap();
+    assert!(checkpoint.header.acting().observation.middle_scale);
+    tender_trainer::LearnedPlanner::from_loaded(&checkpoint).expect("the planner loads it");
+    // Back to the paper's observation from it: refused, naming the file and the setting.
+    let (ok, stdout, stderr) = tender(&[
+        "train",
+        "--config",
+        paper.to_str().unwrap(),
+        "--stage",
+        "2",
+        "--from",
+        wide_out.join("second/best.tck").to_str().unwrap(),
+        "--out",
+        dir.join("back").to_str().unwrap(),
+    ]);
+    assert!(!ok, "{stdout}");
+    assert!(
+        stderr.contains("best.tck") && stderr.contains("middle_scale = true"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}

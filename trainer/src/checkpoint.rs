@@ -93,6 +93,13 @@ impl CheckpointHeader {
     }
 }
 
+fn format_error(path: &Path, reason: String) -> CheckpointError {
+    CheckpointError::Format {
+        path: path.to_path_buf(),
+        reason,
+    }
+}
+
 /// A checkpoint in memory.
 #[derive(Clone, Debug)]
 pub struct Checkpoint {
@@ -437,6 +444,53 @@ impl Checkpoint {
             }
         }
         Ok(())
+    }
+
+    /// Gives a checkpoint trained on the paper's worker communication image the middle-scale channel
+    /// (`Hyperparameters::middle_scale`): every first-layer weight that reads the worker's communication
+    /// image (the worker's actor, the critic's worker encoder, the worker's curiosity, and their
+    /// optimizer moments) gets zero weights for the new last channel, so the widened networks compute what
+    /// the old ones did until trained. Returns how many tensors were widened.
+    pub fn add_middle_scale_channel(&mut self) -> Result<usize, CheckpointError> {
+        use tender_world::observe::channel::worker_communication;
+        const READERS: [&str; 3] = [
+            "actor.worker.encoder.communication.conv1.weight",
+            "critic.encoder.worker.communication.conv1.weight",
+            "curiosity.worker.encoder.communication.conv1.weight",
+        ];
+        let old_channels = worker_communication::COUNT;
+        let mut widened = 0;
+        for (name, (shape, values)) in self.tensors.iter_mut() {
+            if !READERS.iter().any(|reader| name.ends_with(reader)) {
+                continue;
+            }
+            let [patch, outputs] = shape[..] else {
+                return Err(format_error(
+                    &self.path,
+                    format!("tensor `{name}` has shape {shape:?}, not [patch, outputs]"),
+                ));
+            };
+            if patch % old_channels != 0 {
+                return Err(format_error(
+                    &self.path,
+                    format!(
+                        "tensor `{name}` has {patch} inputs, not {old_channels} channels' worth: is it already widened?"
+                    ),
+                ));
+            }
+            // Rows are `[channel][ky][kx]`: the new channel's rows come last.
+            let kernel_area = patch / old_channels;
+            values.resize((patch + kernel_area) * outputs, 0.0);
+            shape[0] = patch + kernel_area;
+            widened += 1;
+        }
+        for info in &mut self.header.tensors {
+            info.shape.clone_from(&self.tensors[&info.name].0);
+        }
+        if let Some(hyper) = &mut self.header.hyperparameters {
+            hyper.middle_scale = true;
+        }
+        Ok(widened)
     }
 
     /// Loads the actors, and, if the file has them, the critic, curiosity and optimizer state.

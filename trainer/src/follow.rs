@@ -96,7 +96,7 @@ impl Follower {
         envs: usize,
         seed: u64,
     ) -> Result<Follower, FollowError> {
-        let served = Team::of(scenario);
+        let served = Team::of(scenario).observing(hyper.observation_options());
         if served != run_team {
             let show = |t: Team| format!("{} workers, {} stations", t.workers, t.stations);
             return Err(FollowError::Team {
@@ -234,14 +234,13 @@ impl Follower {
     fn observe_one(&mut self, e: usize) {
         let team = self.rollout.team;
         let (w_len, s_len) = (
-            Team::obs_len(Role::Worker) * team.workers,
-            Team::obs_len(Role::Station) * team.stations,
+            team.obs_len(Role::Worker) * team.workers,
+            team.obs_len(Role::Station) * team.stations,
         );
         let [worker_obs, station_obs] = &mut self.rollout.obs;
         observe_team(
             &self.rollout.worlds[e],
             team,
-            self.rollout.observation,
             (w_len > 0).then(|| &mut worker_obs[e * w_len..(e + 1) * w_len]),
             (s_len > 0).then(|| &mut station_obs[e * s_len..(e + 1) * s_len]),
         );
@@ -262,7 +261,7 @@ impl Follower {
         self.chunk.final_index[i] = (self.chunk.episodes.len() / EpisodeEnd::FLOATS) as f32;
         for role in Role::ALL {
             let r = role.index();
-            let width = team.count(role) * Team::obs_len(role);
+            let width = team.count(role) * team.obs_len(role);
             self.chunk.final_obs[r]
                 .extend_from_slice(&self.rollout.obs[r][e * width..(e + 1) * width]);
         }

@@ -5,7 +5,10 @@
 //! `num_layers` 2, `vis_encode_type` simple.
 
 use rand_chacha::ChaCha8Rng;
-use tender_world::{COMMUNICATION_SIZE, ObservationLayout, PERCEPTION_SIZE, Role, ZERO_RANGE_LEN};
+use tender_world::{
+    COMMUNICATION_SIZE, ObservationLayout, ObservationOptions, PERCEPTION_SIZE, Role,
+    ZERO_RANGE_LEN,
+};
 
 use crate::nn::*;
 
@@ -124,8 +127,7 @@ pub struct ObsCache {
 }
 
 impl ObsEncoder {
-    pub fn new(role: Role, rng: &mut ChaCha8Rng) -> ObsEncoder {
-        let layout = ObservationLayout::for_role(role);
+    pub fn new(layout: ObservationLayout, rng: &mut ChaCha8Rng) -> ObsEncoder {
         ObsEncoder {
             layout,
             perception: VisualEncoder::new(layout.perception_channels, PERCEPTION_SIZE, rng),
@@ -247,11 +249,16 @@ pub struct ActorCache {
 }
 
 impl Actor {
+    /// An actor for the paper's observation.
     pub fn new(role: Role, rng: &mut ChaCha8Rng) -> Actor {
+        Actor::observing(role, ObservationOptions::default(), rng)
+    }
+    /// An actor for the observation with `options`.
+    pub fn observing(role: Role, options: ObservationOptions, rng: &mut ChaCha8Rng) -> Actor {
         let width = ObsEncoder::width();
         Actor {
             role,
-            encoder: ObsEncoder::new(role, rng),
+            encoder: ObsEncoder::new(ObservationLayout::with(role, options), rng),
             hidden1: Dense::new(
                 width,
                 HIDDEN,
@@ -429,13 +436,18 @@ pub struct CriticCache {
 const FEATURES: usize = ObsEncoder::width() + 2;
 
 impl Critic {
+    /// A critic for the paper's observation.
     pub fn new(rng: &mut ChaCha8Rng) -> Critic {
+        Critic::observing(ObservationOptions::default(), rng)
+    }
+    /// A critic for the observation with `options`.
+    pub fn observing(options: ObservationOptions, rng: &mut ChaCha8Rng) -> Critic {
         let embed = Init::Normal((0.125 / HIDDEN as f32).sqrt());
         let trunk = Init::KaimingNormal((0.125 / HIDDEN as f32).sqrt());
         Critic {
             encoders: [
-                ObsEncoder::new(Role::Worker, rng),
-                ObsEncoder::new(Role::Station, rng),
+                ObsEncoder::new(ObservationLayout::with(Role::Worker, options), rng),
+                ObsEncoder::new(ObservationLayout::with(Role::Station, options), rng),
             ],
             obs_embedding: Dense::new(FEATURES, HIDDEN, Activation::Swish, embed, rng),
             obs_action_embedding: Dense::new(
@@ -783,10 +795,15 @@ pub struct CuriosityLoss {
 }
 
 impl Curiosity {
+    /// A curiosity module for the paper's observation.
     pub fn new(role: Role, rng: &mut ChaCha8Rng) -> Curiosity {
+        Curiosity::observing(role, ObservationOptions::default(), rng)
+    }
+    /// A curiosity module for the observation with `options`.
+    pub fn observing(role: Role, options: ObservationOptions, rng: &mut ChaCha8Rng) -> Curiosity {
         let k = Init::KaimingNormal(1.0);
         Curiosity {
-            encoder: ObsEncoder::new(role, rng),
+            encoder: ObsEncoder::new(ObservationLayout::with(role, options), rng),
             phi1: Dense::new(ObsEncoder::width(), HIDDEN, Activation::Swish, k, rng),
             phi2: Dense::new(HIDDEN, HIDDEN, Activation::Swish, k, rng),
             inverse1: Dense::new(2 * HIDDEN, CURIOSITY_HIDDEN, Activation::Swish, k, rng),

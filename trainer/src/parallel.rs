@@ -138,8 +138,8 @@ pub fn critic_in_batches_with(
 ) -> (Vec<f32>, Vec<f32>) {
     let slots = team.slots();
     let w = [
-        team.workers * Team::obs_len(Role::Worker),
-        team.stations * Team::obs_len(Role::Station),
+        team.workers * team.obs_len(Role::Worker),
+        team.stations * team.obs_len(Role::Station),
     ];
     let batches = rows.div_ceil(CRITIC_BATCH);
     let parts = over_caches(caches, batches, |i, cache| {

@@ -102,11 +102,12 @@ impl Planner for LearnedPlanner {
         let team = Team {
             workers: world.worker_count(),
             stations: world.station_count(),
+            observation: self.acting.observation,
         };
         for role in Role::ALL {
             let r = role.index();
             let count = team.count(role);
-            let len = Team::obs_len(role);
+            let len = team.obs_len(role);
             self.obs[r].resize(count * len, 0.0);
             self.actions[r].resize(count, [0.0; 2]);
         }
@@ -116,7 +117,7 @@ impl Planner for LearnedPlanner {
             if !planned(role) {
                 continue;
             }
-            let len = Team::obs_len(role);
+            let len = team.obs_len(role);
             world.observe_with(
                 agent,
                 self.acting.observation,
@@ -158,7 +159,7 @@ pub struct EvalOutcome {
 
 /// The worker and station actors of a policy or training checkpoint.
 pub fn load_actors(checkpoint: &Checkpoint) -> Result<[Actor; 2], CheckpointError> {
-    let mut nets = Networks::new(0);
+    let mut nets = Networks::observing(0, checkpoint.header.acting().observation);
     checkpoint.load_module(&mut nets.actors[0], "actor.worker")?;
     checkpoint.load_module(&mut nets.actors[1], "actor.station")?;
     Ok(nets.actors)

@@ -94,6 +94,12 @@ pub struct Hyperparameters {
     /// ([`tender_world::ObservationOptions::mark_uncovered`]); ours, off by default (the paper's observation).
     #[serde(default)]
     pub mark_uncovered: bool,
+    /// Workers see the uncovered area at a middle scale too, a fourth channel of their communication image
+    /// ([`tender_world::ObservationOptions::middle_scale`]); ours, off by default. It widens the worker's
+    /// observation: a policy trained without it starts this with the new channel's first-layer weights at
+    /// zero (`Networks::widen_from`), so it acts as before until trained.
+    #[serde(default)]
+    pub middle_scale: bool,
     /// Frontier shaping per metre ([`crate::episodes`]): potential-based, from each worker's geodesic
     /// distance to the nearest uncovered point; ours, 0 (off) by default.
     #[serde(default)]
@@ -219,6 +225,7 @@ impl Default for Hyperparameters {
             success_coverage: default_success_coverage(),
             hard_energy: false,
             mark_uncovered: false,
+            middle_scale: false,
             frontier_shaping: 0.0,
             endgame_starts: 0.0,
             endgame_holes: default_endgame_holes(),
@@ -501,6 +508,7 @@ impl Hyperparameters {
     pub fn observation_options(&self) -> tender_world::ObservationOptions {
         tender_world::ObservationOptions {
             mark_uncovered: self.mark_uncovered,
+            middle_scale: self.middle_scale,
         }
     }
 }
@@ -565,17 +573,23 @@ pub struct Networks {
 }
 
 impl Networks {
+    /// Networks for the paper's observation.
     pub fn new(seed: u64) -> Networks {
+        Networks::observing(seed, tender_world::ObservationOptions::default())
+    }
+    /// Networks for the observation with `options` (the same draws as [`Networks::new`] where the
+    /// options leave every shape as the paper's).
+    pub fn observing(seed: u64, options: tender_world::ObservationOptions) -> Networks {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         Networks {
             actors: [
-                Actor::new(Role::Worker, &mut rng),
-                Actor::new(Role::Station, &mut rng),
+                Actor::observing(Role::Worker, options, &mut rng),
+                Actor::observing(Role::Station, options, &mut rng),
             ],
-            critic: Critic::new(&mut rng),
+            critic: Critic::observing(options, &mut rng),
             curiosity: [
-                Curiosity::new(Role::Worker, &mut rng),
-                Curiosity::new(Role::Station, &mut rng),
+                Curiosity::observing(Role::Worker, options, &mut rng),
+                Curiosity::observing(Role::Station, options, &mut rng),
             ],
             optimizer: Adam::default(),
             curiosity_optimizers: [Adam::default(), Adam::default()],
@@ -1044,7 +1058,7 @@ impl ChunkView<'_> {
                 self.episodes.len()
             ));
         }
-        let width = |role: Role| team.count(role) * Team::obs_len(role);
+        let width = |role: Role| team.count(role) * team.obs_len(role);
         let expected = [
             (
                 "worker observations",
@@ -1286,7 +1300,7 @@ pub fn collect_chunk(
             chunk.final_index[i] = (chunk.episodes.len() / EpisodeEnd::FLOATS) as f32;
             for role in Role::ALL {
                 let r = role.index();
-                let width = team.count(role) * Team::obs_len(role);
+                let width = team.count(role) * team.obs_len(role);
                 chunk.final_obs[r].extend_from_slice(&rollout.obs[r][e * width..(e + 1) * width]);
             }
             let world = &rollout.worlds[e];
@@ -1304,14 +1318,13 @@ pub fn collect_chunk(
             rollout.next_seed += 1;
             // Only the reset world needs new observations.
             let (w_len, s_len) = (
-                Team::obs_len(Role::Worker) * team.workers,
-                Team::obs_len(Role::Station) * team.stations,
+                team.obs_len(Role::Worker) * team.workers,
+                team.obs_len(Role::Station) * team.stations,
             );
             let [worker_obs, station_obs] = &mut rollout.obs;
             observe_team(
                 &rollout.worlds[e],
                 team,
-                rollout.observation,
                 (w_len > 0).then(|| &mut worker_obs[e * w_len..(e + 1) * w_len]),
                 (s_len > 0).then(|| &mut station_obs[e * s_len..(e + 1) * s_len]),
             );
@@ -1379,7 +1392,7 @@ impl Learner {
         seed: u64,
     ) -> Learner {
         Learner {
-            team: Team::of(scenario),
+            team: Team::of(scenario).observing(hyper.observation_options()),
             goals: hyper.goal_curriculum(0),
             hyper,
             nets,
@@ -1439,7 +1452,7 @@ impl Learner {
         let mut tail_obs = [Vec::new(), Vec::new()];
         for role in Role::ALL {
             let r = role.index();
-            let width = team.count(role) * Team::obs_len(role);
+            let width = team.count(role) * team.obs_len(role);
             tail_obs[r].extend_from_slice(&chunk.obs[r][rows * width..]);
             tail_obs[r].extend_from_slice(chunk.final_obs[r]);
         }
@@ -1455,7 +1468,7 @@ impl Learner {
         let mut next_obs = [Vec::new(), Vec::new()];
         for role in Role::ALL {
             let r = role.index();
-            let width = team.count(role) * Team::obs_len(role);
+            let width = team.count(role) * team.obs_len(role);
             next_obs[r].reserve(rows * width);
             for i in 0..rows {
                 let source = match chunk.final_of(i) {
@@ -1475,7 +1488,7 @@ impl Learner {
                     continue;
                 }
                 let actions = role_actions(team, role, rows, chunk.actions);
-                let len = Team::obs_len(role);
+                let len = team.obs_len(role);
                 const CURIOSITY_BATCH: usize = 512;
                 let total = rows * count;
                 let icm = &self.nets.curiosity[r];
@@ -1572,7 +1585,7 @@ impl Learner {
         let buffer = &mut self.buffer;
         for role in Role::ALL {
             let r = role.index();
-            let width = team.count(role) * Team::obs_len(role);
+            let width = team.count(role) * team.obs_len(role);
             buffer.obs[r].extend_from_slice(&chunk.obs[r][..rows * width]);
             buffer.next_obs[r].extend_from_slice(&next_obs[r]);
         }

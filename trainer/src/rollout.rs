@@ -5,7 +5,7 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
-use tender_world::{ObservationOptions, Role, Scenario, World};
+use tender_world::{Role, Scenario, World};
 
 use crate::episodes::{EpisodeClock, EpisodeRules, FrontierShaping, GoalCurriculum};
 use crate::nn::fit;
@@ -28,8 +28,6 @@ pub struct Rollout {
     pub shaping: Vec<Option<FrontierShaping>>,
     pub rules: EpisodeRules,
     pub goals: GoalCurriculum,
-    /// What the agents see beyond the paper's observation (`Hyperparameters::observation_options`).
-    pub observation: ObservationOptions,
     /// How often a training episode starts in the end game.
     pub endgame: EndgameStarts,
     /// One imitation expert per world ([`Hyperparameters::imitation_expert`]), reset with its world's
@@ -200,7 +198,7 @@ impl EpisodeEnd {
 impl Rollout {
     pub fn new(scenario: &Scenario, hyper: &Hyperparameters, seed: u64) -> Rollout {
         let envs = hyper.envs;
-        let team = Team::of(scenario);
+        let team = Team::of(scenario).observing(hyper.observation_options());
         let base = World::new(scenario.clone(), hyper.energy_mode());
         let worlds_map = std::sync::Arc::clone(base.map_arc());
         let mut worlds = vec![base; envs];
@@ -229,7 +227,6 @@ impl Rollout {
             shaping: FrontierShaping::for_worlds(&worlds_map, hyper.frontier_shaping, envs),
             rules: hyper.episode_rules(),
             goals: hyper.goal_curriculum(0),
-            observation: hyper.observation_options(),
             endgame,
             experts: Vec::new(),
             takeovers: Vec::new(),
@@ -269,16 +266,16 @@ impl Rollout {
     }
 
     pub(crate) fn observe(&mut self) {
-        let (team, options) = (self.team, self.observation);
+        let team = self.team;
         for role in Role::ALL {
             let r = role.index();
-            let len = Team::obs_len(role);
+            let len = team.obs_len(role);
             let count = team.count(role);
             fit(&mut self.obs[r], self.worlds.len() * count * len);
         }
         let [worker_obs, station_obs] = &mut self.obs;
-        let w_len = Team::obs_len(Role::Worker) * team.workers;
-        let s_len = Team::obs_len(Role::Station) * team.stations;
+        let w_len = team.obs_len(Role::Worker) * team.workers;
+        let s_len = team.obs_len(Role::Station) * team.stations;
         let worker_chunks: Vec<&mut [f32]> = if w_len > 0 {
             worker_obs.chunks_mut(w_len).collect()
         } else {
@@ -297,29 +294,29 @@ impl Rollout {
             .map(|w| (w, worker_iter.next(), station_iter.next()))
             .collect();
         jobs.into_par_iter()
-            .for_each(|(world, wo, so)| observe_team(world, team, options, wo, so));
+            .for_each(|(world, wo, so)| observe_team(world, team, wo, so));
     }
 }
 
 /// One world and where its workers' and stations' observations go.
 type ObserveJob<'a> = (&'a World, Option<&'a mut [f32]>, Option<&'a mut [f32]>);
 
-/// Writes one world's agent observations into per-role rows.
+/// Writes one world's agent observations into per-role rows, with the team's observation options.
 pub fn observe_team(
     world: &World,
     team: Team,
-    options: ObservationOptions,
     workers: Option<&mut [f32]>,
     stations: Option<&mut [f32]>,
 ) {
+    let options = team.observation;
     if let Some(out) = workers {
-        let len = Team::obs_len(Role::Worker);
+        let len = team.obs_len(Role::Worker);
         for k in 0..team.workers {
             world.observe_with(k, options, &mut out[k * len..(k + 1) * len]);
         }
     }
     if let Some(out) = stations {
-        let len = Team::obs_len(Role::Station);
+        let len = team.obs_len(Role::Station);
         for k in 0..team.stations {
             world.observe_with(team.workers + k, options, &mut out[k * len..(k + 1) * len]);
         }

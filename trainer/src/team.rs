@@ -1,22 +1,33 @@
 //! How a team's data is laid out for the update (`docs/algorithms.md` §2.7): the team's slots (workers,
 //! then stations), the update buffer of processed team steps, and gathering minibatches from it.
 
-use tender_world::{Role, Scenario};
+use tender_world::{ObservationLayout, ObservationOptions, Role, Scenario};
 
 use crate::nets::{ACTIONS, STREAMS};
 
-/// Who is in a team: `workers` then `stations` agent slots.
+/// Who is in a team: `workers` then `stations` agent slots, and what they observe.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Team {
     pub workers: usize,
     pub stations: usize,
+    /// The additions to the paper's observation the team's actors were trained with (they size it).
+    pub observation: ObservationOptions,
 }
 
 impl Team {
+    /// The scenario's team, observing as in the paper.
     pub fn of(scenario: &Scenario) -> Team {
         Team {
             workers: scenario.workers.count,
             stations: scenario.stations.count,
+            observation: ObservationOptions::default(),
+        }
+    }
+    /// The same team observing with `options`.
+    pub fn observing(self, options: ObservationOptions) -> Team {
+        Team {
+            observation: options,
+            ..self
         }
     }
     pub fn slots(&self) -> usize {
@@ -45,8 +56,8 @@ impl Team {
         }
     }
     /// Length of one observation of a `role` agent.
-    pub fn obs_len(role: Role) -> usize {
-        tender_world::ObservationLayout::for_role(role).len()
+    pub fn obs_len(&self, role: Role) -> usize {
+        ObservationLayout::with(role, self.observation).len()
     }
 }
 
@@ -97,7 +108,7 @@ pub fn gather_into(buffer: &UpdateBuffer, team: Team, picked: &[usize], out: &mu
         let r = role.index();
         out.obs[r].clear();
         out.next_obs[r].clear();
-        let width = team.count(role) * Team::obs_len(role);
+        let width = team.count(role) * team.obs_len(role);
         for &t in picked {
             out.obs[r].extend_from_slice(&buffer.obs[r][t * width..(t + 1) * width]);
             out.next_obs[r].extend_from_slice(&buffer.next_obs[r][t * width..(t + 1) * width]);

@@ -649,6 +649,7 @@ fn poca_objective_matches_finite_differences() {
     let team = Team {
         workers: 2,
         stations: 1,
+        observation: Default::default(),
     };
     nets.critic.observe_team_sizes(&[0.0; 3], 3);
     let team_steps = 3;
@@ -711,6 +712,7 @@ fn data_parallel_halves_give_the_full_batch_gradient() {
     let team = Team {
         workers: 1,
         stations: 1,
+        observation: Default::default(),
     };
     nets.critic.observe_team_sizes(&[0.0; 2], 2);
     let buffer = poca_buffer(&mut nets, team, 4, &mut r);
@@ -796,6 +798,7 @@ fn imitation_setup(seed: u64) -> (Networks, Team, UpdateBuffer) {
     let team = Team {
         workers: 2,
         stations: 1,
+        observation: Default::default(),
     };
     nets.critic.observe_team_sizes(&[0.0; 3], 3);
     let buffer = poca_buffer(&mut nets, team, 3, &mut r);

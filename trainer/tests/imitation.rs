@@ -92,7 +92,7 @@ fn distance_to_greedy(nets: &Networks, scenario: &Scenario) -> f64 {
     for role in Role::ALL {
         let r = role.index();
         let count = team.count(role);
-        let width = count * Team::obs_len(role);
+        let width = count * team.obs_len(role);
         let mut cache = ActorCache::default();
         nets.actors[r].forward(&chunk.obs[r][..rows * width], rows * count, &mut cache);
         for row in 0..rows * count {

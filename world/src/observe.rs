@@ -42,6 +42,9 @@ pub mod channel {
         /// Uncovered fraction of the coarse cell under the pixel.
         pub const UNCOVERED: usize = 2;
         pub const COUNT: usize = 3;
+        /// With [`super::super::ObservationOptions::middle_scale`]: the uncovered fraction at the middle
+        /// scale ([`super::super::middle_resolution`]), a channel after the paper's three.
+        pub const MIDDLE_UNCOVERED: usize = 3;
     }
     /// Station perception image.
     pub mod station_perception {
@@ -74,7 +77,26 @@ pub struct ObservationOptions {
     /// the same blindness in Jonnarth et al., "Learning coverage paths in unknown environments with deep
     /// reinforcement learning", ICML 2024.
     pub mark_uncovered: bool,
+    /// Add a channel to a worker's communication image: the uncovered fraction of the area under each
+    /// pixel at the middle scale ([`middle_resolution`]: between the perception image's metres per pixel
+    /// and the communication image's), the same 30 pixels, centred and rotated like the other channels.
+    /// Each pixel's fraction is counted over the coverage raster's points under it (up to
+    /// [`MIDDLE_SAMPLES`] per side). With `mark_uncovered` its pixels get the same floor. Ours: on the
+    /// campus the 10-m perception image and the 6 m/pixel communication image leave the strips a sweep
+    /// leaves between its passes unseen (`docs/learning.md`); the multi-scale maps of Jonnarth et al.,
+    /// ICML 2024, stack the same area at several scales for the same reason.
+    pub middle_scale: bool,
 }
+
+/// Metres per pixel of the middle scale ([`ObservationOptions::middle_scale`]): the geometric mean of the
+/// perception and communication resolutions (the campus: sqrt(0.5 x 6) = 1.73 m, an image 52 m across).
+pub fn middle_resolution(observation: &crate::scenario::Observation) -> f32 {
+    (observation.perception_resolution * observation.communication_resolution).sqrt()
+}
+
+/// Most sample points per side of one middle-scale pixel: the raster's points under it, at most this many
+/// (64 samples; the campus's 1.73-m pixel over a 0.25-m raster would be 7 x 7).
+pub const MIDDLE_SAMPLES: usize = 8;
 
 /// Least value of a communication pixel whose cell holds any uncovered point, with
 /// [`ObservationOptions::mark_uncovered`].
@@ -88,11 +110,23 @@ pub struct ObservationLayout {
 }
 
 impl ObservationLayout {
+    /// The paper's observation of a `role` agent.
     pub const fn for_role(role: Role) -> ObservationLayout {
+        ObservationLayout::with(
+            role,
+            ObservationOptions {
+                mark_uncovered: false,
+                middle_scale: false,
+            },
+        )
+    }
+    /// The observation of a `role` agent with `options`.
+    pub const fn with(role: Role, options: ObservationOptions) -> ObservationLayout {
         match role {
             Role::Worker => ObservationLayout {
                 perception_channels: channel::worker_perception::COUNT,
-                communication_channels: channel::worker_communication::COUNT,
+                communication_channels: channel::worker_communication::COUNT
+                    + options.middle_scale as usize,
             },
             Role::Station => ObservationLayout {
                 perception_channels: channel::station_perception::COUNT,
@@ -172,6 +206,15 @@ impl World {
         ObservationLayout::for_role(self.role(agent))
     }
 
+    /// The observation layout of an agent with `options`.
+    pub fn observation_layout_with(
+        &self,
+        agent: usize,
+        options: ObservationOptions,
+    ) -> ObservationLayout {
+        ObservationLayout::with(self.role(agent), options)
+    }
+
     /// Total floats of all agents' observations, back to back in agent order.
     pub fn observations_len(&self) -> usize {
         (0..self.agent_count())
@@ -196,7 +239,7 @@ impl World {
 
     /// [`World::observe`] with additions to the paper's observation ([`ObservationOptions`]).
     pub fn observe_with(&self, agent: usize, options: ObservationOptions, out: &mut [f32]) {
-        let layout = self.observation_layout(agent);
+        let layout = self.observation_layout_with(agent, options);
         assert_eq!(out.len(), layout.len(), "observation buffer length");
         let (zero, rest) = out.split_at_mut(ZERO_RANGE_LEN);
         let (perception, communication) = rest.split_at_mut(layout.perception_len());
@@ -390,6 +433,11 @@ impl World {
                     target[r * size + c] = 1.0;
                 }
             }
+            if options.middle_scale {
+                let target =
+                    &mut out[channel::worker_communication::MIDDLE_UNCOVERED * plane..][..plane];
+                self.write_middle_uncovered(ego, options.mark_uncovered, target);
+            }
         }
         for body in 0..self.agent_count() {
             if body == ego {
@@ -415,6 +463,73 @@ impl World {
             let right = rel.dot(right_dir);
             if let Some((r, c)) = pixel_of(fwd, right, size, res) {
                 out[ch * plane + r * size + c] = 1.0;
+            }
+        }
+    }
+
+    /// The middle-scale uncovered channel ([`ObservationOptions::middle_scale`]) of worker `ego`'s
+    /// communication image: per pixel, the uncovered share of the coverable raster points among
+    /// `n x n` samples spread evenly over the pixel (`n` the raster points per pixel side, at most
+    /// [`MIDDLE_SAMPLES`]); 0 where no sample is coverable.
+    fn write_middle_uncovered(&self, ego: usize, mark: bool, target: &mut [f32]) {
+        let size = COMMUNICATION_SIZE;
+        let res = middle_resolution(&self.scenario().observation);
+        let map = self.map();
+        let raster = &map.raster;
+        let samples = ((res / raster.resolution).ceil() as usize).clamp(1, MIDDLE_SAMPLES);
+        let sub = res / samples as f32;
+        let p = self.pos[ego];
+        let (sin, cos) = self.heading[ego].sin_cos();
+        let forward_dir = Vec2::new(cos, sin);
+        let right_dir = Vec2::new(sin, -cos);
+        let inv = 1.0 / raster.resolution;
+        // One sample column to the right, in 32.32 fixed-point raster coordinates.
+        let (step_x, step_y) = (
+            to_fixed(right_dir[0] * sub * inv),
+            to_fixed(right_dir[1] * sub * inv),
+        );
+        let half = size as f32 * 0.5;
+        let wpr = map.inside.words_per_row;
+        let (cols, rows) = (raster.cols, raster.rows);
+        let mut coverable = [0u16; COMMUNICATION_SIZE];
+        let mut uncovered = [0u16; COMMUNICATION_SIZE];
+        for row in 0..size {
+            coverable.fill(0);
+            uncovered.fill(0);
+            for sample_row in 0..samples {
+                // Ego-frame forward offset of this sample row, and the right offset of its first sample.
+                let f = (half - row as f32) * res - (sample_row as f32 + 0.5) * sub;
+                let u0 = -half * res + 0.5 * sub;
+                let gx = (p[0] + f * forward_dir[0] + u0 * right_dir[0] - raster.origin[0]) * inv;
+                let gy = (p[1] + f * forward_dir[1] + u0 * right_dir[1] - raster.origin[1]) * inv;
+                let (mut fx, mut fy) = (to_fixed(gx), to_fixed(gy));
+                for col in 0..size {
+                    for _ in 0..samples {
+                        let (c, r) = ((fx >> 32) as usize, (fy >> 32) as usize);
+                        if c < cols && r < rows {
+                            let word = r * wpr + c / 64;
+                            let bit = c % 64;
+                            let open = map.coverable.words[word] >> bit & 1;
+                            coverable[col] += open as u16;
+                            uncovered[col] +=
+                                (open & !(self.covered.words[word] >> bit)) as u16 & 1;
+                        }
+                        fx += step_x;
+                        fy += step_y;
+                    }
+                }
+            }
+            for col in 0..size {
+                let f = if coverable[col] == 0 {
+                    0.0
+                } else {
+                    uncovered[col] as f32 / coverable[col] as f32
+                };
+                target[row * size + col] = if mark && f > 0.0 {
+                    MARKED_FLOOR + (1.0 - MARKED_FLOOR) * f
+                } else {
+                    f
+                };
             }
         }
     }

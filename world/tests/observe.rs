@@ -290,6 +290,7 @@ fn uncovered_plane(world: &World, options: tender_world::ObservationOptions) -> 
 fn marked_uncovered_area_beyond_the_image_shows_on_its_border_in_its_direction() {
     let marked = tender_world::ObservationOptions {
         mark_uncovered: true,
+        ..Default::default()
     };
     // Facing east: the uncovered rest of the strip (x > 8 m) is straight ahead, row 0, middle columns.
     let world = strip_world(0.0);
@@ -328,6 +329,7 @@ fn marked_uncovered_cells_show_at_least_the_floor_and_keep_their_order() {
         &world,
         tender_world::ObservationOptions {
             mark_uncovered: true,
+            ..Default::default()
         },
     );
     let mut partial = 0;
@@ -343,4 +345,85 @@ fn marked_uncovered_cells_show_at_least_the_floor_and_keep_their_order() {
         }
     }
     assert!(partial > 0, "the disc's rim gives partly covered cells");
+}
+
+/// The middle-scale channel of worker 0's communication image, and the paper's three channels before it.
+fn middle_plane(world: &World, mark_uncovered: bool) -> (Vec<f32>, Vec<f32>) {
+    let options = tender_world::ObservationOptions {
+        mark_uncovered,
+        middle_scale: true,
+    };
+    let layout = world.observation_layout_with(0, options);
+    let paper = world.observation_layout(0);
+    let plane = COMMUNICATION_SIZE * COMMUNICATION_SIZE;
+    assert_eq!(layout.len(), paper.len() + plane, "one more plane");
+    let mut obs = vec![0.0; layout.len()];
+    world.observe_with(0, options, &mut obs);
+    let middle = obs
+        [layout.communication_offset() + worker_communication::MIDDLE_UNCOVERED * plane..][..plane]
+        .to_vec();
+    (obs[..paper.len()].to_vec(), middle)
+}
+
+#[test]
+fn the_middle_scale_shows_a_small_uncovered_patch_where_it_lies() {
+    // Facing north: ahead is +y, right is +x. Everything is covered but a 1-m disc 6 m ahead and 4 m to
+    // the right. The middle scale here is sqrt(0.5 x 1.0) = 0.707 m per pixel (21 m across).
+    let mut world = world_with([10.0, 10.0, 90.0], [30.0, 30.0], TAIL);
+    world.precover_except(&[(glam::Vec2::new(14.0, 16.0), 1.0)]);
+    let res = tender_world::observe::middle_resolution(&world.scenario().observation);
+    assert!((res - 0.5f32.sqrt()).abs() < 1e-6);
+    let (head, middle) = middle_plane(&world, false);
+    // The paper's channels are as they were.
+    let mut paper = vec![0.0; world.observation_layout(0).len()];
+    world.observe(0, &mut paper);
+    assert_eq!(head, paper);
+    // The patch's centre pixel: row 15 - 6 / 0.707 = 6.5, column 15 + 4 / 0.707 = 20.7.
+    let at = |row: usize, col: usize| middle[row * COMMUNICATION_SIZE + col];
+    assert_eq!(
+        at(6, 20),
+        1.0,
+        "the pixel at the patch's centre is all uncovered"
+    );
+    assert_eq!(at(6, 9), 0.0, "its mirror image to the left is empty");
+    assert_eq!(at(23, 20), 0.0, "its mirror image behind is empty");
+    // About pi x 1^2 / 0.5 = 6.3 pixels of area: every lit pixel near the patch, some only in part.
+    let lit: Vec<usize> = (0..middle.len()).filter(|&i| middle[i] > 0.0).collect();
+    assert!((4..=16).contains(&lit.len()), "{} lit pixels", lit.len());
+    for &i in &lit {
+        let (row, col) = (i / COMMUNICATION_SIZE, i % COMMUNICATION_SIZE);
+        assert!(
+            row.abs_diff(6) <= 2 && col.abs_diff(20) <= 2,
+            "pixel ({row}, {col})"
+        );
+    }
+    assert!(
+        lit.iter().any(|&i| middle[i] < 1.0),
+        "the rim is partly covered"
+    );
+    // The middle channel is not a copy of the paper's coarse one (1 m per pixel here).
+    let plane = COMMUNICATION_SIZE * COMMUNICATION_SIZE;
+    let coarse = &paper[world.observation_layout(0).communication_offset()
+        + worker_communication::UNCOVERED * plane..][..plane];
+    assert_ne!(coarse, &middle[..]);
+    // Marked, the rim shows at least the floor, in the same order.
+    let (_, marked) = middle_plane(&world, true);
+    for (&m, &v) in marked.iter().zip(&middle) {
+        if v == 0.0 {
+            assert_eq!(m, 0.0);
+        } else {
+            assert!((m - (0.5 + 0.5 * v)).abs() < 1e-6);
+        }
+    }
+}
+
+#[test]
+fn the_middle_scale_turns_with_the_worker() {
+    // The same patch (+4 m in x, +6 m in y from the worker) seen facing east, where ahead is +x and right
+    // is -y: 4 m ahead and 6 m to the left, row 15 - 4 / 0.707 = 9.3, column 15 - 6 / 0.707 = 6.5.
+    let mut world = world_with([10.0, 10.0, 0.0], [30.0, 30.0], TAIL);
+    world.precover_except(&[(glam::Vec2::new(14.0, 16.0), 1.0)]);
+    let (_, middle) = middle_plane(&world, false);
+    assert_eq!(middle[9 * COMMUNICATION_SIZE + 6], 1.0);
+    assert_eq!(middle[9 * COMMUNICATION_SIZE + 23], 0.0);
 }

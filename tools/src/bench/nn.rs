@@ -45,7 +45,7 @@ pub fn run(args: NnBenchArgs) -> Result<()> {
     let hyper = Hyperparameters::default();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut obs_of = |role: Role, rows: usize| -> Vec<f32> {
-        let len = Team::obs_len(role);
+        let len = team.obs_len(role);
         (0..rows * len)
             .map(|i| {
                 if i % len < 8 {

@@ -132,8 +132,8 @@ pub fn chunk_header(
         worlds: chunk.envs as u32,
         workers: team.workers as u32,
         stations: team.stations as u32,
-        worker_obs_len: Team::obs_len(Role::Worker) as u32,
-        station_obs_len: Team::obs_len(Role::Station) as u32,
+        worker_obs_len: team.obs_len(Role::Worker) as u32,
+        station_obs_len: team.obs_len(Role::Station) as u32,
         finals: chunk.view().finals() as u32,
         pid: std::process::id(),
         reserved: 0,
@@ -171,8 +171,8 @@ pub fn chunk_view<'a>(
     let expected = (
         team.workers,
         team.stations,
-        Team::obs_len(Role::Worker),
-        Team::obs_len(Role::Station),
+        team.obs_len(Role::Worker),
+        team.obs_len(Role::Station),
     );
     if shape != expected {
         return Err(format!(

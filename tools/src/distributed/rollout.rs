@@ -109,10 +109,10 @@ impl Active {
             .then(|| Rollout::new(&scenario, &hyper, worker_seed(description.seed, args.id)));
         Ok(Active {
             learner_run,
-            team: Team::of(&scenario),
+            team: Team::of(&scenario).observing(hyper.observation_options()),
             rollout,
             // Shapes only: the learner's weights replace every value before the first chunk.
-            actors: Networks::new(0).actors,
+            actors: Networks::observing(0, hyper.observation_options()).actors,
             hyper,
             weights_version: None,
             sequence: 0,
