@@ -200,6 +200,45 @@ fn border_pixel(forward: f32, right: f32, size: usize) -> (usize, usize) {
     (row, col)
 }
 
+/// An agent's ego frame, for sampling a grid along the rotated rows of an image in 32.32 fixed point: one
+/// add and one shift per sample; a negative coordinate becomes a huge `usize` and fails the bounds test.
+struct EgoFrame {
+    origin: Vec2,
+    forward: Vec2,
+    right: Vec2,
+}
+
+impl EgoFrame {
+    fn of(world: &World, agent: usize) -> EgoFrame {
+        let (sin, cos) = world.heading[agent].sin_cos();
+        EgoFrame {
+            origin: world.pos[agent],
+            forward: Vec2::new(cos, sin),
+            right: Vec2::new(sin, -cos),
+        }
+    }
+    /// Fixed-point grid coordinates `(col, row)` of the ego-frame point `(forward, right)`.
+    fn fixed_at(&self, forward: f32, right: f32, grid: &crate::map::Grid) -> (i64, i64) {
+        let inv = 1.0 / grid.resolution;
+        let (p, f, r) = (self.origin, self.forward, self.right);
+        let gx = (p[0] + forward * f[0] + right * r[0] - grid.origin[0]) * inv;
+        let gy = (p[1] + forward * f[1] + right * r[1] - grid.origin[1]) * inv;
+        (to_fixed(gx), to_fixed(gy))
+    }
+    /// The fixed-point step of `metres` to the right on `grid`.
+    fn fixed_step_right(&self, metres: f32, grid: &crate::map::Grid) -> (i64, i64) {
+        let inv = 1.0 / grid.resolution;
+        (
+            to_fixed(self.right[0] * metres * inv),
+            to_fixed(self.right[1] * metres * inv),
+        )
+    }
+    /// `(forward, right)` of a world offset from the ego agent.
+    fn project(&self, offset: Vec2) -> (f32, f32) {
+        (offset.dot(self.forward), offset.dot(self.right))
+    }
+}
+
 impl World {
     /// The observation layout of an agent.
     pub fn observation_layout(&self, agent: usize) -> ObservationLayout {
@@ -294,27 +333,17 @@ impl World {
         };
         let map = self.map();
         let raster = &map.raster;
-        let p = self.pos[ego];
-        let (sin, cos) = self.heading[ego].sin_cos();
-        let forward_dir = Vec2::new(cos, sin);
-        let right_dir = Vec2::new(sin, -cos);
-        let inv = 1.0 / raster.resolution;
-        let (step_x, step_y) = (
-            to_fixed(right_dir[0] * res * inv),
-            to_fixed(right_dir[1] * res * inv),
-        );
+        let ego_frame = EgoFrame::of(self, ego);
+        let p = ego_frame.origin;
+        let (step_x, step_y) = ego_frame.fixed_step_right(res, raster);
         let half = size as f32 * 0.5;
         let wpr = map.inside.words_per_row;
         let (cols, rows) = (raster.cols, raster.rows);
         for row in 0..size {
             let f = (half - row as f32 - 0.5) * res;
             let u0 = (0.5 - half) * res;
-            // Fractional raster coordinates of this row's first pixel centre; then one `step` per pixel.
-            let gx = (p[0] + f * forward_dir[0] + u0 * right_dir[0] - raster.origin[0]) * inv;
-            let gy = (p[1] + f * forward_dir[1] + u0 * right_dir[1] - raster.origin[1]) * inv;
-            // 32.32 fixed point: one add and one shift per pixel; a negative coordinate becomes a huge
-            // usize and fails the bounds test.
-            let (mut fx, mut fy) = (to_fixed(gx), to_fixed(gy));
+            // This row's first pixel centre; then one step per pixel.
+            let (mut fx, mut fy) = ego_frame.fixed_at(f, u0, raster);
             for col in 0..size {
                 let (c, r) = ((fx >> 32) as usize, (fy >> 32) as usize);
                 let pixel = row * size + col;
@@ -353,9 +382,7 @@ impl World {
                 }
                 (Role::Station, _) => channel::station_perception::OBSTACLE,
             };
-            let rel = self.pos[body] - p;
-            let fwd = rel.dot(forward_dir);
-            let right = rel.dot(right_dir);
+            let (fwd, right) = ego_frame.project(self.pos[body] - p);
             let radius = self.radius[body];
             let reach = half * res + radius;
             if fwd.abs() > reach || right.abs() > reach {
@@ -387,28 +414,20 @@ impl World {
         let res = self.scenario().observation.communication_resolution;
         let range = self.scenario().observation.communication_range;
         let role = self.role(ego);
-        let p = self.pos[ego];
-        let (sin, cos) = self.heading[ego].sin_cos();
-        let forward_dir = Vec2::new(cos, sin);
-        let right_dir = Vec2::new(sin, -cos);
+        let ego_frame = EgoFrame::of(self, ego);
+        let p = ego_frame.origin;
         let half = size as f32 * 0.5;
         if role == Role::Worker {
             let map = self.map();
             let comm = &map.comm;
-            let inv = 1.0 / comm.resolution;
-            let (step_x, step_y) = (
-                to_fixed(right_dir[0] * res * inv),
-                to_fixed(right_dir[1] * res * inv),
-            );
+            let (step_x, step_y) = ego_frame.fixed_step_right(res, comm);
             let fractions = self.uncovered_fraction_grid();
             let target = &mut out[channel::worker_communication::UNCOVERED * plane..][..plane];
             let (cols, rows) = (comm.cols, comm.rows);
             for row in 0..size {
                 let f = (half - row as f32 - 0.5) * res;
                 let u0 = (0.5 - half) * res;
-                let gx = (p[0] + f * forward_dir[0] + u0 * right_dir[0] - comm.origin[0]) * inv;
-                let gy = (p[1] + f * forward_dir[1] + u0 * right_dir[1] - comm.origin[1]) * inv;
-                let (mut fx, mut fy) = (to_fixed(gx), to_fixed(gy));
+                let (mut fx, mut fy) = ego_frame.fixed_at(f, u0, comm);
                 for col in 0..size {
                     let (c, r) = ((fx >> 32) as usize, (fy >> 32) as usize);
                     if c < cols && r < rows {
@@ -426,8 +445,7 @@ impl World {
             if options.mark_uncovered
                 && let Some(nearest) = nearest_positive_cell(comm, fractions, p)
             {
-                let rel = nearest - p;
-                let (fwd, right) = (rel.dot(forward_dir), rel.dot(right_dir));
+                let (fwd, right) = ego_frame.project(nearest - p);
                 if pixel_of(fwd, right, size, res).is_none() {
                     let (r, c) = border_pixel(fwd, right, size);
                     target[r * size + c] = 1.0;
@@ -459,8 +477,7 @@ impl World {
                 }
                 (Role::Station, _) => channel::station_communication::STATION,
             };
-            let fwd = rel.dot(forward_dir);
-            let right = rel.dot(right_dir);
+            let (fwd, right) = ego_frame.project(rel);
             if let Some((r, c)) = pixel_of(fwd, right, size, res) {
                 out[ch * plane + r * size + c] = 1.0;
             }
@@ -478,16 +495,9 @@ impl World {
         let raster = &map.raster;
         let samples = ((res / raster.resolution).ceil() as usize).clamp(1, MIDDLE_SAMPLES);
         let sub = res / samples as f32;
-        let p = self.pos[ego];
-        let (sin, cos) = self.heading[ego].sin_cos();
-        let forward_dir = Vec2::new(cos, sin);
-        let right_dir = Vec2::new(sin, -cos);
-        let inv = 1.0 / raster.resolution;
-        // One sample column to the right, in 32.32 fixed-point raster coordinates.
-        let (step_x, step_y) = (
-            to_fixed(right_dir[0] * sub * inv),
-            to_fixed(right_dir[1] * sub * inv),
-        );
+        let ego_frame = EgoFrame::of(self, ego);
+        // One sample column to the right.
+        let (step_x, step_y) = ego_frame.fixed_step_right(sub, raster);
         let half = size as f32 * 0.5;
         let wpr = map.inside.words_per_row;
         let (cols, rows) = (raster.cols, raster.rows);
@@ -500,9 +510,7 @@ impl World {
                 // Ego-frame forward offset of this sample row, and the right offset of its first sample.
                 let f = (half - row as f32) * res - (sample_row as f32 + 0.5) * sub;
                 let u0 = -half * res + 0.5 * sub;
-                let gx = (p[0] + f * forward_dir[0] + u0 * right_dir[0] - raster.origin[0]) * inv;
-                let gy = (p[1] + f * forward_dir[1] + u0 * right_dir[1] - raster.origin[1]) * inv;
-                let (mut fx, mut fy) = (to_fixed(gx), to_fixed(gy));
+                let (mut fx, mut fy) = ego_frame.fixed_at(f, u0, raster);
                 for col in 0..size {
                     for _ in 0..samples {
                         let (c, r) = ((fx >> 32) as usize, (fy >> 32) as usize);
