@@ -458,31 +458,44 @@ impl Checkpoint {
             "critic.encoder.worker.communication.conv1.weight",
             "curiosity.worker.encoder.communication.conv1.weight",
         ];
+        if self
+            .header
+            .hyperparameters
+            .as_ref()
+            .is_some_and(|h| h.middle_scale)
+        {
+            return Err(format_error(
+                &self.path,
+                "it was trained with middle_scale = true: it has the middle-scale channel already"
+                    .into(),
+            ));
+        }
         let old_channels = worker_communication::COUNT;
-        let mut widened = 0;
-        for (name, (shape, values)) in self.tensors.iter_mut() {
-            if !READERS.iter().any(|reader| name.ends_with(reader)) {
-                continue;
-            }
-            let [patch, outputs] = shape[..] else {
-                return Err(format_error(
-                    &self.path,
-                    format!("tensor `{name}` has shape {shape:?}, not [patch, outputs]"),
-                ));
-            };
-            if patch % old_channels != 0 {
+        let readers: Vec<String> = self
+            .tensors
+            .keys()
+            .filter(|name| READERS.iter().any(|reader| name.ends_with(reader)))
+            .cloned()
+            .collect();
+        // Check every reader before changing any, so that a refused file is left as it was.
+        for name in &readers {
+            let shape = &self.tensors[name].0;
+            if shape.len() != 2 || shape[0] % old_channels != 0 {
                 return Err(format_error(
                     &self.path,
                     format!(
-                        "tensor `{name}` has {patch} inputs, not {old_channels} channels' worth: is it already widened?"
+                        "tensor `{name}` has shape {shape:?}, not [{old_channels} channels x kernel, outputs]: is it already widened?"
                     ),
                 ));
             }
+        }
+        for name in &readers {
+            let (shape, values) = self.tensors.get_mut(name).expect("listed above");
             // Rows are `[channel][ky][kx]`: the new channel's rows come last.
+            let (patch, outputs) = (shape[0], shape[1]);
             let kernel_area = patch / old_channels;
             values.resize((patch + kernel_area) * outputs, 0.0);
             shape[0] = patch + kernel_area;
-            widened += 1;
         }
         for info in &mut self.header.tensors {
             info.shape.clone_from(&self.tensors[&info.name].0);
@@ -490,7 +503,7 @@ impl Checkpoint {
         if let Some(hyper) = &mut self.header.hyperparameters {
             hyper.middle_scale = true;
         }
-        Ok(widened)
+        Ok(readers.len())
     }
 
     /// Loads the actors, and, if the file has them, the critic, curiosity and optimizer state.
