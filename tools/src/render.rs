@@ -202,3 +202,73 @@ pub fn draw(world: &World, trails: &Trails, max_side: f32) -> Result<Pixmap> {
 
     Ok(pixmap)
 }
+
+/// Pixels per observation pixel in [`write_observation_png`].
+const OBSERVATION_ZOOM: u32 = 6;
+/// Gap between the panels of [`write_observation_png`], pixels.
+const PANEL_GAP: u32 = 8;
+
+/// Draws what agent `agent` observes (`World::observe_with` with `options`) as panels of grey levels, one
+/// per image channel (black 0, white 1): the perception image's channels on the top row, the communication
+/// image's below, each in the order of `tender_world::observe::channel` and drawn as the agent sees it
+/// (ahead is up, its right is right).
+pub fn write_observation_png(
+    world: &World,
+    agent: usize,
+    options: tender_world::ObservationOptions,
+    path: &std::path::Path,
+) -> Result<()> {
+    use tender_world::{COMMUNICATION_SIZE, PERCEPTION_SIZE};
+    let layout = world.observation_layout_with(agent, options);
+    let mut obs = vec![0.0; layout.len()];
+    world.observe_with(agent, options, &mut obs);
+    let rows = [
+        (
+            layout.perception_offset(),
+            layout.perception_channels,
+            PERCEPTION_SIZE,
+        ),
+        (
+            layout.communication_offset(),
+            layout.communication_channels,
+            COMMUNICATION_SIZE,
+        ),
+    ];
+    let panel = |size: usize| size as u32 * OBSERVATION_ZOOM;
+    let width = rows
+        .iter()
+        .map(|&(_, channels, size)| channels as u32 * (panel(size) + PANEL_GAP) + PANEL_GAP)
+        .max()
+        .unwrap_or(0);
+    let height = rows
+        .iter()
+        .map(|&(_, _, size)| panel(size) + PANEL_GAP)
+        .sum::<u32>()
+        + PANEL_GAP;
+    let mut pixmap = Pixmap::new(width, height).context("observation picture too large")?;
+    pixmap.fill(Color::from_rgba8(70, 70, 76, 255));
+    let mut top = PANEL_GAP;
+    for (offset, channels, size) in rows {
+        let plane = size * size;
+        for c in 0..channels {
+            let left = PANEL_GAP + c as u32 * (panel(size) + PANEL_GAP);
+            for (i, &v) in obs[offset + c * plane..][..plane].iter().enumerate() {
+                let grey = (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+                let mut paint = Paint::default();
+                paint.set_color(Color::from_rgba8(grey, grey, grey, 255));
+                let (row, col) = ((i / size) as u32, (i % size) as u32);
+                let rect = tiny_skia::Rect::from_xywh(
+                    (left + col * OBSERVATION_ZOOM) as f32,
+                    (top + row * OBSERVATION_ZOOM) as f32,
+                    OBSERVATION_ZOOM as f32,
+                    OBSERVATION_ZOOM as f32,
+                )
+                .context("observation pixel")?;
+                pixmap.fill_rect(rect, &paint, Transform::identity(), None);
+            }
+        }
+        top += panel(size) + PANEL_GAP;
+    }
+    let png = pixmap.encode_png().context("encoding the PNG")?;
+    crate::write_atomically(path, &png)
+}

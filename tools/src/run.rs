@@ -35,6 +35,19 @@ pub struct RunArgs {
     /// Stop after this many steps (default: the scenario's max_steps).
     #[arg(long)]
     max_steps: Option<u32>,
+    /// Also draw what one agent observes when the run ends (with `--max-steps`: at that step) into this
+    /// PNG: one grey panel per image channel, perception on top, communication below.
+    #[arg(long)]
+    observation: Option<PathBuf>,
+    /// The agent whose observation `--observation` draws (workers first, then stations).
+    #[arg(long, default_value_t = 0)]
+    observe_agent: usize,
+    /// Draw the observation with the middle-scale channel (`middle_scale`, docs/training-config.md).
+    #[arg(long)]
+    middle_scale: bool,
+    /// Draw the observation with marked uncovered cells (`mark_uncovered`, docs/training-config.md).
+    #[arg(long)]
+    mark_uncovered: bool,
     /// Print the result as one JSON object instead of the lines of text.
     #[arg(long)]
     json: bool,
@@ -117,6 +130,13 @@ pub fn run(args: RunArgs) -> Result<()> {
     }
     trails.record(&world, true);
     render::write_png(&world, &trails, &args.out)?;
+    if let Some(path) = &args.observation {
+        let options = tender_world::ObservationOptions {
+            mark_uncovered: args.mark_uncovered,
+            middle_scale: args.middle_scale,
+        };
+        render::write_observation_png(&world, args.observe_agent, options, path)?;
+    }
     let recording = recorder.map(|r| r.finish(&world)).transpose()?;
     let bound = tender_world::lower_bound(world.scenario(), world.map());
     let result = RunResult {
@@ -172,6 +192,25 @@ fn checked_scenario(args: &RunArgs) -> Result<Scenario> {
         bail!(
             "--out {}: the picture is a PNG; give a path ending in .png",
             args.out.display()
+        );
+    }
+    if let Some(path) = &args.observation
+        && path
+            .extension()
+            .is_none_or(|e| !e.eq_ignore_ascii_case("png"))
+    {
+        bail!(
+            "--observation {}: the picture is a PNG; give a path ending in .png",
+            path.display()
+        );
+    }
+    let agents = scenario.workers.count + scenario.stations.count;
+    if args.observe_agent >= agents {
+        bail!(
+            "--observe-agent {}: {} has {agents} agents (0-{}: workers first, then stations)",
+            args.observe_agent,
+            scenario.name,
+            agents - 1
         );
     }
     Ok(scenario)

@@ -437,3 +437,70 @@ fn bench_planners_times_each_planner_on_generated_fields() {
         "{stderr}"
     );
 }
+
+#[test]
+fn run_draws_what_an_agent_observes_with_the_middle_scale_as_a_fourth_panel() {
+    let dir = temp_dir("observation");
+    let draw = |extra: &[&str], name: &str| {
+        let png = dir.join(name);
+        let mut args = vec![
+            "run",
+            "--scenario",
+            "star",
+            "--planner",
+            "greedy",
+            "--max-steps",
+            "50",
+            "--out",
+        ];
+        let out = dir.join("run.png");
+        args.push(out.to_str().unwrap());
+        args.extend(["--observation", png.to_str().unwrap()]);
+        args.extend(extra);
+        let (ok, stdout, stderr) = tender(&args);
+        assert!(ok, "{stdout}\n{stderr}");
+        tiny_skia::Pixmap::load_png(&png).unwrap()
+    };
+    // Six pixels per observation pixel and 8-pixel gaps: three 30-pixel communication panels are the
+    // widest row; the perception row (20 pixels) sits on top.
+    let paper = draw(&[], "paper.png");
+    assert_eq!(
+        (paper.width(), paper.height()),
+        (8 + 3 * 188, 8 + 128 + 188)
+    );
+    let middle = draw(&["--middle-scale"], "middle.png");
+    assert_eq!(middle.width(), 8 + 4 * 188, "a fourth communication panel");
+    // Most of star is uncovered after 5 s: the middle-scale panel is largely white.
+    let (left, top) = (8 + 3 * 188, 8 + 128);
+    let white = (0..180u32)
+        .flat_map(|y| (0..180u32).map(move |x| (x, y)))
+        .filter(|&(x, y)| {
+            let p = middle.pixel(left + x, top + y).unwrap();
+            p.red() == 255 && p.green() == 255
+        })
+        .count();
+    assert!(white > 180 * 180 / 5, "{white} white pixels");
+    // A station's observation has three perception and three communication channels.
+    let station = draw(&["--observe-agent", "2"], "station.png");
+    assert_eq!(station.width(), 8 + 3 * 188);
+    // An agent the scenario does not have is named.
+    let (ok, _, stderr) = tender(&[
+        "run",
+        "--scenario",
+        "star",
+        "--max-steps",
+        "5",
+        "--out",
+        dir.join("x.png").to_str().unwrap(),
+        "--observation",
+        dir.join("y.png").to_str().unwrap(),
+        "--observe-agent",
+        "7",
+    ]);
+    assert!(!ok);
+    assert!(
+        stderr.contains("--observe-agent 7") && stderr.contains("3 agents"),
+        "{stderr}"
+    );
+    std::fs::remove_dir_all(dir).unwrap();
+}
