@@ -480,7 +480,7 @@ impl Checkpoint {
         // Check every reader before changing any, so that a refused file is left as it was.
         for name in &readers {
             let shape = &self.tensors[name].0;
-            if shape.len() != 2 || shape[0] % old_channels != 0 {
+            if shape.len() != 2 || !shape[0].is_multiple_of(old_channels) {
                 return Err(format_error(
                     &self.path,
                     format!(
