@@ -94,6 +94,53 @@ fn cross_process_episode_equals_the_single_process_run() {
 }
 
 #[test]
+fn agents_run_a_middle_scale_policy_as_one_process_does() {
+    // star's shipped policy given the middle-scale channel with zero weights: a policy whose workers
+    // observe 900 more floats, acting as the shipped one does. The agents size their observations by the
+    // checkpoint; the episode is the single-process one, and the shipped policy's.
+    let dir = common::temp_dir("middle-scale-agents");
+    let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../policies/star.tck");
+    let mut checkpoint = tender_trainer::Checkpoint::read(&shipped).unwrap();
+    checkpoint.add_middle_scale_channel().unwrap();
+    let widened = dir.join("star-middle.tck");
+    checkpoint.write(&widened).unwrap();
+    let widened = widened.to_str().unwrap();
+    let name = cluster("middle-scale");
+    let server = world_server(&name, "star", "5000");
+    let agents = ["worker", "station"]
+        .iter()
+        .map(|role| {
+            agent(
+                &name,
+                role,
+                "learned",
+                &["--checkpoint", widened, "--idle-exit", "20"],
+            )
+        })
+        .collect();
+    let (episode, stdout) = episode_without_misses(server, agents);
+    let single = |checkpoint: &str| {
+        let (ok, out, stderr) = tender(&[
+            "run",
+            "--json",
+            "--scenario",
+            "star",
+            "--planner",
+            "learned",
+            "--checkpoint",
+            checkpoint,
+            "--out",
+            dir.join("run.png").to_str().unwrap(),
+        ]);
+        assert!(ok, "{stderr}");
+        json(&out)["t_finish"].clone()
+    };
+    assert!(episode["t_finish"].is_f64(), "{stdout}");
+    assert_eq!(episode["t_finish"], single(widened), "{stdout}");
+    assert_eq!(episode["t_finish"], single(shipped.to_str().unwrap()));
+}
+
+#[test]
 fn a_pipelined_world_server_plays_every_episode_as_the_sequential_one() {
     // Three worlds: the pipeline's halves are one world and two. The same episodes (world, seed, steps,
     // T_finish, coverage), none with a miss.
