@@ -98,7 +98,14 @@ impl Follower {
     ) -> Result<Follower, FollowError> {
         let served = Team::of(scenario).observing(hyper.observation_options());
         if served != run_team {
-            let show = |t: Team| format!("{} workers, {} stations", t.workers, t.stations);
+            let show = |t: Team| {
+                let middle = if t.observation.middle_scale {
+                    ", workers observing the middle scale"
+                } else {
+                    ""
+                };
+                format!("{} workers, {} stations{middle}", t.workers, t.stations)
+            };
             return Err(FollowError::Team {
                 served: show(served),
                 run: show(run_team),
