@@ -7,12 +7,21 @@ use tender_trainer::planner::Acting;
 use tender_trainer::poca::{Hyperparameters, Networks, Rollout, Team};
 use tender_world::{EnergyMode, ObservationOptions, Role, Scenario, World};
 
-fn marked() -> Hyperparameters {
+/// Two training worlds observing with `options`.
+fn observing(options: ObservationOptions) -> Hyperparameters {
     Hyperparameters {
-        mark_uncovered: true,
+        mark_uncovered: options.mark_uncovered,
+        middle_scale: options.middle_scale,
         envs: 2,
         ..Hyperparameters::default()
     }
+}
+
+fn marked() -> Hyperparameters {
+    observing(ObservationOptions {
+        mark_uncovered: true,
+        ..ObservationOptions::default()
+    })
 }
 
 #[test]
@@ -72,11 +81,10 @@ fn the_learned_planner_acts_on_the_observation_its_checkpoint_records() {
 }
 
 fn middle() -> Hyperparameters {
-    Hyperparameters {
+    observing(ObservationOptions {
         middle_scale: true,
-        envs: 2,
-        ..Hyperparameters::default()
-    }
+        ..ObservationOptions::default()
+    })
 }
 
 #[test]
