@@ -29,6 +29,11 @@ impl Trails {
         t
     }
 
+    /// Forgets every trail so far (the picture then shows only what follows).
+    pub fn clear(&mut self) {
+        self.points.iter_mut().for_each(Vec::clear);
+    }
+
     /// Records the world's positions if this step is sampled (or `force`).
     pub fn record(&mut self, world: &World, force: bool) {
         if force || world.steps().is_multiple_of(self.stride) {

@@ -35,6 +35,9 @@ pub struct RunArgs {
     /// Stop after this many steps (default: the scenario's max_steps).
     #[arg(long)]
     max_steps: Option<u32>,
+    /// Draw the trails only from this many simulated seconds on (to see an end game on its own).
+    #[arg(long, default_value_t = 0.0)]
+    trails_from: f32,
     /// Also draw what one agent observes when the run ends (with `--max-steps`: at that step) into this
     /// PNG: one grey panel per image channel, perception on top, communication below.
     #[arg(long)]
@@ -99,6 +102,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         );
     }
     planner.reset(&world);
+    let trails_from_step = (args.trails_from / world.scenario().sim.dt).ceil() as u32;
     let mut trails = render::Trails::new(&world, 5);
     let mut recorder = match &args.record {
         Some(path) => Some(recording::Recorder::create(
@@ -115,7 +119,10 @@ pub fn run(args: RunArgs) -> Result<()> {
     while !world.terminated() && !world.truncated() {
         planner.act(&world, &mut actions);
         let result = world.step(&actions);
-        trails.record(&world, false);
+        if world.steps() == trails_from_step {
+            trails.clear();
+        }
+        trails.record(&world, world.steps() == trails_from_step);
         if let Some(r) = recorder.as_mut() {
             r.record_step(&world, &actions, result.reward, || planner.planned_paths())?;
         }
@@ -180,6 +187,12 @@ fn checked_scenario(args: &RunArgs) -> Result<Scenario> {
         // Keep the embedded scenario text consistent with the episode, for recordings.
         scenario.sim.max_steps = max;
         scenario.text = override_max_steps(&scenario.text, max)?;
+    }
+    if !(args.trails_from.is_finite() && args.trails_from >= 0.0) {
+        bail!(
+            "--trails-from {}: give simulated seconds, 0 or more",
+            args.trails_from
+        );
     }
     if let Some(rec) = &args.record
         && rec.extension().is_none_or(|e| e != "mcap")

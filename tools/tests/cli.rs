@@ -504,3 +504,54 @@ fn run_draws_what_an_agent_observes_with_the_middle_scale_as_a_fourth_panel() {
     );
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn run_draws_only_the_trails_from_trails_from_on() {
+    let dir = temp_dir("trails-from");
+    // Pixels in the first worker's trail colour (`render::worker_colour(0)`).
+    let trail_pixels = |extra: &[&str], name: &str| {
+        let png = dir.join(name);
+        let mut args = vec![
+            "run",
+            "--scenario",
+            "star",
+            "--planner",
+            "greedy",
+            "--max-steps",
+            "400",
+            "--out",
+            png.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        let (ok, stdout, stderr) = tender(&args);
+        assert!(ok, "{stdout}\n{stderr}");
+        let picture = tiny_skia::Pixmap::load_png(&png).unwrap();
+        picture
+            .pixels()
+            .iter()
+            .filter(|p| (p.red(), p.green(), p.blue()) == (31, 90, 200))
+            .count()
+    };
+    // The worker's disc has the trail's colour too: a run whose trails start at its last step draws the
+    // disc alone.
+    let disc = trail_pixels(&["--trails-from", "40"], "disc.png");
+    let whole = trail_pixels(&[], "whole.png") - disc;
+    let late = trail_pixels(&["--trails-from", "30"], "late.png") - disc;
+    assert!(whole > 100, "the worker's trail is drawn: {whole} pixels");
+    assert!(
+        late > 0 && late < whole / 2,
+        "the last 10 s of 40 draw less trail: {late} of {whole} pixels"
+    );
+    let (ok, _, stderr) = tender(&[
+        "run",
+        "--max-steps",
+        "5",
+        "--trails-from=-3",
+        "--out",
+        dir.join("x.png").to_str().unwrap(),
+    ]);
+    assert!(!ok);
+    assert!(stderr.contains("--trails-from -3"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    std::fs::remove_dir_all(dir).unwrap();
+}
