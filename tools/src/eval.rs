@@ -68,6 +68,8 @@ struct Run {
     collisions: u64,
     waits: u32,
     recharges: u32,
+    /// Workers with flat batteries away from a station when the run ended.
+    stranded: usize,
     /// How the run ended.
     outcome: Outcome,
     /// Why the planner gave up (outcome `infeasible`).
@@ -175,6 +177,7 @@ fn run_one(
         collisions: world.total_collisions(),
         waits: planner.waits(),
         recharges: world.total_recharges(),
+        stranded: world.stranded_workers(),
         outcome: if world.t_finish().is_some() {
             Outcome::Finished
         } else if reason.is_some() {
@@ -427,12 +430,13 @@ fn suite_member(i: u64) -> (Kind, Size, u64) {
 }
 
 /// One row per planner over the whole suite: finished, infeasible (with the planner's reasons below the
-/// table), stalled (deadlocks) and out of time.
+/// table), stalled (deadlocks) and out of time; and the runs that ended with workers stranded (flat
+/// batteries away from a station).
 fn print_suite_summary(planner_names: &[String], runs: &[Run]) {
     println!(
-        "| planner | runs | finished | mean T_finish / LB | infeasible (stated) | stalled (no coverage progress) | out of time | mean coverage % | worst coverage % |"
+        "| planner | runs | finished | mean T_finish / LB | infeasible (stated) | stalled (no coverage progress) | out of time | mean coverage % | worst coverage % | runs with stranded workers (workers) |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     let mut reasons = Vec::new();
     for (p, name) in planner_names.iter().enumerate() {
         let mine: Vec<&Run> = runs.iter().filter(|r| r.pair.1 == p).collect();
@@ -447,8 +451,10 @@ fn print_suite_summary(planner_names: &[String], runs: &[Run]) {
         } else {
             format!("{:.2}", ratios.iter().sum::<f64>() / ratios.len() as f64)
         };
+        let stranded: usize = mine.iter().map(|r| r.stranded).sum();
+        let stranded_runs = mine.iter().filter(|r| r.stranded > 0).count();
         println!(
-            "| {name} | {} | {} | {mean_ratio} | {} | {} | {} | {:.2} | {:.2} |",
+            "| {name} | {} | {} | {mean_ratio} | {} | {} | {} | {:.2} | {:.2} | {stranded_runs} ({stranded}) |",
             mine.len(),
             count(Outcome::Finished),
             count(Outcome::Infeasible),
@@ -477,12 +483,12 @@ fn print_suite_summary(planner_names: &[String], runs: &[Run]) {
 
 fn write_csv(path: &std::path::Path, runs: &[Run]) -> Result<()> {
     let mut text = String::from(
-        "scenario,planner,seed,t_finish,coverage,collisions,waits,recharges,outcome\n",
+        "scenario,planner,seed,t_finish,coverage,collisions,waits,recharges,outcome,stranded\n",
     );
     for r in runs {
         let _ = writeln!(
             text,
-            "{},{},{},{},{:.6},{},{},{},{}",
+            "{},{},{},{},{:.6},{},{},{},{},{}",
             r.scenario,
             r.planner,
             r.seed,
@@ -491,7 +497,8 @@ fn write_csv(path: &std::path::Path, runs: &[Run]) -> Result<()> {
             r.collisions,
             r.waits,
             r.recharges,
-            r.outcome.name()
+            r.outcome.name(),
+            r.stranded
         );
     }
     crate::write_atomically(path, text.as_bytes())

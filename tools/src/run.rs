@@ -71,6 +71,8 @@ struct RunResult {
     recharges: u32,
     collisions: u64,
     waits: u32,
+    /// Workers with flat batteries away from a station when the run ended.
+    stranded: usize,
     steps: u32,
     coverable_points: u64,
     dropped_points: u64,
@@ -160,6 +162,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         recharges: world.total_recharges(),
         collisions: world.total_collisions(),
         waits: planner.waits(),
+        stranded: world.stranded_workers(),
         steps: world.steps(),
         coverable_points: world.map().coverable_count,
         dropped_points: world.map().dropped_count,
@@ -253,6 +256,12 @@ fn print_result(r: &RunResult) {
     );
     if let Some(reason) = &r.gave_up {
         println!("infeasible: {reason}");
+    }
+    if r.stranded > 0 {
+        println!(
+            "stranded: {} worker(s) ended with a flat battery away from a station",
+            r.stranded
+        );
     }
     println!("wrote {}", r.picture.display());
     if let Some(path) = &r.recording {

@@ -221,14 +221,15 @@ fn eval_prints_a_table_and_writes_the_csv() {
     let lines: Vec<&str> = text.lines().collect();
     assert_eq!(
         lines[0],
-        "scenario,planner,seed,t_finish,coverage,collisions,waits,recharges,outcome"
+        "scenario,planner,seed,t_finish,coverage,collisions,waits,recharges,outcome,stranded"
     );
     assert_eq!(lines.len(), 5);
     for line in &lines[1..] {
         let fields: Vec<&str> = line.split(',').collect();
-        assert_eq!(fields.len(), 9);
+        assert_eq!(fields.len(), 10);
         assert!(fields[3].parse::<f64>().unwrap() > 0.0);
         assert_eq!(fields[8], "finished");
+        fields[9].parse::<usize>().unwrap();
     }
     // The same evaluation as JSON: one row per planner, every run, and the same figures as the CSV.
     let (ok, stdout, stderr) = eval(&["--json"]);
@@ -383,13 +384,20 @@ fn eval_generated_prints_the_suite_summary_and_marks_stalls() {
     let in_csv = |outcome: &str| {
         text.lines()
             .skip(1)
-            .filter(|l| l.ends_with(&format!(",{outcome}")))
+            .filter(|l| l.split(',').nth(8) == Some(outcome))
             .count()
     };
     assert_eq!(in_csv("finished"), finished, "{text}");
     assert_eq!(in_csv("infeasible"), infeasible, "{text}");
     assert_eq!(in_csv("stalled"), stalled, "{text}");
     assert_eq!(in_csv("out_of_time"), out_of_time, "{text}");
+    // The stranded workers' column: "runs (workers)", the workers summed from the CSV's last column.
+    let stranded: usize = text
+        .lines()
+        .skip(1)
+        .map(|l| l.rsplit(',').next().unwrap().parse::<usize>().unwrap())
+        .sum();
+    assert!(cells[10].ends_with(&format!("({stranded})")), "{summary}");
     // Every run that ended as infeasible has its stated reason under the table.
     if infeasible > 0 {
         assert!(

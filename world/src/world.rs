@@ -761,6 +761,13 @@ impl World {
     pub fn total_recharges(&self) -> u32 {
         self.recharges.iter().sum()
     }
+    /// Workers whose batteries are flat away from a station (hard energy): they cannot move again unless
+    /// a station comes to them, and one that never moves never will.
+    pub fn stranded_workers(&self) -> usize {
+        (0..self.worker_count())
+            .filter(|&w| self.energy[w] <= 0.0 && self.docked[w] == NOT_DOCKED)
+            .count()
+    }
     /// Points each worker covered first in the last step (or at reset).
     pub fn coverage_credit(&self) -> &[u32] {
         &self.coverage_credit

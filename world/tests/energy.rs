@@ -93,6 +93,28 @@ fn exhausted_worker_out_of_reach_keeps_discharging() {
 }
 
 #[test]
+fn a_worker_flat_away_from_a_station_is_stranded_and_one_docked_is_not() {
+    // Worker 0 2 m from the station (beyond eps = 1.5), worker 1 beside it; 10 per second from 100.
+    let text = common::square(
+        "[[20.0, 22.0, 0.0], [20.0, 21.0, 0.0]]",
+        "[[20.0, 20.0, 0.0]]",
+        "",
+        "",
+    );
+    let mut world = World::new(common::load(&text), EnergyMode::Hard);
+    for _ in 0..99 {
+        world.step(&[[0.0, 0.0]; 3]);
+    }
+    assert!(world.energy(0) > 0.0);
+    assert_eq!(world.stranded_workers(), 0, "one step of charge is left");
+    world.step(&[[0.0, 0.0]; 3]);
+    assert_eq!(world.energy(0), 0.0);
+    assert_eq!(world.docked_on(0), None);
+    assert!(world.docked_on(1).is_some() || world.energy(1) > 0.0);
+    assert_eq!(world.stranded_workers(), 1);
+}
+
+#[test]
 fn docked_worker_rides_with_its_station_and_ignores_its_actions() {
     let text = common::square("[[20.0, 21.2, 0.0]]", "[[20.0, 20.0, 0.0]]", "", "");
     let mut world = World::new(common::load(&text), EnergyMode::Hard);
