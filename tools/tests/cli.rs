@@ -446,27 +446,33 @@ fn bench_planners_times_each_planner_on_generated_fields() {
     );
 }
 
+/// `tender run` of star with greedy for `steps` steps, its picture at `out`, with `extra` flags; must succeed.
+fn run_star_greedy(steps: u32, out: &std::path::Path, extra: &[&str]) {
+    let steps = steps.to_string();
+    let mut args = vec![
+        "run",
+        "--scenario",
+        "star",
+        "--planner",
+        "greedy",
+        "--max-steps",
+        &steps,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend(extra);
+    let (ok, stdout, stderr) = tender(&args);
+    assert!(ok, "{stdout}\n{stderr}");
+}
+
 #[test]
 fn run_draws_what_an_agent_observes_with_the_middle_scale_as_a_fourth_panel() {
     let dir = temp_dir("observation");
     let draw = |extra: &[&str], name: &str| {
         let png = dir.join(name);
-        let mut args = vec![
-            "run",
-            "--scenario",
-            "star",
-            "--planner",
-            "greedy",
-            "--max-steps",
-            "50",
-            "--out",
-        ];
-        let out = dir.join("run.png");
-        args.push(out.to_str().unwrap());
-        args.extend(["--observation", png.to_str().unwrap()]);
+        let mut args = vec!["--observation", png.to_str().unwrap()];
         args.extend(extra);
-        let (ok, stdout, stderr) = tender(&args);
-        assert!(ok, "{stdout}\n{stderr}");
+        run_star_greedy(50, &dir.join("run.png"), &args);
         tiny_skia::Pixmap::load_png(&png).unwrap()
     };
     // Six pixels per observation pixel and 8-pixel gaps: three 30-pixel communication panels are the
@@ -519,20 +525,7 @@ fn run_draws_only_the_trails_from_trails_from_on() {
     // Pixels in the first worker's trail colour (`render::worker_colour(0)`).
     let trail_pixels = |extra: &[&str], name: &str| {
         let png = dir.join(name);
-        let mut args = vec![
-            "run",
-            "--scenario",
-            "star",
-            "--planner",
-            "greedy",
-            "--max-steps",
-            "400",
-            "--out",
-            png.to_str().unwrap(),
-        ];
-        args.extend(extra);
-        let (ok, stdout, stderr) = tender(&args);
-        assert!(ok, "{stdout}\n{stderr}");
+        run_star_greedy(400, &png, extra);
         let picture = tiny_skia::Pixmap::load_png(&png).unwrap();
         picture
             .pixels()
