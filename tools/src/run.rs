@@ -137,6 +137,9 @@ pub fn run(args: RunArgs) -> Result<()> {
             break;
         }
     }
+    if world.steps() < trails_from_step {
+        trails.clear(); // the run ended before `--trails-from`: no trail to draw
+    }
     trails.record(&world, true);
     render::write_png(&world, &trails, &args.out)?;
     if let Some(path) = &args.observation {

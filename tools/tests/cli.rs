@@ -543,6 +543,8 @@ fn run_draws_only_the_trails_from_trails_from_on() {
         late > 0 && late < whole / 2,
         "the last 10 s of 40 draw less trail: {late} of {whole} pixels"
     );
+    // Trails from after the run's end: none either.
+    assert_eq!(trail_pixels(&["--trails-from", "1000"], "after.png"), disc);
     let (ok, _, stderr) = tender(&[
         "run",
         "--max-steps",
