@@ -1,11 +1,18 @@
-//! A passive observer of a cluster's state stream (used by `tender record --cluster`): it never answers,
-//! so it cannot slow the world-server down; if it falls behind, the gap is reported.
+//! A passive observer of a cluster's state stream (used by `tender record --cluster` and `tender view
+//! --cluster`): it never answers, so it cannot slow the world-server down; if it falls behind, the gap is
+//! reported.
 
 use std::time::{Duration, Instant};
 
 use tender_world::{Action, EnergyMode, Scenario};
 
 use crate::{RuntimeError, StateHeader, create_node, ipc, open_services};
+
+/// How long the observer sleeps when it has drained every state. It polls instead of listening to the step
+/// event, so it wakes at most a thousand times a second, not once per step (a star world steps 20-30k
+/// times a second across processes: a fourth process woken that often takes the agents' core time). The
+/// subscriber's buffer of [`crate::STATE_BUFFER`] samples holds 4 ms of states even at that rate.
+const POLL: Duration = Duration::from_millis(1);
 
 /// One world's part of one state sample.
 pub struct Observed {
@@ -21,7 +28,6 @@ pub struct StateObserver {
     _node: iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
     subscriber:
         iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, [u8], StateHeader>,
-    listener: iceoryx2::port::listener::Listener<iceoryx2::prelude::ipc::Service>,
     scenario: Scenario,
     idle_exit: Option<Duration>,
     /// State samples rejected for another protocol version or shape.
@@ -48,7 +54,6 @@ impl StateObserver {
                 .create(),
             "state subscriber",
         )?;
-        let listener = ipc(services.step.listener_builder().create(), "step listener")?;
         let start = Instant::now();
         let scenario = loop {
             if let Some(sample) = ipc(scenario_subscriber.receive(), "receive scenario")? {
@@ -66,7 +71,6 @@ impl StateObserver {
         Ok(StateObserver {
             _node: node,
             subscriber,
-            listener,
             scenario,
             idle_exit,
             rejected: 0,
@@ -111,10 +115,7 @@ impl StateObserver {
             if self.idle_exit.is_some_and(|limit| start.elapsed() > limit) {
                 return Ok(None);
             }
-            ipc(
-                self.listener.timed_wait(|_| {}, Duration::from_millis(20)),
-                "wait for a step",
-            )?;
+            std::thread::sleep(POLL);
         }
     }
 }

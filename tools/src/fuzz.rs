@@ -722,7 +722,7 @@ fn mirror_recording() -> Vec<u8> {
     for _ in 0..12 {
         let r = world.step(&actions);
         recorder
-            .record_step(&world, &actions, r.reward, Vec::new)
+            .record_step(&world, &actions, Some(r.reward), Vec::new)
             .expect("record a step");
     }
     recorder.finish(&world).expect("finish the recording");

@@ -56,7 +56,8 @@ pub(crate) mod messages {
         pub time: f32,
         pub coverage_percent: f64,
         pub charges: Vec<f32>,
-        /// The team's reward in the last step (`null` in the live view, which sees states, not rewards).
+        /// The team's reward in the last step (`null` in the live view and in live recordings, which see
+        /// states, not rewards).
         pub reward: Option<f32>,
         pub collisions: u64,
         pub recharges: u32,
@@ -151,7 +152,7 @@ pub struct Recorder {
     sequence: u32,
     frame_every: u32,
     scene: SceneFrames,
-    last_reward: f32,
+    last_reward: Option<f32>,
     /// The last message's bytes, its allocation kept for the next.
     buffer: Vec<u8>,
     /// Actions of the steps not written yet (from step `pending_from` on).
@@ -261,7 +262,7 @@ impl Recorder {
             sequence: 0,
             frame_every: frame_every.max(1),
             scene: SceneFrames::new(world, frame_every),
-            last_reward: 0.0,
+            last_reward: None,
             buffer: Vec::new(),
             pending_actions: Vec::new(),
             pending_from: 0,
@@ -343,7 +344,7 @@ impl Recorder {
         self.write_proto(world, self.channels.tf, &scene::transforms(world))?;
         let frame = self.scene.frame(world);
         self.write_proto(world, self.channels.scene, &frame)?;
-        let metrics = metrics(world, Some(self.last_reward));
+        let metrics = metrics(world, self.last_reward);
         self.write(world, self.channels.metrics, &metrics)?;
         if every_tenth {
             self.write_proto(world, self.channels.coverage, &scene::coverage(world))?;
@@ -359,7 +360,7 @@ impl Recorder {
         &mut self,
         world: &World,
         actions: &[Action],
-        reward: f32,
+        reward: Option<f32>,
         paths: impl FnOnce() -> Vec<(usize, Vec<Vec2>)>,
     ) -> Result<()> {
         self.last_reward = reward;

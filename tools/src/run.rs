@@ -126,7 +126,9 @@ pub fn run(args: RunArgs) -> Result<()> {
         }
         trails.record(&world, world.steps() == trails_from_step);
         if let Some(r) = recorder.as_mut() {
-            r.record_step(&world, &actions, result.reward, || planner.planned_paths())?;
+            r.record_step(&world, &actions, Some(result.reward), || {
+                planner.planned_paths()
+            })?;
         }
         if world
             .steps()

@@ -27,8 +27,9 @@ pub struct RecordArgs {
 }
 
 /// Records one episode of a running cluster: from the first state it sees to the episode's end (or the
-/// server's shutdown). It steps its own copy of the world with the applied actions the server publishes,
-/// checks the copy against every snapshot, and records the copy, so the file replays and verifies.
+/// server's shutdown). It records the server's own snapshots, restored one by one, with the actions the
+/// server applied, without simulating (but for an episode's last step, which the stream does not carry);
+/// the file replays and `tender replay --verify` checks it.
 pub fn run(args: RecordArgs) -> Result<()> {
     use tender_runtime::observer::{Observed, StateObserver};
     use tender_world::World;
@@ -98,8 +99,8 @@ pub fn run(args: RecordArgs) -> Result<()> {
         Some(&first.snapshot),
     )?;
     let mut last = first.server_step;
-    let mut check = vec![0u8; world.snapshot_len()];
-    let mut mismatches = 0u64;
+    // The state of the step after `world`'s, restored from the stream; swapped in when it follows on.
+    let mut next = world.clone();
     let mut note = "episode finished";
     while !world.terminated() && !world.truncated() {
         let Ok(Message::State(observed)) = messages.recv() else {
@@ -116,23 +117,29 @@ pub fn run(args: RecordArgs) -> Result<()> {
             break;
         }
         last = observed.server_step;
-        let result = world.step(&observed.applied);
-        recorder.record_step(&world, &observed.applied, result.reward, Vec::new)?;
+        next.restore_snapshot(&observed.snapshot)
+            .map_err(|e| anyhow::anyhow!("cluster {}: {e}", args.cluster))?;
+        if next.steps() == world.steps() + 1 {
+            std::mem::swap(&mut world, &mut next);
+            recorder.record_step(&world, &observed.applied, None, Vec::new)?;
+        } else {
+            // The server resets a world that ended before it publishes, so the episode's last state is
+            // not in the stream: it is the one step simulated here (`tender replay --verify` checks it).
+            world.step(&observed.applied);
+            recorder.record_step(&world, &observed.applied, None, Vec::new)?;
+            if !world.terminated() && !world.truncated() {
+                bail!(
+                    "cluster {}: state {} is neither the next step nor a new episode",
+                    args.cluster,
+                    observed.server_step
+                );
+            }
+        }
         if observed.shutdown {
             if !world.terminated() && !world.truncated() {
                 note = "server shut down";
             }
             break;
-        }
-        // The server resets a finished world before publishing; otherwise our copy must match bit for bit.
-        if !world.terminated() && !world.truncated() {
-            world.write_snapshot(&mut check);
-            if check != observed.snapshot {
-                mismatches += 1;
-                world
-                    .restore_snapshot(&observed.snapshot)
-                    .map_err(|e| anyhow::anyhow!("{e}"))?;
-            }
         }
     }
     drop(messages);
@@ -146,7 +153,6 @@ pub fn run(args: RecordArgs) -> Result<()> {
             steps: u32,
             t_finish: Option<f32>,
             coverage: f64,
-            mismatches: u64,
             rejected_samples: u64,
         }
         let summary = Summary {
@@ -155,21 +161,19 @@ pub fn run(args: RecordArgs) -> Result<()> {
             steps: world.steps(),
             t_finish: world.t_finish(),
             coverage: world.coverage(),
-            mismatches,
             rejected_samples: rejected,
         };
         println!("{}", serde_json::to_string_pretty(&summary)?);
         return Ok(());
     }
     println!(
-        "recorded {} ({note}): steps {} | T_finish {} | coverage {:.2}% | {} mismatches, {} rejected samples",
+        "recorded {} ({note}): steps {} | T_finish {} | coverage {:.2}% | {} rejected samples",
         path.display(),
         world.steps(),
         world
             .t_finish()
             .map_or("unfinished".to_string(), |t| format!("{t:.1} s")),
         world.coverage() * 100.0,
-        mismatches,
         rejected
     );
     Ok(())
