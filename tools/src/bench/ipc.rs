@@ -201,6 +201,16 @@ fn plain_cluster<'a>(args: &'a IpcBenchArgs, scenario: &'a str, worlds: usize) -
     }
 }
 
+/// Runs with and without the recorder per row of the recorder table: one pair moved the ratio by up to
+/// 1.5x on this 2-core machine (a star world per message steps at 14-36k a second from run to run).
+const RECORDER_PAIRS: usize = 3;
+
+/// The middle value (the upper one of an even count).
+fn median(mut values: Vec<f64>) -> f64 {
+    values.sort_by(f64::total_cmp);
+    values[values.len() / 2]
+}
+
 /// What one cross-process measurement gave.
 struct Measured {
     rate: f64,
@@ -433,28 +443,45 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
         column("without_recorder", "without recorder env-steps/s", 0),
         column("with_recorder", "with recorder", 0),
         column("ratio", "ratio", 2),
+        column("cpu_per_step_without_us", "CPU per step without (us)", 1),
+        column("cpu_per_step_with_us", "with (us)", 1),
+        column(
+            "recorder_cpu_per_step_us",
+            "recorder's CPU per step (us)",
+            1,
+        ),
     ];
     report.table(
         "recorder",
-        Some(
-            "Live recorder (`tender record --cluster`) attached, observations not published, world 0 recorded:",
-        ),
+        Some(&format!(
+            "Live recorder (`tender record --cluster`) attached, observations not published, world 0 recorded; medians of {RECORDER_PAIRS} runs without and with it, alternating (the ratio is the median of each pair's ratio; CPU is all processes' user + system time per step of the batch):"
+        )),
         RECORDER,
     );
     for name in &args.scenarios {
         for &worlds in &args.worlds {
-            let without = cross_process_rate(cluster(name, worlds))?.rate;
-            let with = cross_process_rate(Cluster {
-                recorder: true,
-                ..cluster(name, worlds)
-            })?
-            .rate;
+            let (mut without, mut with, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
+            for _ in 0..RECORDER_PAIRS {
+                let alone = cross_process_rate(cluster(name, worlds))?;
+                let recorded = cross_process_rate(Cluster {
+                    recorder: true,
+                    ..cluster(name, worlds)
+                })?;
+                ratios.push(recorded.rate / alone.rate);
+                without.push(alone);
+                with.push(recorded);
+            }
+            let rate = |m: &[Measured]| median(m.iter().map(|m| m.rate).collect());
+            let cpu = |m: &[Measured]| median(m.iter().map(|m| m.cpu_per_step_us).collect());
             report.row(&[
                 json!(name),
                 json!(worlds),
-                json!(without),
-                json!(with),
-                json!(with / without),
+                json!(rate(&without)),
+                json!(rate(&with)),
+                json!(median(ratios)),
+                json!(cpu(&without)),
+                json!(cpu(&with)),
+                json!(cpu(&with) - cpu(&without)),
             ]);
         }
     }
