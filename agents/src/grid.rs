@@ -43,7 +43,17 @@ pub struct FineGrid {
     pub rows: usize,
     pub cols: usize,
     pub free: Vec<bool>,
+    /// Closed sides between free neighbours, per cell: [`WALL_EAST`] (to the cell of the next column) and
+    /// [`WALL_SOUTH`] (to the cell of the next row). Empty: none. A world's grid closes the side between
+    /// two free cells a body cannot drive straight across: a thin wall (a hall's lanes) lies between
+    /// cells whose centres are both clear of it.
+    pub walls: Vec<u8>,
 }
+
+/// [`FineGrid::walls`]: the side to the east neighbour is closed.
+pub const WALL_EAST: u8 = 1;
+/// [`FineGrid::walls`]: the side to the south neighbour is closed.
+pub const WALL_SOUTH: u8 = 2;
 
 impl FineGrid {
     /// Parses a MovingAI `.map` (an optional `type/height/width/map` header, then rows of `.` and `@`).
@@ -130,7 +140,47 @@ impl FineGrid {
                 reason: format!("the map has {rows} rows of {cols} cells"),
             });
         }
-        Ok(FineGrid { rows, cols, free })
+        Ok(FineGrid {
+            rows,
+            cols,
+            free,
+            walls: Vec::new(),
+        })
+    }
+
+    /// Free cells without walls between them.
+    pub fn open(rows: usize, cols: usize, free: Vec<bool>) -> FineGrid {
+        FineGrid {
+            rows,
+            cols,
+            free,
+            walls: Vec::new(),
+        }
+    }
+
+    /// Whether a body can step between 4-neighbours `a` and `b`: both free and no wall between them.
+    pub fn passable(&self, a: usize, b: usize) -> bool {
+        if !self.free[a] || !self.free[b] {
+            return false;
+        }
+        let (low, high) = (a.min(b), a.max(b));
+        let wall = if high == low + 1 {
+            WALL_EAST
+        } else {
+            WALL_SOUTH
+        };
+        self.walls.get(low).is_none_or(|w| w & wall == 0)
+    }
+
+    /// Whether a body can step diagonally between `a` and `b` (rows and columns one apart): both ways round
+    /// the corner passable, so no corner is cut.
+    fn diagonal_passable(&self, a: usize, b: usize) -> bool {
+        let ((ra, ca), (rb, cb)) = (self.row_col(a), self.row_col(b));
+        let (side_1, side_2) = (self.index(ra, cb), self.index(rb, ca));
+        self.passable(a, side_1)
+            && self.passable(side_1, b)
+            && self.passable(a, side_2)
+            && self.passable(side_2, b)
     }
 
     pub fn index(&self, row: usize, col: usize) -> usize {
@@ -145,22 +195,35 @@ impl FineGrid {
         row < self.rows && col < self.cols && self.free[row * self.cols + col]
     }
 
-    /// Coarse blocks: `(rows/2) x (cols/2)`; a block exists when all four of its fine cells are free.
+    /// Coarse blocks: `(rows/2) x (cols/2)`; a block exists when all four of its fine cells are free and no
+    /// wall runs between them; two blocks side by side are joined when both fine sides across are open.
     pub fn coarse(&self) -> CoarseGrid {
         let (rows, cols) = (self.rows / 2, self.cols / 2);
         let mut present = vec![false; rows * cols];
+        let mut joined_east = vec![false; rows * cols];
+        let mut joined_south = vec![false; rows * cols];
+        let cell = |r: usize, c: usize| r * self.cols + c;
         for r in 0..rows {
             for c in 0..cols {
-                present[r * cols + c] = self.is_free(2 * r, 2 * c)
-                    && self.is_free(2 * r, 2 * c + 1)
-                    && self.is_free(2 * r + 1, 2 * c)
-                    && self.is_free(2 * r + 1, 2 * c + 1);
+                let (tl, tr) = (cell(2 * r, 2 * c), cell(2 * r, 2 * c + 1));
+                let (bl, br) = (cell(2 * r + 1, 2 * c), cell(2 * r + 1, 2 * c + 1));
+                present[r * cols + c] = self.passable(tl, tr)
+                    && self.passable(bl, br)
+                    && self.passable(tl, bl)
+                    && self.passable(tr, br);
+                joined_east[r * cols + c] =
+                    2 * c + 2 < self.cols && self.passable(tr, tr + 1) && self.passable(br, br + 1);
+                joined_south[r * cols + c] = 2 * r + 2 < self.rows
+                    && self.passable(bl, bl + self.cols)
+                    && self.passable(br, br + self.cols);
             }
         }
         CoarseGrid {
             rows,
             cols,
             present,
+            joined_east,
+            joined_south,
         }
     }
 
@@ -218,9 +281,25 @@ pub struct CoarseGrid {
     pub rows: usize,
     pub cols: usize,
     pub present: Vec<bool>,
+    /// Block `b` and block `b + 1` (the next column) are joined: both fine sides across are open.
+    pub joined_east: Vec<bool>,
+    /// Block `b` and block `b + cols` (the next row) are joined.
+    pub joined_south: Vec<bool>,
 }
 
 impl CoarseGrid {
+    /// Whether blocks `a` and `b`, 4-neighbours, are both present and joined.
+    pub fn joined(&self, a: usize, b: usize) -> bool {
+        let (low, high) = (a.min(b), a.max(b));
+        self.present[low]
+            && self.present[high]
+            && if high == low + 1 {
+                self.joined_east[low]
+            } else {
+                self.joined_south[low]
+            }
+    }
+
     /// The 4-connected component of present blocks containing `start` (block index), as a mask.
     pub fn component(&self, start: usize) -> Vec<bool> {
         let mut seen = vec![false; self.present.len()];
@@ -233,7 +312,7 @@ impl CoarseGrid {
             let (r, c) = (b / self.cols, b % self.cols);
             let mut visit = |nr: usize, nc: usize| {
                 let n = nr * self.cols + nc;
-                if self.present[n] && !seen[n] {
+                if self.joined(b, n) && !seen[n] {
                     seen[n] = true;
                     stack.push(n);
                 }
@@ -326,16 +405,15 @@ impl DistanceField {
                     continue;
                 }
                 let next = (nr * cols + nc) as usize;
-                if !grid.free[next] {
-                    continue;
-                }
                 let step = if dr != 0 && dc != 0 {
-                    if !grid.free[(r * cols + nc) as usize] || !grid.free[(nr * cols + c) as usize]
-                    {
+                    if !grid.diagonal_passable(cell, next) {
                         continue;
                     }
                     std::f64::consts::SQRT_2
                 } else {
+                    if !grid.passable(cell, next) {
+                        continue;
+                    }
                     1.0
                 };
                 let nd = d + step;
@@ -367,19 +445,16 @@ impl DistanceField {
 }
 
 /// Cost of a walk: 1 per 4-neighbour step, sqrt(2) per diagonal step; `None` if a step is not a move to a
-/// neighbour or the walk visits a blocked cell.
+/// neighbour, visits a blocked cell or crosses a wall.
 pub fn walk_cost(grid: &FineGrid, path: &[usize]) -> Option<f64> {
     let mut cost = 0.0;
     for pair in path.windows(2) {
         let (a, b) = (grid.row_col(pair[0]), grid.row_col(pair[1]));
-        if !grid.free[pair[0]] || !grid.free[pair[1]] {
-            return None;
-        }
         let dr = a.0.abs_diff(b.0);
         let dc = a.1.abs_diff(b.1);
         cost += match (dr, dc) {
-            (0, 1) | (1, 0) => 1.0,
-            (1, 1) => std::f64::consts::SQRT_2,
+            (0, 1) | (1, 0) if grid.passable(pair[0], pair[1]) => 1.0,
+            (1, 1) if grid.diagonal_passable(pair[0], pair[1]) => std::f64::consts::SQRT_2,
             _ => return None,
         };
     }
@@ -486,6 +561,52 @@ pub struct Clusters {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A 4x4 open grid with a wall along the middle, open only between the last column's cells.
+    fn walled_across() -> FineGrid {
+        let mut g = FineGrid::open(4, 4, vec![true; 16]);
+        g.walls = vec![0; 16];
+        for c in 0..3 {
+            let cell = g.index(1, c);
+            g.walls[cell] |= WALL_SOUTH;
+        }
+        g
+    }
+
+    #[test]
+    fn a_wall_between_free_cells_is_driven_round() {
+        let g = walled_across();
+        assert!(!g.passable(g.index(1, 0), g.index(2, 0)));
+        assert!(g.passable(g.index(1, 3), g.index(2, 3)));
+        assert!(g.passable(g.index(1, 0), g.index(1, 1)));
+        // From (1,0) to (2,0), one row apart: round the wall's end in column 3 and back, 7 steps (no
+        // diagonal there cuts past the wall's end).
+        let field = DistanceField::from(&g, g.index(1, 0));
+        let d = field.dist[g.index(2, 0)];
+        assert_eq!(d, 7.0);
+        let path = field.path_to(g.index(2, 0));
+        assert_eq!(walk_cost(&g, &path), Some(d));
+        assert_eq!(walk_cost(&g, &[g.index(1, 0), g.index(2, 0)]), None);
+        // No diagonal cuts the wall's end: (1,2) to (2,3) would pass the closed side below (1,2).
+        assert_eq!(walk_cost(&g, &[g.index(1, 2), g.index(2, 3)]), None);
+    }
+
+    #[test]
+    fn coarse_blocks_are_not_joined_across_a_wall() {
+        // Blocks are rows 0-1 and 2-3, the wall between them: under block column 0 entirely, under
+        // column 1 one of its two fine sides, so neither pair is joined; no block is cut inside.
+        let g = walled_across();
+        let coarse = g.coarse();
+        assert!(coarse.present.iter().all(|&p| p));
+        assert!(!coarse.joined(0, 2) && !coarse.joined(1, 3));
+        assert!(coarse.joined(0, 1) && coarse.joined(2, 3));
+        let component = coarse.component(0);
+        assert_eq!(component, vec![true, true, false, false]);
+        // A wall inside a block removes the block.
+        let mut inside = FineGrid::open(2, 2, vec![true; 4]);
+        inside.walls = vec![WALL_SOUTH, 0, 0, 0];
+        assert!(!inside.coarse().present[0]);
+    }
 
     #[test]
     fn parses_maps_with_and_without_header() {

@@ -9,7 +9,7 @@ use tender_world::{Action, Role, World};
 use crate::follow::{
     Shadows, WorkerRoute, mop_up_actions, needs_station, remaining, station_actions, worker_action,
 };
-use crate::grid::geodesic_clusters;
+use crate::grid::{DistanceField, geodesic_clusters};
 use crate::route::{Mover, REACHED, SHADOW_DISTANCE, dock_approach, make_way};
 use crate::static_mstc::mstc_routes;
 use crate::world_grid::WorldGrid;
@@ -189,12 +189,15 @@ impl MobileMstc {
         let assignment: Vec<usize> = cells.iter().map(|&c| label[c]).collect();
         let k = centres.len();
         self.regions = k;
-        // Sub-region adjacency through 4-neighbouring fine cells.
+        // Sub-region adjacency through 4-neighbouring fine cells with no wall between them.
         let mut adjacent = vec![vec![false; k]; k];
         for &c in &cells {
             let (r, col) = grid.grid.row_col(c);
             for (nr, nc) in [(r + 1, col), (r, col + 1)] {
-                if nr < grid.grid.rows && nc < grid.grid.cols {
+                if nr < grid.grid.rows
+                    && nc < grid.grid.cols
+                    && grid.grid.passable(c, grid.grid.index(nr, nc))
+                {
                     let o = label[grid.grid.index(nr, nc)];
                     if o != usize::MAX && o != label[c] {
                         adjacent[label[c]][o] = true;
@@ -204,14 +207,33 @@ impl MobileMstc {
             }
         }
         let station_mover = self.station_mover.as_ref().expect("movers first");
+        // Each sub-region belongs to the station nearest its centre along the grid: in a serpentine hall
+        // the straight line gave a station the sub-regions on both sides of a wall, a lane's length apart.
+        let nearest_cell = |p: Vec2| {
+            cells.iter().copied().min_by(|&a, &b| {
+                grid.centre(a)
+                    .distance(p)
+                    .total_cmp(&grid.centre(b).distance(p))
+            })
+        };
+        let station_fields: Vec<Option<DistanceField>> = (0..n)
+            .map(|g| {
+                nearest_cell(world.position(m + g)).map(|c| DistanceField::from(&grid.grid, c))
+            })
+            .collect();
+        let station_distance = |g: usize, region: usize| {
+            let along = station_fields[g]
+                .as_ref()
+                .map_or(f64::INFINITY, |f| f.dist[centre_cells[region]]);
+            (along, world.position(m + g).distance(centres[region]))
+        };
         let mut owner = vec![0usize; k];
-        for (region, centre) in centres.iter().enumerate() {
-            owner[region] = (0..n)
+        for (region, slot) in owner.iter_mut().enumerate() {
+            *slot = (0..n)
                 .min_by(|&a, &b| {
-                    world
-                        .position(m + a)
-                        .distance(*centre)
-                        .total_cmp(&world.position(m + b).distance(*centre))
+                    let (da, sa) = station_distance(a, region);
+                    let (db, sb) = station_distance(b, region);
+                    da.total_cmp(&db).then(sa.total_cmp(&sb))
                 })
                 .unwrap_or(0);
         }
@@ -242,14 +264,14 @@ impl MobileMstc {
                 group.phase = Phase::Done;
                 continue;
             }
-            // Depth-first over adjacency, nearest centre first, from the sub-region nearest the station.
-            let here = world.position(group.station.min(world.body_count() - 1));
+            // Depth-first over adjacency, nearest centre first, from the sub-region nearest the station
+            // along the grid.
             let first = *mine
                 .iter()
                 .min_by(|&&a, &&b| {
-                    centres[a]
-                        .distance(here)
-                        .total_cmp(&centres[b].distance(here))
+                    let (da, sa) = station_distance(g, a);
+                    let (db, sb) = station_distance(g, b);
+                    da.total_cmp(&db).then(sa.total_cmp(&sb))
                 })
                 .expect("non-empty");
             let mut order = Vec::new();

@@ -27,6 +27,7 @@ pub(crate) fn mstc_routes(
             masked = FineGrid {
                 rows: grid.grid.rows,
                 cols: grid.grid.cols,
+                walls: grid.grid.walls.clone(),
                 free: grid
                     .grid
                     .free

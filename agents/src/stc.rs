@@ -23,10 +23,10 @@ pub fn spanning_tree(coarse: &CoarseGrid, component: &[bool]) -> Vec<(usize, usi
         }
         let (r, c) = (b / coarse.cols, b % coarse.cols);
         let mut neighbours = [None, None];
-        if c + 1 < coarse.cols && component[b + 1] {
+        if c + 1 < coarse.cols && component[b + 1] && coarse.joined(b, b + 1) {
             neighbours[0] = Some(b + 1);
         }
-        if r + 1 < coarse.rows && component[b + coarse.cols] {
+        if r + 1 < coarse.rows && component[b + coarse.cols] && coarse.joined(b, b + coarse.cols) {
             neighbours[1] = Some(b + coarse.cols);
         }
         for n in neighbours.into_iter().flatten() {

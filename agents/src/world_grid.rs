@@ -6,7 +6,7 @@ use glam::Vec2;
 
 use tender_world::World;
 
-use crate::grid::FineGrid;
+use crate::grid::{FineGrid, WALL_EAST, WALL_SOUTH};
 
 /// Fine cell sides tried, over the cover radius, largest first: sqrt(2) is the largest side a worker at the
 /// centre covers whole; smaller ones fit narrow maps (star's arms) with more overlap.
@@ -65,19 +65,51 @@ impl WorldGrid {
         let rows = (height / side).ceil() as usize;
         let origin = raster.origin;
         let top = origin[1] + height;
+        let map = world.map();
         let radius = world.scenario().workers.body_radius + crate::route::WALL_MARGIN;
+        let centre = |r: usize, c: usize| {
+            Vec2::new(
+                origin[0] + (c as f32 + 0.5) * side,
+                top - (r as f32 + 0.5) * side,
+            )
+        };
         let mut free = vec![false; rows * cols];
         for r in 0..rows {
             for c in 0..cols {
-                let p = Vec2::new(
-                    origin[0] + (c as f32 + 0.5) * side,
-                    top - (r as f32 + 0.5) * side,
-                );
-                free[r * cols + c] = world.map().disc_is_free(p, radius);
+                free[r * cols + c] = map.disc_is_free(centre(r, c), radius);
+            }
+        }
+        // A side between two free cells is closed when a body cannot drive straight from one centre to the
+        // other: checked at steps of half the body's clearance radius along the segment.
+        let steps = (side / (0.5 * radius)).ceil().max(1.0) as usize;
+        let clear = |a: Vec2, b: Vec2| {
+            (1..steps).all(|i| map.disc_is_free(a.lerp(b, i as f32 / steps as f32), radius))
+        };
+        let mut walls = vec![0u8; rows * cols];
+        for r in 0..rows {
+            for c in 0..cols {
+                if !free[r * cols + c] {
+                    continue;
+                }
+                if c + 1 < cols && free[r * cols + c + 1] && !clear(centre(r, c), centre(r, c + 1))
+                {
+                    walls[r * cols + c] |= WALL_EAST;
+                }
+                if r + 1 < rows
+                    && free[(r + 1) * cols + c]
+                    && !clear(centre(r, c), centre(r + 1, c))
+                {
+                    walls[r * cols + c] |= WALL_SOUTH;
+                }
             }
         }
         WorldGrid {
-            grid: FineGrid { rows, cols, free },
+            grid: FineGrid {
+                rows,
+                cols,
+                free,
+                walls,
+            },
             side,
             origin,
             top,

@@ -334,6 +334,38 @@ fn mobile_mstc_sub_regions_follow_the_lanes_of_a_hall() {
     );
 }
 
+/// A hall of five lanes behind thin walls (gen-lanes-small-7): the grid's fine cells on both sides of a
+/// 0.55-m wall were neighbours, so sub-regions and their routes ran across the walls, each such step a
+/// drive round the lane's far end; the workers of a station 10 m away worked 33 m off and docked at
+/// others. 67.4% covered when time ran out. Now a side a body cannot drive straight across is closed,
+/// and each sub-region goes to the station nearest it along the grid.
+#[test]
+fn mobile_mstc_routes_keep_to_their_lanes() {
+    let scenario = generate(Kind::Lanes, Size::Small, 7).unwrap();
+    let world = World::new(scenario, EnergyMode::Hard);
+    let grid = tender_agents::world_grid::WorldGrid::choose(&world);
+    // The wall at y 11.65-12.2 spans x 0.3-70.65: no side between cells either side of it stays open.
+    let g = &grid.grid;
+    let crossings = (0..g.rows - 1)
+        .flat_map(|r| (0..g.cols).map(move |c| (r, c)))
+        .filter(|&(r, c)| {
+            let (above, below) = (grid.centre(g.index(r, c)), grid.centre(g.index(r + 1, c)));
+            above.y > 12.2
+                && below.y < 11.65
+                && above.x < 70.0
+                && g.passable(g.index(r, c), g.index(r + 1, c))
+        })
+        .count();
+    assert_eq!(crossings, 0);
+    let run = episode_sized(Kind::Lanes, Size::Small, 7, "mobile-mstc");
+    assert!(
+        run.t_finish.is_some(),
+        "{:.2}% ({:?})",
+        run.coverage * 100.0,
+        run.gave_up
+    );
+}
+
 /// A hall of six lanes, two workers and a battery good for 108 s of work (gen-lanes-small-4): the column
 /// sweep crossed each 4.5-m lane in short strokes (80 lanes, a half turn every few metres), and mobile-BCD
 /// ran out of time at 99.97%. The row sweep's route is half as long (8 lanes along the hall's lanes), and

@@ -34,7 +34,7 @@ fn bench_grid() -> (tender_agents::grid::FineGrid, Vec<usize>) {
             }
         }
     }
-    let grid = tender_agents::grid::FineGrid { rows, cols, free };
+    let grid = tender_agents::grid::FineGrid::open(rows, cols, free);
     let depots = [
         (0, 0),
         (0, 64),
