@@ -51,6 +51,10 @@ pub struct RunArgs {
     /// Draw the observation with marked uncovered cells (`mark_uncovered`, docs/training-config.md).
     #[arg(long)]
     mark_uncovered: bool,
+    /// Draw a station's observation with the workers' need of charge (`station_sees_need`,
+    /// docs/training-config.md).
+    #[arg(long)]
+    station_sees_need: bool,
     /// Print the result as one JSON object instead of the lines of text.
     #[arg(long)]
     json: bool,
@@ -148,6 +152,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         let options = tender_world::ObservationOptions {
             mark_uncovered: args.mark_uncovered,
             middle_scale: args.middle_scale,
+            station_sees_need: args.station_sees_need,
         };
         render::write_observation_png(&world, args.observe_agent, options, path)?;
     }

@@ -608,9 +608,10 @@ fn run_stage(
     let hyper = stage.hyper.clone();
     let steps = stage.steps;
     let seed = settings.seed;
-    if stage.centralized && (hyper.mark_uncovered || hyper.middle_scale) {
+    if stage.centralized && (hyper.mark_uncovered || hyper.middle_scale || hyper.station_sees_need)
+    {
         bail!(
-            "stage {}: mark_uncovered and middle_scale are additions to the decentralized actors' observation; the centralized ablation sees the whole map already (drop them or --centralized)",
+            "stage {}: mark_uncovered, middle_scale and station_sees_need are additions to the decentralized actors' observation; the centralized ablation sees the whole map already (drop them or --centralized)",
             stage.index
         );
     }

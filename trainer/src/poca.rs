@@ -100,6 +100,11 @@ pub struct Hyperparameters {
     /// zero (`Networks::widen_from`), so it acts as before until trained.
     #[serde(default)]
     pub middle_scale: bool,
+    /// Stations see how near each worker in their communication image is to exhaustion
+    /// ([`tender_world::ObservationOptions::station_sees_need`]); ours, off by default. The same channels
+    /// with other values, so a policy trained without it can be continued with it.
+    #[serde(default)]
+    pub station_sees_need: bool,
     /// Frontier shaping per metre ([`crate::episodes`]): potential-based, from each worker's geodesic
     /// distance to the nearest uncovered point; ours, 0 (off) by default.
     #[serde(default)]
@@ -226,6 +231,7 @@ impl Default for Hyperparameters {
             hard_energy: false,
             mark_uncovered: false,
             middle_scale: false,
+            station_sees_need: false,
             frontier_shaping: 0.0,
             endgame_starts: 0.0,
             endgame_holes: default_endgame_holes(),
@@ -509,6 +515,7 @@ impl Hyperparameters {
         tender_world::ObservationOptions {
             mark_uncovered: self.mark_uncovered,
             middle_scale: self.middle_scale,
+            station_sees_need: self.station_sees_need,
         }
     }
 }

@@ -86,7 +86,18 @@ pub struct ObservationOptions {
     /// leaves between its passes unseen (`docs/learning.md`); the multi-scale maps of Jonnarth et al.,
     /// ICML 2024, stack the same area at several scales for the same reason.
     pub middle_scale: bool,
+    /// In a station's communication image, a normal (not exhausted) worker's pixel tells how near it is
+    /// to exhaustion: `NEED_FLOOR + (1 - NEED_FLOOR) * need`, `need = 1 - (charge - p_e) / (1 - p_e)`
+    /// clamped to [0, 1] (the paper's pixel is 1 whatever the charge; several workers in one pixel: the
+    /// neediest). Ours: greedy's stations shadow the worker with the least charge to spare, which the
+    /// paper's station cannot see, and the learned stations imitating them stayed behind them
+    /// (`docs/learning.md`, "cuhksz-2: greedy's stations on every state").
+    pub station_sees_need: bool,
 }
+
+/// Least value of a normal worker's pixel in a station's communication image with
+/// [`ObservationOptions::station_sees_need`]: a full worker still shows.
+pub const NEED_FLOOR: f32 = 0.25;
 
 /// Metres per pixel of the middle scale ([`ObservationOptions::middle_scale`]): the geometric mean of the
 /// perception and communication resolutions (the campus: sqrt(0.5 x 6) = 1.73 m, an image 52 m across).
@@ -117,6 +128,7 @@ impl ObservationLayout {
             ObservationOptions {
                 mark_uncovered: false,
                 middle_scale: false,
+                station_sees_need: false,
             },
         )
     }
@@ -477,9 +489,21 @@ impl World {
                 }
                 (Role::Station, _) => channel::station_communication::STATION,
             };
+            let value = if options.station_sees_need
+                && ch == channel::station_communication::NORMAL_WORKER
+                && role == Role::Station
+            {
+                let p_e = self.scenario().workers.exhausted_threshold;
+                let need =
+                    (1.0 - (self.charge(body) - p_e) / (1.0 - p_e).max(1e-6)).clamp(0.0, 1.0);
+                NEED_FLOOR + (1.0 - NEED_FLOOR) * need
+            } else {
+                1.0
+            };
             let (fwd, right) = ego_frame.project(rel);
             if let Some((r, c)) = pixel_of(fwd, right, size, res) {
-                out[ch * plane + r * size + c] = 1.0;
+                let pixel = &mut out[ch * plane + r * size + c];
+                *pixel = pixel.max(value);
             }
         }
     }

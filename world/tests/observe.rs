@@ -235,6 +235,64 @@ fn station_sees_normal_and_exhausted_workers_in_their_channels() {
 }
 
 #[test]
+fn a_station_that_sees_need_sees_each_workers_nearness_to_exhaustion() {
+    use tender_world::observe::channel::station_communication;
+    // Worker 0 ahead of the station, worker 1 behind it, 4 m apart: separate pixels at 1 m per pixel.
+    let text = common::square(
+        "[[10.0, 12.0, 0.0], [10.0, 8.0, 0.0]]",
+        "[[10.0, 10.0, 90.0]]",
+        "",
+        TAIL,
+    );
+    let mut world = World::new(common::load(&text), EnergyMode::Hard);
+    let station = 2;
+    let layout = world.observation_layout(station);
+    let plane = COMMUNICATION_SIZE * COMMUNICATION_SIZE;
+    let normal_pixels = |world: &World, sees_need: bool| {
+        let mut obs = vec![0.0; layout.len()];
+        let options = tender_world::ObservationOptions {
+            station_sees_need: sees_need,
+            ..Default::default()
+        };
+        world.observe_with(station, options, &mut obs);
+        let start = layout.communication_offset() + station_communication::NORMAL_WORKER * plane;
+        let mut lit: Vec<f32> = obs[start..start + plane]
+            .iter()
+            .copied()
+            .filter(|&v| v > 0.0)
+            .collect();
+        lit.sort_by(f32::total_cmp);
+        lit
+    };
+    let p_e = world.scenario().workers.exhausted_threshold;
+    let expected = |world: &World, w: usize| {
+        let need = (1.0 - (world.charge(w) - p_e) / (1.0 - p_e)).clamp(0.0, 1.0);
+        tender_world::observe::NEED_FLOOR + (1.0 - tender_world::observe::NEED_FLOOR) * need
+    };
+    // Full: both show the floor; the paper's pixel is 1.
+    assert_eq!(
+        normal_pixels(&world, true),
+        vec![tender_world::observe::NEED_FLOOR; 2]
+    );
+    assert_eq!(normal_pixels(&world, false), vec![1.0, 1.0]);
+    // Three seconds later (both drain at the same rate, standing): the pixels rise with the need.
+    for _ in 0..30 {
+        world.step(&[[0.0, 0.0]; 3]);
+    }
+    assert!(!world.is_exhausted(0) && world.charge(0) < 0.8);
+    let lit = normal_pixels(&world, true);
+    assert_eq!(lit.len(), 2);
+    for v in &lit {
+        assert!((v - expected(&world, 0)).abs() < 1e-6, "{lit:?}");
+    }
+    assert!(
+        lit[0] > tender_world::observe::NEED_FLOOR + 0.3 && lit[0] < 1.0,
+        "{lit:?}"
+    );
+    assert_eq!(normal_pixels(&world, false), vec![1.0, 1.0]);
+}
+
+#[test]
 fn global_state_lists_every_body() {
     let world = world_with([10.0, 10.0, 90.0], [12.0, 13.0], TAIL);
     let mut state = vec![0.0; world.global_state_len()];
@@ -352,6 +410,7 @@ fn middle_plane(world: &World, mark_uncovered: bool) -> (Vec<f32>, Vec<f32>) {
     let options = tender_world::ObservationOptions {
         mark_uncovered,
         middle_scale: true,
+        ..Default::default()
     };
     let layout = world.observation_layout_with(0, options);
     let paper = world.observation_layout(0);
