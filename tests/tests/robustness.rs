@@ -25,6 +25,16 @@ struct Episode {
     gave_up: Option<String>,
 }
 
+/// Fails unless the episode finished, with its coverage and the planner's reason if it gave up.
+fn assert_finished(run: &Episode) {
+    assert!(
+        run.t_finish.is_some(),
+        "not finished: {:.3}% ({:?})",
+        run.coverage * 100.0,
+        run.gave_up
+    );
+}
+
 /// One hard-energy episode, to the end, to the scenario's step limit, or until the planner gives up.
 fn episode_sized(kind: Kind, size: Size, seed: u64, planner: &str) -> Episode {
     episode_with(kind, size, seed, planner_by_name(planner).unwrap())
@@ -357,13 +367,7 @@ fn mobile_mstc_routes_keep_to_their_lanes() {
         })
         .count();
     assert_eq!(crossings, 0);
-    let run = episode_sized(Kind::Lanes, Size::Small, 7, "mobile-mstc");
-    assert!(
-        run.t_finish.is_some(),
-        "{:.2}% ({:?})",
-        run.coverage * 100.0,
-        run.gave_up
-    );
+    assert_finished(&episode_sized(Kind::Lanes, Size::Small, 7, "mobile-mstc"));
 }
 
 /// A hall of six lanes, two workers and a battery good for 108 s of work (gen-lanes-small-4): the column
@@ -393,13 +397,7 @@ fn mobile_bcd_sweeps_along_the_lanes_of_a_hall() {
     assert!(planner.sweep_metres[1] < 0.6 * planner.sweep_metres[0]);
     // Rows: every lane runs along x.
     assert!(lanes.iter().all(|l| (l[0].y - l[1].y).abs() < 1e-3));
-    let run = episode_sized(Kind::Lanes, Size::Small, 4, "mobile-bcd");
-    assert!(
-        run.t_finish.is_some(),
-        "not finished: {:.3}% ({:?})",
-        run.coverage * 100.0,
-        run.gave_up
-    );
+    assert_finished(&episode_sized(Kind::Lanes, Size::Small, 4, "mobile-bcd"));
     let campus = World::new(
         tender_world::Scenario::load("cuhksz-1").unwrap(),
         EnergyMode::Hard,

@@ -167,15 +167,20 @@ fn walls_uncovered_area_and_communication_range() {
     );
 }
 
-#[test]
-fn station_sees_normal_and_exhausted_workers_in_their_channels() {
+/// A station at (10, 10) facing north, worker 0 2 m ahead of it and worker 1 2 m behind.
+fn station_between_two_workers() -> World {
     let text = common::square(
         "[[10.0, 12.0, 0.0], [10.0, 8.0, 0.0]]",
         "[[10.0, 10.0, 90.0]]",
         "",
         TAIL,
     );
-    let mut world = World::new(common::load(&text), EnergyMode::Hard);
+    World::new(common::load(&text), EnergyMode::Hard)
+}
+
+#[test]
+fn station_sees_normal_and_exhausted_workers_in_their_channels() {
+    let mut world = station_between_two_workers();
     let station = 2;
     let layout = world.observation_layout(station);
     let mut obs = vec![0.0; layout.len()];
@@ -237,14 +242,8 @@ fn station_sees_normal_and_exhausted_workers_in_their_channels() {
 #[test]
 fn a_station_that_sees_need_sees_each_workers_nearness_to_exhaustion() {
     use tender_world::observe::channel::station_communication;
-    // Worker 0 ahead of the station, worker 1 behind it, 4 m apart: separate pixels at 1 m per pixel.
-    let text = common::square(
-        "[[10.0, 12.0, 0.0], [10.0, 8.0, 0.0]]",
-        "[[10.0, 10.0, 90.0]]",
-        "",
-        TAIL,
-    );
-    let mut world = World::new(common::load(&text), EnergyMode::Hard);
+    // The workers are 4 m apart: separate pixels at 1 m per pixel.
+    let mut world = station_between_two_workers();
     let station = 2;
     let layout = world.observation_layout(station);
     let plane = COMMUNICATION_SIZE * COMMUNICATION_SIZE;
