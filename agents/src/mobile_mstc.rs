@@ -221,20 +221,19 @@ impl MobileMstc {
                 nearest_cell(world.position(m + g)).map(|c| DistanceField::from(&grid.grid, c))
             })
             .collect();
-        let station_distance = |g: usize, region: usize| {
+        // How far sub-region `region` is from station `g`: along the grid, then (unreached, or a tie) along
+        // the straight line; `nearer` orders two such distances.
+        let distance = |g: usize, region: usize| {
             let along = station_fields[g]
                 .as_ref()
                 .map_or(f64::INFINITY, |f| f.dist[centre_cells[region]]);
             (along, world.position(m + g).distance(centres[region]))
         };
+        let nearer = |x: (f64, f32), y: (f64, f32)| x.0.total_cmp(&y.0).then(x.1.total_cmp(&y.1));
         let mut owner = vec![0usize; k];
         for (region, slot) in owner.iter_mut().enumerate() {
             *slot = (0..n)
-                .min_by(|&a, &b| {
-                    let (da, sa) = station_distance(a, region);
-                    let (db, sb) = station_distance(b, region);
-                    da.total_cmp(&db).then(sa.total_cmp(&sb))
-                })
+                .min_by(|&a, &b| nearer(distance(a, region), distance(b, region)))
                 .unwrap_or(0);
         }
         let mut groups: Vec<Group> = (0..n.max(1))
@@ -268,11 +267,7 @@ impl MobileMstc {
             // along the grid.
             let first = *mine
                 .iter()
-                .min_by(|&&a, &&b| {
-                    let (da, sa) = station_distance(g, a);
-                    let (db, sb) = station_distance(g, b);
-                    da.total_cmp(&db).then(sa.total_cmp(&sb))
-                })
+                .min_by(|&&a, &&b| nearer(distance(g, a), distance(g, b)))
                 .expect("non-empty");
             let mut order = Vec::new();
             let mut seen = vec![false; k];

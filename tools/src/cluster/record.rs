@@ -119,21 +119,21 @@ pub fn run(args: RecordArgs) -> Result<()> {
         last = observed.server_step;
         next.restore_snapshot(&observed.snapshot)
             .map_err(|e| anyhow::anyhow!("cluster {}: {e}", args.cluster))?;
-        if next.steps() == world.steps() + 1 {
+        // The server resets a world that ended before it publishes, so the episode's last state is not in
+        // the stream: it is the one step simulated here (`tender replay --verify` checks it).
+        let follows = next.steps() == world.steps() + 1;
+        if follows {
             std::mem::swap(&mut world, &mut next);
-            recorder.record_step(&world, &observed.applied, None, Vec::new)?;
         } else {
-            // The server resets a world that ended before it publishes, so the episode's last state is
-            // not in the stream: it is the one step simulated here (`tender replay --verify` checks it).
             world.step(&observed.applied);
-            recorder.record_step(&world, &observed.applied, None, Vec::new)?;
-            if !world.terminated() && !world.truncated() {
-                bail!(
-                    "cluster {}: state {} is neither the next step nor a new episode",
-                    args.cluster,
-                    observed.server_step
-                );
-            }
+        }
+        recorder.record_step(&world, &observed.applied, None, Vec::new)?;
+        if !follows && !world.terminated() && !world.truncated() {
+            bail!(
+                "cluster {}: state {} is neither the next step nor a new episode",
+                args.cluster,
+                observed.server_step
+            );
         }
         if observed.shutdown {
             if !world.terminated() && !world.truncated() {
