@@ -12,6 +12,7 @@
 
 use glam::Vec2;
 
+use tender_world::map::{disc_row_span, disc_rows, span_mask};
 use tender_world::{Action, Role, World};
 
 use crate::route::{
@@ -73,6 +74,11 @@ pub(crate) struct WorkerRoute {
     next_at_departure: Option<usize>,
     /// Waypoints skipped that way.
     pub(crate) skipped: u32,
+    /// The waypoint whose stretch (from the one before it) was last checked for ground left to cover.
+    stretch_checked: Option<usize>,
+    /// Mopping up: where the worker was when it last made [`MOP_UP_WAY`] of way, and at which step.
+    mop_up_at: Vec2,
+    mop_up_since: u32,
     /// The station (body index) at the end of the shortest path, as last measured, kept while its path is
     /// not clearly longer than the shortest ([`RETURN_SWITCH_FACTOR`], [`RETURN_SWITCH_SLACK`]).
     trip_station: Option<usize>,
@@ -124,7 +130,7 @@ pub(crate) fn worker_action(
     w: usize,
     route: &mut WorkerRoute,
     mover: &mut Mover,
-    mop_up: &[Action],
+    mop_up: &[MopUp],
 ) -> Action {
     if world.docked_on(w).is_some() {
         route.returning = false;
@@ -195,7 +201,7 @@ fn route_action(
     w: usize,
     route: &mut WorkerRoute,
     mover: &mut Mover,
-    mop_up: &[Action],
+    mop_up: &[MopUp],
 ) -> Action {
     let p = world.position(w);
     // A waypoint is passed when reached, or when close and occupied by a robot that is not moving away
@@ -211,14 +217,89 @@ fn route_action(
         let d = p.distance(q);
         if d < REACHED || (d < world.scenario().workers.cover_radius.max(2.5) && occupied(q)) {
             route.next += 1;
-        } else {
-            break;
+            continue;
         }
+        // A stretch of the route already covered (by another worker, or by this one's neighbouring
+        // passes) is passed without driving it, once, when it comes next.
+        if route.stretch_checked != Some(route.next) {
+            route.stretch_checked = Some(route.next);
+            let from = route.waypoints[route.next.saturating_sub(1)];
+            if stretch_covered(world, from, q) {
+                route.next += 1;
+                continue;
+            }
+        }
+        break;
     }
     if route.done() {
-        return mop_up[w];
+        let Some(&MopUp { action, goal }) = mop_up.get(w) else {
+            return [0.0, 0.0];
+        };
+        // Greedy's steering turns on the spot for good beside a body that never moves (a static-MSTC*
+        // station parked on its way, gen-ring-small-0): a worker that has made no way for a while drives to
+        // greedy's goal with the mover for a spell, which plans round parked bodies.
+        if p.distance(route.mop_up_at) > MOP_UP_WAY {
+            route.mop_up_at = p;
+            route.mop_up_since = world.steps();
+        }
+        let stuck_for = world.steps().saturating_sub(route.mop_up_since);
+        if let Some(goal) = goal
+            && stuck_for >= MOP_UP_STUCK_STEPS
+        {
+            if stuck_for >= MOP_UP_STUCK_STEPS + MOP_UP_MOVER_STEPS {
+                route.mop_up_since = world.steps();
+            }
+            return mover.drive(world, w, goal, 0.0, &[]);
+        }
+        return action;
     }
     mover.drive(world, w, route.waypoints[route.next], 0.0, &[])
+}
+
+/// A mopping-up worker that has not moved this far (metres)...
+const MOP_UP_WAY: f32 = 0.5;
+/// ... in this many steps drives with the mover...
+const MOP_UP_STUCK_STEPS: u32 = 100;
+/// ... for this many steps.
+const MOP_UP_MOVER_STEPS: u32 = 100;
+
+/// What greedy would have a worker do to mop up: its action, and the goal it heads for.
+#[derive(Clone, Copy)]
+pub(crate) struct MopUp {
+    action: Action,
+    goal: Option<Vec2>,
+}
+
+/// Samples per cover radius along a stretch [`stretch_covered`] checks: discs a quarter radius apart
+/// cover all but the outer 0.8% of the band a worker driving the stretch covers.
+const STRETCH_SAMPLES_PER_RADIUS: f32 = 4.0;
+
+/// Whether every coverable point within the cover radius of the segment from `a` to `b` is covered
+/// already: driving it would cover nothing. In a generated hall (gen-lanes-small-4) mobile-BCD's workers
+/// drove 45-m lanes the other worker had swept, 300 s with no new ground.
+fn stretch_covered(world: &World, a: Vec2, b: Vec2) -> bool {
+    let map = world.map();
+    let raster = &map.raster;
+    let covered = &world.covered().words;
+    let radius = world.scenario().workers.cover_radius;
+    let samples = (a.distance(b) * STRETCH_SAMPLES_PER_RADIUS / radius)
+        .ceil()
+        .max(1.0) as usize;
+    let wpr = map.coverable.words_per_row;
+    (0..=samples).all(|i| {
+        let c = a.lerp(b, i as f32 / samples as f32);
+        disc_rows(raster, c, radius).all(|row| {
+            let Some((lo, hi)) = disc_row_span(raster, c, radius, row) else {
+                return true;
+            };
+            (lo / 64..=hi / 64).all(|word| {
+                let first = if word == lo / 64 { lo % 64 } else { 0 };
+                let last = if word == hi / 64 { hi % 64 } else { 63 };
+                let i = row * wpr + word;
+                map.coverable.words[i] & !covered[i] & span_mask(first, last) == 0
+            })
+        })
+    })
 }
 
 /// Whether worker `w` needs a station to come to it: not docked, and returning or exhausted.
@@ -310,7 +391,8 @@ pub(crate) struct Followers {
     pub(crate) routes: Vec<WorkerRoute>,
     mover: Option<Mover>,
     greedy: GreedyPlanner,
-    mop_up: Vec<Action>,
+    mop_up: Vec<MopUp>,
+    mop_up_scratch: Vec<Action>,
 }
 
 impl Followers {
@@ -326,7 +408,13 @@ impl Followers {
     /// Every worker's action: ride when docked, return in time, follow the route, then mop up.
     pub(crate) fn act(&mut self, world: &World, actions: &mut [Action]) {
         let mover = self.mover.as_mut().expect("reset first");
-        mop_up_actions(world, &self.routes, &mut self.greedy, &mut self.mop_up);
+        mop_up_actions(
+            world,
+            &self.routes,
+            &mut self.greedy,
+            &mut self.mop_up_scratch,
+            &mut self.mop_up,
+        );
         for (w, route) in self.routes.iter_mut().enumerate() {
             actions[w] = worker_action(world, w, route, mover, &self.mop_up);
         }
@@ -348,15 +436,23 @@ impl Followers {
     }
 }
 
-/// Runs the greedy planner for mop-up when some worker has finished its route.
+/// Runs the greedy planner for mop-up when some worker has finished its route (into `actions`, scratch),
+/// and gives each worker's action and goal.
 pub(crate) fn mop_up_actions(
     world: &World,
     routes: &[WorkerRoute],
     greedy: &mut GreedyPlanner,
-    out: &mut Vec<Action>,
+    actions: &mut Vec<Action>,
+    out: &mut Vec<MopUp>,
 ) {
-    out.resize(world.agent_count(), [0.0, 0.0]);
+    out.clear();
+    actions.clear();
+    actions.resize(world.agent_count(), [0.0, 0.0]);
     if routes.iter().any(WorkerRoute::done) {
-        greedy.act(world, out);
+        greedy.act(world, actions);
     }
+    out.extend((0..world.worker_count()).map(|w| MopUp {
+        action: actions[w],
+        goal: greedy.worker_goal(w),
+    }));
 }

@@ -7,7 +7,8 @@ use glam::Vec2;
 use tender_world::{Action, Role, World};
 
 use crate::follow::{
-    Shadows, WorkerRoute, mop_up_actions, needs_station, remaining, station_actions, worker_action,
+    MopUp, Shadows, WorkerRoute, mop_up_actions, needs_station, remaining, station_actions,
+    worker_action,
 };
 use crate::grid::{DistanceField, geodesic_clusters};
 use crate::route::{Mover, REACHED, SHADOW_DISTANCE, dock_approach, make_way};
@@ -124,7 +125,8 @@ pub struct MobileMstc {
     station_mover: Option<Mover>,
     shadows: Shadows,
     greedy: GreedyPlanner,
-    mop_up: Vec<Action>,
+    mop_up: Vec<MopUp>,
+    mop_up_scratch: Vec<Action>,
     /// Number of sub-regions, for reports.
     pub regions: usize,
 }
@@ -387,7 +389,13 @@ impl Planner for MobileMstc {
                 }
             })
             .collect();
-        mop_up_actions(world, &finished, &mut self.greedy, &mut self.mop_up);
+        mop_up_actions(
+            world,
+            &finished,
+            &mut self.greedy,
+            &mut self.mop_up_scratch,
+            &mut self.mop_up,
+        );
         let mover = self.worker_mover.as_mut().expect("reset first");
         for w in 0..world.worker_count() {
             actions[w] = match relocating[w] {

@@ -31,9 +31,30 @@ pub struct StaticReach {
     pub off_grid: f64,
     /// The longest one-way path (metres) a worker can drive from a station and still return.
     pub radius: f32,
+    /// Per navigation cell: the station (0-based, among the stations) nearest along the grid, or
+    /// [`NO_STATION`] where none connects.
+    nearest_station: Vec<u32>,
     /// The navigation grid the cells index.
     grid: Grid,
 }
+
+/// The coverable points within the cover radius (less [`COVER_MARGIN`]) of a navigation cell that passes
+/// `standing`.
+fn covered_from(world: &World, nav: &NavGrid, standing: impl Fn(usize) -> bool) -> RowBits {
+    let map = world.map();
+    let radius = (world.scenario().workers.cover_radius - COVER_MARGIN).max(0.0);
+    let mut bits = RowBits::new(&map.raster);
+    for cell in (0..nav.grid.len()).filter(|&cell| standing(cell)) {
+        stamp_disc(&map.raster, &mut bits, nav.centre_of(cell), radius);
+    }
+    for (b, coverable) in bits.words.iter_mut().zip(&map.coverable.words) {
+        *b &= *coverable;
+    }
+    bits
+}
+
+/// [`StaticReach`]'s label of a cell no station connects to.
+const NO_STATION: u32 = u32::MAX;
 
 #[derive(PartialEq)]
 struct Entry(f32, usize);
@@ -63,11 +84,15 @@ impl StaticReach {
         let radius = REACH_SAFETY * seconds * w.max_linear_speed / (1.0 + RETURN_TRIP_FACTOR);
         let g = nav.grid;
         let mut distance = vec![f32::INFINITY; g.len()];
+        let mut nearest_station = vec![NO_STATION; g.len()];
         let mut heap = BinaryHeap::new();
         let m = world.worker_count();
-        for st in m..m + world.station_count() {
-            if let Some(c) = nav.nearest_free(world.position(st)) {
+        for st in 0..world.station_count() {
+            if let Some(c) = nav.nearest_free(world.position(m + st))
+                && distance[c] > 0.0
+            {
                 distance[c] = 0.0;
+                nearest_station[c] = st as u32;
                 heap.push(Entry(0.0, c));
             }
         }
@@ -102,26 +127,13 @@ impl StaticReach {
                 };
                 if d + step < distance[next] {
                     distance[next] = d + step;
+                    nearest_station[next] = nearest_station[cell];
                     heap.push(Entry(d + step, next));
                 }
             }
         }
         let cell_servable: Vec<bool> = distance.iter().map(|&d| d <= radius).collect();
-        let stamp = |within: f32| {
-            let mut bits = RowBits::new(&map.raster);
-            for (cell, _) in distance.iter().enumerate().filter(|(_, d)| **d <= within) {
-                stamp_disc(
-                    &map.raster,
-                    &mut bits,
-                    nav.centre_of(cell),
-                    (w.cover_radius - COVER_MARGIN).max(0.0),
-                );
-            }
-            for (b, coverable) in bits.words.iter_mut().zip(&map.coverable.words) {
-                *b &= *coverable;
-            }
-            bits
-        };
+        let stamp = |within: f32| covered_from(world, &nav, |cell| distance[cell] <= within);
         let servable = stamp(radius);
         let fraction = |bits: &RowBits| bits.count() as f64 / map.coverable_count.max(1) as f64;
         let out_of_reach = 1.0 - fraction(&servable);
@@ -138,25 +150,46 @@ impl StaticReach {
             beyond_battery: out_of_reach - off_grid,
             off_grid,
             radius,
+            nearest_station,
             grid: g,
         }
     }
 
-    /// Whether a worker at `p` (or a navigation cell next to it) can still get back to a station.
-    pub fn servable_at(&self, p: Vec2) -> bool {
+    /// The navigation cells at `p` and around it (its 3 x 3 neighbourhood, the cell itself first), those
+    /// inside the grid.
+    fn cells_around(&self, p: Vec2) -> impl Iterator<Item = usize> + '_ {
         let g = &self.grid;
         let col = ((p.x - g.origin[0]) / g.resolution).floor() as i64;
         let row = ((p.y - g.origin[1]) / g.resolution).floor() as i64;
-        (-1..=1).any(|dr| {
-            (-1..=1).any(|dc| {
-                let (c, r) = (col + dc, row + dr);
-                c >= 0
-                    && r >= 0
-                    && (c as usize) < g.cols
-                    && (r as usize) < g.rows
-                    && self.cell_servable[r as usize * g.cols + c as usize]
-            })
-        })
+        [
+            (0, 0),
+            (-1, -1),
+            (-1, 0),
+            (-1, 1),
+            (0, -1),
+            (0, 1),
+            (1, -1),
+            (1, 0),
+            (1, 1),
+        ]
+        .into_iter()
+        .map(move |(dr, dc)| (col + dc, row + dr))
+        .filter(|&(c, r)| c >= 0 && r >= 0 && (c as usize) < g.cols && (r as usize) < g.rows)
+        .map(|(c, r)| r as usize * g.cols + c as usize)
+    }
+
+    /// The station (0-based) nearest along the navigation grid to `p` (or a cell next to it), if one
+    /// connects.
+    pub fn nearest_station(&self, p: Vec2) -> Option<usize> {
+        self.cells_around(p)
+            .map(|cell| self.nearest_station[cell])
+            .find(|&st| st != NO_STATION)
+            .map(|st| st as usize)
+    }
+
+    /// Whether a worker at `p` (or a navigation cell next to it) can still get back to a station.
+    pub fn servable_at(&self, p: Vec2) -> bool {
+        self.cells_around(p).any(|cell| self.cell_servable[cell])
     }
 
     /// Whether every servable point is covered (nothing left this planner can do).

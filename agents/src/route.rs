@@ -39,6 +39,19 @@ const REPLAN_STEPS: u32 = 200;
 const NO_PATH_RETRY_STEPS: u32 = 20;
 /// Cells ahead of the robot's progress along its path searched for the nearest one.
 const PATH_WINDOW: usize = 40;
+/// A blocker that has moved less than this (metres) over a whole wait is parked: the waiting robot plans
+/// a path around it ([`Mover::detour`]) instead of stepping aside and meeting it again. A static-MSTC*
+/// station parked on a worker's tour held the worker behind it for 60-130 s at a time, dodge after dodge
+/// (gen-rooms-small-6: 88% covered when time ran out).
+const PARKED_TOLERANCE: f32 = 0.1;
+/// Clearance, metres, kept between a robot's body and a parked body it plans around.
+const DETOUR_GAP: f32 = 0.15;
+/// A way around a parked body is taken only if it is at most this many times the way through it, plus
+/// [`DETOUR_SLACK`] metres; a longer one (the body parked in a lane one body wide, the way round by the
+/// next lane) is not, and the robot waits and edges past as before: in a generated hall the long way round
+/// emptied batteries (gen-lanes-small-4, mobile-BCD: 99.97% covered when time ran out).
+const DETOUR_STRETCH: f32 = 1.5;
+const DETOUR_SLACK: f32 = 6.0;
 /// A waypoint counts as reached within this distance, metres.
 pub const REACHED: f32 = 0.4;
 /// A robot shadowing another (a station a released worker, a worker its relocating station) keeps this
@@ -108,6 +121,9 @@ struct CachedPath {
     made_at: u32,
     /// Index of the cell nearest the robot at its last drive: the search for the nearest cell starts here.
     progress: usize,
+    /// A path planned around a parked body ([`Mover::detour`]): the body, where it was parked, and the
+    /// distance (centre to centre) the robot keeps from it. The path holds while the body stays there.
+    around: Option<(usize, Vec2, f32)>,
 }
 
 /// Drives bodies of one radius over one navigation grid.
@@ -119,6 +135,8 @@ pub struct Mover {
     dodge: Vec<Option<Dodge>>,
     /// The body that blocked each robot's way at its last drive, if any (to find waiting cycles).
     blocked_by: Vec<Option<usize>>,
+    /// Where the blocker of each robot's current wait stood when the wait began.
+    blocker_at: Vec<Vec2>,
     /// Wait events: a robot stopped because another body blocked its way.
     pub waits: u32,
 }
@@ -163,6 +181,7 @@ impl Mover {
             waiting: vec![0; world.body_count()],
             dodge: vec![None; world.body_count()],
             blocked_by: vec![None; world.body_count()],
+            blocker_at: vec![Vec2::ZERO; world.body_count()],
             waits: 0,
         }
     }
@@ -192,12 +211,18 @@ impl Mover {
     fn next_point(&mut self, world: &World, body: usize, target: Vec2) -> Vec2 {
         let p = world.position(body);
         let radius = world.body_radius(body) + WALL_MARGIN;
-        if straight_line_clear(world, p, target, radius) {
-            return target;
-        }
         let Some(goal) = self.nav.nearest_free(target) else {
             return target;
         };
+        // A path around a parked body holds until the robot has a clear way past it.
+        let around = self.detour_around(world, body, target);
+        let clear = |q: Vec2| {
+            straight_line_clear(world, p, q, radius)
+                && around.is_none_or(|(_, at, keep)| segment_distance(at, p, q) >= keep)
+        };
+        if clear(target) {
+            return target;
+        }
         // A goal that had no path: head straight for the target until the search is tried again.
         if let Some(c) = &self.paths[body]
             && c.goal == goal
@@ -211,6 +236,9 @@ impl Mover {
         let kept = self.paths[body].as_ref().and_then(|c| {
             if c.goal != goal || c.cells.is_empty() || world.steps() >= c.made_at + REPLAN_STEPS {
                 return None;
+            }
+            if c.around.is_some() && around.is_none() {
+                return None; // the parked body has moved: the way may be open again
             }
             let (index, distance) = self.nearest_in_window(&c.cells, c.progress, p)?;
             (distance <= OFF_PATH).then_some(index)
@@ -229,6 +257,7 @@ impl Mover {
                     cells,
                     made_at: world.steps(),
                     progress: nearest,
+                    around: None,
                 });
                 nearest
             }
@@ -242,12 +271,96 @@ impl Mover {
         let last = (nearest + 8).min(cells.len() - 1);
         for k in (nearest + 1..=last).rev() {
             let q = self.nav.centre_of(cells[k]);
-            if straight_line_clear(world, p, q, radius) {
+            if clear(q) {
                 return q;
             }
         }
         self.nav
             .centre_of(cells[(nearest + 1).min(cells.len() - 1)])
+    }
+
+    /// The parked body `body`'s path to `target` goes around ([`Mover::detour`]), where it was parked
+    /// and the distance kept from it, while that path holds: to the same goal, young enough, and the body
+    /// still where it was.
+    fn detour_around(
+        &self,
+        world: &World,
+        body: usize,
+        target: Vec2,
+    ) -> Option<(usize, Vec2, f32)> {
+        let goal = self.nav.nearest_free(target)?;
+        self.paths[body]
+            .as_ref()
+            .filter(|c| c.goal == goal && world.steps() < c.made_at + REPLAN_STEPS)
+            .and_then(|c| c.around)
+            .filter(|&(o, at, _)| world.position(o).distance(at) <= PARKED_TOLERANCE)
+    }
+
+    /// Plans `body`'s way to `target` around the parked body `parked`: the navigation cells where `body`
+    /// would come within [`DETOUR_GAP`] of it are closed for one search. Kept as the robot's path
+    /// ([`CachedPath::around`]) while `parked` stays put; false when there is no such way (the target
+    /// lies beside the parked body, or it closes a passage), and nothing changes.
+    fn detour(&mut self, world: &World, body: usize, target: Vec2, parked: usize) -> bool {
+        let p = world.position(body);
+        let at = world.position(parked);
+        let keep = world.body_radius(body) + world.body_radius(parked) + DETOUR_GAP;
+        let (Some(start), Some(goal)) = (self.nav.nearest_free(p), self.nav.nearest_free(target))
+        else {
+            return false;
+        };
+        let g = &self.nav.grid;
+        let span = (keep / g.resolution).ceil() as i64 + 1;
+        let col = ((at.x - g.origin[0]) / g.resolution).floor() as i64;
+        let row = ((at.y - g.origin[1]) / g.resolution).floor() as i64;
+        let mut closed = Vec::new();
+        for r in (row - span).max(0)..=(row + span).min(g.rows as i64 - 1) {
+            for c in (col - span).max(0)..=(col + span).min(g.cols as i64 - 1) {
+                let cell = r as usize * g.cols + c as usize;
+                if cell != start
+                    && self.nav.free[cell]
+                    && self.nav.centre_of(cell).distance(at) < keep
+                {
+                    closed.push(cell);
+                }
+            }
+        }
+        if closed.contains(&goal) {
+            return false;
+        }
+        let Some(direct) = self.nav.path_to(start, goal) else {
+            return false;
+        };
+        for &cell in &closed {
+            self.nav.free[cell] = false;
+        }
+        let cells = self.nav.path_to(start, goal);
+        for &cell in &closed {
+            self.nav.free[cell] = true;
+        }
+        let Some(cells) = cells else {
+            return false;
+        };
+        let length = |cells: &[usize]| {
+            cells
+                .windows(2)
+                .map(|pair| {
+                    self.nav
+                        .centre_of(pair[0])
+                        .distance(self.nav.centre_of(pair[1]))
+                })
+                .sum::<f32>()
+        };
+        if length(&cells) > DETOUR_STRETCH * length(&direct) + DETOUR_SLACK {
+            return false;
+        }
+        self.paths[body] = Some(CachedPath {
+            goal,
+            cells,
+            made_at: world.steps(),
+            progress: 0,
+            around: Some((parked, at, keep)),
+        });
+        true
     }
 
     /// Action driving `body` towards `target` (stopping within `stop`), with wait-and-move: while another
@@ -279,13 +392,15 @@ impl Mover {
             self.dodge[body] = None;
         }
         let point = self.next_point(world, body, target);
+        // A path around a parked body keeps clear of it already: it blocks no more.
+        let around = self.detour_around(world, body, target).map(|(o, _, _)| o);
         let to = [point[0] - p[0], point[1] - p[1]];
         let len = (to[0] * to[0] + to[1] * to[1]).sqrt().max(1e-6);
         let station = body
             .checked_sub(world.worker_count())
             .filter(|&s| s < world.station_count());
         let blocker = (0..world.body_count()).find(|&o| {
-            if o == body || ignore.contains(&o) {
+            if o == body || ignore.contains(&o) || around == Some(o) {
                 return false;
             }
             if o < world.worker_count() && station.is_some() && world.docked_on(o) == station {
@@ -312,12 +427,18 @@ impl Mover {
         if self.waiting[body] < patience {
             if self.waiting[body] == 0 {
                 self.waits += 1;
+                self.blocker_at[body] = world.position(blocker);
             }
             self.waiting[body] += 1;
             let [_, turn] = steer_to(world, body, point, 0.0, ignore);
             return [0.0, turn];
         }
         self.waiting[body] = 0;
+        let parked = world.position(blocker).distance(self.blocker_at[body]) <= PARKED_TOLERANCE;
+        if cycle.is_none() && parked && self.detour(world, body, target, blocker) {
+            let point = self.next_point(world, body, target);
+            return steer_to(world, body, point, 0.0, ignore);
+        }
         if let Some(keeper) = keeper.filter(|&k| k != body)
             && let Some(aside) = self.yield_point(world, body, keeper)
         {
@@ -387,12 +508,7 @@ impl Mover {
             })
             .map_or(p + (p - k), |cell| self.nav.centre_of(cell));
         let radius = world.body_radius(body) + WALL_MARGIN;
-        let clearance = |q: Vec2| {
-            let (a, b) = (k, ahead);
-            let ab = b - a;
-            let t = ((q - a).dot(ab) / ab.length_squared().max(1e-6)).clamp(0.0, 1.0);
-            q.distance(a + ab * t)
-        };
+        let clearance = |q: Vec2| segment_distance(q, k, ahead);
         (0..YIELD_DIRECTIONS)
             .flat_map(|i| {
                 let dir =
@@ -403,6 +519,13 @@ impl Mover {
             .max_by(|&a, &b| clearance(a).total_cmp(&clearance(b)))
             .filter(|&q| clearance(q) > clearance(p))
     }
+}
+
+/// Distance from `c` to the segment from `a` to `b`.
+fn segment_distance(c: Vec2, a: Vec2, b: Vec2) -> f32 {
+    let ab = b - a;
+    let t = ((c - a).dot(ab) / ab.length_squared().max(1e-9)).clamp(0.0, 1.0);
+    c.distance(a + ab * t)
 }
 
 /// Whether worker `w` must head for a station now: exhausted, or its charge less what a trip of `trip`

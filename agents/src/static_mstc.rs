@@ -14,8 +14,22 @@ use crate::reach::StaticReach;
 use crate::route::Mover;
 use crate::world_grid::WorldGrid;
 
+/// Stations at most this many battery radii apart along the grid are one cluster ([`cluster_routes`]).
+/// A worker driving from one to the other turns back (the return rule, `route::must_return`) unless the
+/// way is shorter than about 2.35 radii: half of it at its full cost, plus the other half's way back
+/// with the return rule's margin, is the charge the radius is planned on (with its safety factor).
+const HOP_RADII: f32 = 2.0;
+
 /// Balanced-MSTC* pieces for the workers, as routes of cell centres, over the cells in `allowed` (all if
-/// `None`), with each worker's depot the free block nearest to `depot_near[i]`.
+/// `None`), worker `i` starting from the free block nearest to `depot_near[i]`.
+///
+/// Walls can split the grid's blocks into parts no spanning tree joins (a room behind a door narrower than
+/// a block). The workers are shared out over the parts in proportion to their blocks (D'Hondt: each next
+/// worker goes to the part with the most blocks per worker already there), each to the nearest part that
+/// still wants one, and each part's workers split its tour (Balanced-MSTC*). A part too small to get a
+/// worker is toured, after its route, by the worker whose route is shortest. One plan for the part holding
+/// the first worker, with the rest left to the mop-up, had a worker alone on 90% of a generated house
+/// while the other toured one room (gen-rooms-small-6: 88% covered when time ran out).
 pub(crate) fn mstc_routes(
     grid: &WorldGrid,
     allowed: Option<&[bool]>,
@@ -41,32 +55,197 @@ pub(crate) fn mstc_routes(
         None => &grid.grid,
     };
     let restricted = grid.with_cells(fine.clone());
-    let mut depots = Vec::new();
-    for &p in depot_near {
-        match restricted.nearest_block(p, None, &depots) {
-            Some(d) => depots.push(d),
-            None => return vec![Vec::new(); depot_near.len()],
+    let parts = block_parts(fine);
+    let mut routes = vec![Vec::new(); depot_near.len()];
+    if parts.is_empty() {
+        return routes;
+    }
+    let sizes: Vec<usize> = parts.iter().map(|p| p.blocks).collect();
+    let wanted = dhondt(&sizes, depot_near.len());
+    // Largest parts first, each with its nearest unassigned workers.
+    let mut free_workers: Vec<usize> = (0..depot_near.len()).collect();
+    for (part, cells) in parts.iter().enumerate() {
+        let mut crew = Vec::new();
+        for _ in 0..wanted[part] {
+            let distance = |w: usize| {
+                restricted
+                    .nearest_block(depot_near[w], Some(&cells.mask), &[])
+                    .map_or(f32::INFINITY, |b| {
+                        restricted.centre(b).distance(depot_near[w])
+                    })
+            };
+            let (at, _) = free_workers
+                .iter()
+                .enumerate()
+                .min_by(|a, b| distance(*a.1).total_cmp(&distance(*b.1)))
+                .expect("as many workers as wanted");
+            crew.push(free_workers.remove(at));
+        }
+        if crew.is_empty() {
+            // Too small for a worker of its own: the worker with the shortest route so far tours it after.
+            let w = (0..routes.len())
+                .min_by_key(|&w| routes[w].len())
+                .expect("a worker");
+            let from = routes[w].last().copied().unwrap_or(depot_near[w]);
+            if let Some(depot) = restricted.nearest_block(from, Some(&cells.mask), &[])
+                && let Ok(plan) = mstc::plan(fine, &[depot], Split::Balanced)
+            {
+                routes[w].extend(plan.tour.iter().map(|&c| restricted.centre(c)));
+            }
+            continue;
+        }
+        crew.sort_unstable();
+        let mut depots = Vec::new();
+        for &w in &crew {
+            match restricted.nearest_block(depot_near[w], Some(&cells.mask), &depots) {
+                Some(d) => depots.push(d),
+                None => break,
+            }
+        }
+        // A part with fewer blocks than workers gives the rest nothing here.
+        let crew = &crew[..depots.len()];
+        if let Ok(plan) = mstc::plan(fine, &depots, Split::Balanced) {
+            for (r, &w) in plan.robots.iter().zip(crew) {
+                routes[w].extend(
+                    (0..r.piece_len).map(|i| {
+                        restricted.centre(plan.tour[(r.piece_start + i) % plan.tour.len()])
+                    }),
+                );
+            }
         }
     }
-    match mstc::plan(fine, &depots, Split::Balanced) {
-        Ok(plan) => plan
-            .robots
-            .iter()
-            .map(|r| {
-                (0..r.piece_len)
-                    .map(|i| restricted.centre(plan.tour[(r.piece_start + i) % plan.tour.len()]))
-                    .collect()
-            })
-            .collect(),
-        // Depots in separate regions: fall back to one plan per depot on its own region.
-        Err(_) => depots
-            .iter()
-            .map(|&d| match mstc::plan(fine, &[d], Split::Balanced) {
-                Ok(plan) => plan.tour.iter().map(|&c| restricted.centre(c)).collect(),
-                Err(_) => Vec::new(),
-            })
-            .collect(),
+    routes
+}
+
+/// Seats for parties of `sizes` by D'Hondt's rule: each next seat goes to the party with the most size per
+/// seat it would then hold (ties: the first).
+fn dhondt(sizes: &[usize], seats: usize) -> Vec<usize> {
+    let mut held = vec![0usize; sizes.len()];
+    for _ in 0..seats {
+        let Some(next) = (0..sizes.len()).max_by(|&a, &b| {
+            let quota = |p: usize| sizes[p] as f64 / (held[p] + 1) as f64;
+            quota(a).total_cmp(&quota(b)).then(b.cmp(&a))
+        }) else {
+            break;
+        };
+        held[next] += 1;
     }
+    held
+}
+
+/// Routes for a team whose stations never move. Two stations whose way between them is at most
+/// [`HOP_RADII`] battery radii ([`StaticReach::radius`]) are in one *cluster*: a worker can drive from one
+/// to the other on a charge without turning back. When every station is in one cluster, the workers split
+/// one tour of the whole area ([`mstc_routes`] from their starts), as the paper's static-MSTC* does.
+/// Otherwise each cluster's area (the cells nearest, along the grid, to one of its stations) is toured by
+/// the workers that start in it, split the same way; a cluster no worker starts in is toured, after its
+/// route, by the worker whose route is shortest.
+///
+/// One tour over a hall with a station at each end gave a worker based at one end the far end's lanes: it
+/// turned back half-way every charge and skipped one waypoint a time (gen-lanes-medium-8: 47% covered when
+/// time ran out).
+fn cluster_routes(
+    grid: &WorldGrid,
+    reach: &StaticReach,
+    mover: &mut Mover,
+    world: &World,
+) -> Vec<Vec<Vec2>> {
+    let m = world.worker_count();
+    let n = world.station_count();
+    let starts: Vec<Vec2> = (0..m).map(|w| world.position(w)).collect();
+    let stations: Vec<Vec2> = (0..n).map(|st| world.position(m + st)).collect();
+    // Clusters: connected components of the stations under "a hop apart".
+    let mut cluster: Vec<usize> = (0..n).collect();
+    for a in 0..n {
+        for b in a + 1..n {
+            let hop = mover.path_length(stations[a], stations[b]);
+            if hop.is_some_and(|d| d <= HOP_RADII * reach.radius) {
+                let (from, to) = (cluster[b], cluster[a]);
+                for c in &mut cluster {
+                    if *c == from {
+                        *c = to;
+                    }
+                }
+            }
+        }
+    }
+    if cluster.iter().all(|&c| c == cluster[0]) {
+        return mstc_routes(grid, None, &starts);
+    }
+    let cluster_at = |p: Vec2| reach.nearest_station(p).map(|st| cluster[st]);
+    let cell_cluster: Vec<Option<usize>> = (0..grid.grid.free.len())
+        .map(|c| {
+            grid.grid.free[c]
+                .then(|| cluster_at(grid.centre(c)))
+                .flatten()
+        })
+        .collect();
+    let home: Vec<Option<usize>> = starts.iter().map(|&p| cluster_at(p)).collect();
+    let mut routes = vec![Vec::new(); m];
+    let mut unmanned = Vec::new();
+    let mut ids: Vec<usize> = cluster.clone();
+    ids.sort_unstable();
+    ids.dedup();
+    for id in ids {
+        let mask: Vec<bool> = cell_cluster.iter().map(|&c| c == Some(id)).collect();
+        let crew: Vec<usize> = (0..m).filter(|&w| home[w] == Some(id)).collect();
+        if crew.is_empty() {
+            unmanned.push(mask);
+            continue;
+        }
+        let crew_starts: Vec<Vec2> = crew.iter().map(|&w| starts[w]).collect();
+        for (w, route) in crew
+            .into_iter()
+            .zip(mstc_routes(grid, Some(&mask), &crew_starts))
+        {
+            routes[w] = route;
+        }
+    }
+    for mask in unmanned {
+        let w = (0..m).min_by_key(|&w| routes[w].len()).expect("a worker");
+        let from = routes[w].last().copied().unwrap_or(starts[w]);
+        if let Some(route) = mstc_routes(grid, Some(&mask), &[from]).pop() {
+            routes[w].extend(route);
+        }
+    }
+    routes
+}
+
+/// A part of the grid's blocks joined by the spanning tree's moves.
+struct BlockPart {
+    blocks: usize,
+    /// The fine cells of the part's blocks.
+    mask: Vec<bool>,
+}
+
+/// The joined parts of `fine`'s free 2x2 blocks, largest first (ties: the part of the lowest block first).
+fn block_parts(fine: &FineGrid) -> Vec<BlockPart> {
+    let coarse = fine.coarse();
+    let mut seen = vec![false; coarse.present.len()];
+    let mut parts = Vec::new();
+    for b in 0..coarse.present.len() {
+        if !coarse.present[b] || seen[b] {
+            continue;
+        }
+        let component = coarse.component(b);
+        let mut mask = vec![false; fine.free.len()];
+        let mut blocks = 0;
+        for (block, _) in component
+            .iter()
+            .enumerate()
+            .filter(|(_, in_part)| **in_part)
+        {
+            seen[block] = true;
+            blocks += 1;
+            let (r, c) = (2 * (block / coarse.cols), 2 * (block % coarse.cols));
+            for (dr, dc) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+                mask[fine.index(r + dr, c + dc)] = true;
+            }
+        }
+        parts.push(BlockPart { blocks, mask });
+    }
+    parts.sort_by_key(|p| std::cmp::Reverse(p.blocks));
+    parts
 }
 
 /// static-MSTC*: stations stay at their start; each worker runs its Balanced-MSTC* piece of one STC tour over
@@ -91,13 +270,12 @@ impl Planner for StaticMstc {
 
     fn reset(&mut self, world: &World) {
         let grid = WorldGrid::choose(world);
-        let starts: Vec<Vec2> = (0..world.worker_count())
-            .map(|w| world.position(w))
-            .collect();
         let reach = StaticReach::new(world);
+        let mut mover = Mover::new(world, world.scenario().workers.body_radius);
         // Waypoints out of reach are left out: a worker driving towards one would turn back before it got
         // there, every charge, for good.
-        let routes = mstc_routes(&grid, None, &starts)
+        let routes = cluster_routes(&grid, &reach, &mut mover, world);
+        let routes = routes
             .into_iter()
             .map(|route| {
                 WorkerRoute::along(
@@ -109,7 +287,6 @@ impl Planner for StaticMstc {
                 .with_static_stations()
             })
             .collect();
-        let mover = Mover::new(world, world.scenario().workers.body_radius);
         self.workers.reset(world, routes, mover);
         self.workers
             .restrict_mop_up((reach.out_of_reach > 0.0).then(|| Allowed {

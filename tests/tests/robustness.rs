@@ -1,9 +1,10 @@
 //! The robustness suite's fast subset: generated scenarios (`tender_world::generate`) on which a planner
 //! once stood still or wedged itself for good, each now run to the end.
 
+use glam::Vec2;
 use tender_agents::mobile_bcd::Sweep;
 use tender_agents::reach::StaticReach;
-use tender_agents::route::{SHADOW_DISTANCE, YIELD_DISTANCE, make_way};
+use tender_agents::route::{Mover, SHADOW_DISTANCE, YIELD_DISTANCE, make_way};
 use tender_agents::{Planner, planner_by_name};
 use tender_world::generate::{Kind, Size, generate};
 use tender_world::{Action, EnergyMode, World};
@@ -404,4 +405,67 @@ fn mobile_bcd_sweeps_along_the_lanes_of_a_hall() {
     );
     let (planner, _) = lanes_of(&campus);
     assert_eq!(planner.sweep, Sweep::Columns, "{:?}", planner.sweep_metres);
+}
+
+/// A worker whose way runs through a station that never moves plans round it: waiting and stepping
+/// aside, it met the station again each time it resumed (gen-rooms-small-6, static-MSTC*: a worker held
+/// 60-130 s at a time behind its station).
+#[test]
+fn a_worker_plans_round_a_parked_station_in_its_way() {
+    let mut world = two_bodies_in(7.5, 10.0);
+    let mut mover = Mover::new(&world, world.body_radius(0));
+    let target = Vec2::new(15.0, 5.0);
+    let mut actions: Vec<Action> = vec![[0.0, 0.0]; world.agent_count()];
+    for _ in 0..250 {
+        actions[0] = mover.drive(&world, 0, target, 0.0, &[]);
+        world.step(&actions);
+        if world.position(0).distance(target) < 0.5 {
+            break;
+        }
+    }
+    assert!(
+        world.position(0).distance(target) < 0.5,
+        "at {} after {} s",
+        world.position(0),
+        world.time()
+    );
+    assert!(world.position(1).distance(Vec2::new(7.5, 5.0)) < 0.1);
+}
+
+/// Fails unless static-MSTC* ended the episode stating what its static stations cannot serve (rather than
+/// running out of time), with everything else covered.
+fn assert_static_mstc_ends_stating_its_reach(kind: Kind, size: Size, seed: u64) {
+    let run = episode_sized(kind, size, seed, "static-mstc");
+    let reason = run.gave_up.unwrap_or_else(|| {
+        panic!(
+            "no reason stated; ended at {:.2}% (finished: {:?})",
+            run.coverage * 100.0,
+            run.t_finish
+        )
+    });
+    assert!(reason.contains("cannot serve"), "{reason}");
+}
+
+/// A house whose doors are narrower than the MSTC* grid's blocks, so no spanning tree joins its rooms
+/// (gen-rooms-small-6): one tour of the part holding the first worker gave that worker 90% of the house
+/// and the other one room, and time ran out at 88%. The workers are now shared out over the parts.
+#[test]
+fn static_mstc_shares_the_workers_out_over_rooms_no_tree_joins() {
+    assert_static_mstc_ends_stating_its_reach(Kind::Rooms, Size::Small, 6);
+}
+
+/// A hall of lanes with a station at each end, farther apart than a charge drives (gen-lanes-medium-8):
+/// a worker based at one end was given lanes at the other, turned back half-way every charge, and time
+/// ran out at 47%. Each worker now tours the part nearest its own station.
+#[test]
+fn static_mstc_keeps_workers_to_the_stations_a_charge_reaches() {
+    assert_static_mstc_ends_stating_its_reach(Kind::Lanes, Size::Medium, 8);
+}
+
+/// A ring yard whose static station stands where the mop-up's worker must pass (gen-ring-small-0):
+/// greedy's steering turned on the spot beside it for good (stalled at 93.6%); the worker now drives on
+/// with the mover, which plans round it.
+#[test]
+fn static_mstc_mops_up_past_its_parked_station() {
+    assert_finished(&episode_sized(Kind::Ring, Size::Small, 0, "static-mstc"));
 }
