@@ -130,7 +130,7 @@ pub(crate) fn worker_action(
     w: usize,
     route: &mut WorkerRoute,
     mover: &mut Mover,
-    mop_up: &[MopUp],
+    mop_up: &[MopUpAdvice],
 ) -> Action {
     if world.docked_on(w).is_some() {
         route.returning = false;
@@ -201,7 +201,7 @@ fn route_action(
     w: usize,
     route: &mut WorkerRoute,
     mover: &mut Mover,
-    mop_up: &[MopUp],
+    mop_up: &[MopUpAdvice],
 ) -> Action {
     let p = world.position(w);
     // A waypoint is passed when reached, or when close and occupied by a robot that is not moving away
@@ -232,7 +232,7 @@ fn route_action(
         break;
     }
     if route.done() {
-        let Some(&MopUp { action, goal }) = mop_up.get(w) else {
+        let Some(&MopUpAdvice { action, goal }) = mop_up.get(w) else {
             return [0.0, 0.0];
         };
         // Greedy's steering turns on the spot for good beside a body that never moves (a static-MSTC*
@@ -265,7 +265,7 @@ const MOP_UP_MOVER_STEPS: u32 = 100;
 
 /// What greedy would have a worker do to mop up: its action, and the goal it heads for.
 #[derive(Clone, Copy)]
-pub(crate) struct MopUp {
+pub(crate) struct MopUpAdvice {
     action: Action,
     goal: Option<Vec2>,
 }
@@ -391,7 +391,7 @@ pub(crate) struct Followers {
     pub(crate) routes: Vec<WorkerRoute>,
     mover: Option<Mover>,
     greedy: GreedyPlanner,
-    mop_up: Vec<MopUp>,
+    mop_up: Vec<MopUpAdvice>,
     mop_up_scratch: Vec<Action>,
 }
 
@@ -443,7 +443,7 @@ pub(crate) fn mop_up_actions(
     routes: &[WorkerRoute],
     greedy: &mut GreedyPlanner,
     actions: &mut Vec<Action>,
-    out: &mut Vec<MopUp>,
+    out: &mut Vec<MopUpAdvice>,
 ) {
     out.clear();
     actions.clear();
@@ -451,7 +451,7 @@ pub(crate) fn mop_up_actions(
     if routes.iter().any(WorkerRoute::done) {
         greedy.act(world, actions);
     }
-    out.extend((0..world.worker_count()).map(|w| MopUp {
+    out.extend((0..world.worker_count()).map(|w| MopUpAdvice {
         action: actions[w],
         goal: greedy.worker_goal(w),
     }));

@@ -7,7 +7,7 @@ use glam::Vec2;
 use tender_world::{Action, Role, World};
 
 use crate::follow::{
-    MopUp, Shadows, WorkerRoute, mop_up_actions, needs_station, remaining, station_actions,
+    MopUpAdvice, Shadows, WorkerRoute, mop_up_actions, needs_station, remaining, station_actions,
     worker_action,
 };
 use crate::grid::{DistanceField, geodesic_clusters};
@@ -125,7 +125,7 @@ pub struct MobileMstc {
     station_mover: Option<Mover>,
     shadows: Shadows,
     greedy: GreedyPlanner,
-    mop_up: Vec<MopUp>,
+    mop_up: Vec<MopUpAdvice>,
     mop_up_scratch: Vec<Action>,
     /// Number of sub-regions, for reports.
     pub regions: usize,
