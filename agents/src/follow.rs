@@ -12,12 +12,11 @@
 
 use glam::Vec2;
 
-use tender_world::map::{disc_row_span, disc_rows, span_mask};
 use tender_world::{Action, Role, World};
 
 use crate::route::{
     Mover, REACHED, RETURN_TRIP_FACTOR, SHADOW_DISTANCE, dock_approach, make_way, must_return,
-    nearest_station, return_slack,
+    nearest_station, return_slack, segment_distance,
 };
 use crate::{GreedyPlanner, Planner};
 
@@ -270,34 +269,49 @@ pub(crate) struct MopUpAdvice {
     goal: Option<Vec2>,
 }
 
-/// Samples per cover radius along a stretch [`stretch_covered`] checks: discs a quarter radius apart
-/// cover all but the outer 0.8% of the band a worker driving the stretch covers.
-const STRETCH_SAMPLES_PER_RADIUS: f32 = 4.0;
-
 /// Whether every coverable point within the cover radius of the segment from `a` to `b` is covered
-/// already: driving it would cover nothing. In a generated hall (gen-lanes-small-4) mobile-BCD's workers
-/// drove 45-m lanes the other worker had swept, 300 s with no new ground.
+/// already: driving it would cover nothing. Exact (every raster point of the band's bounding box is
+/// measured against the segment): a check by discs along the segment missed the band's edges between
+/// them, and skipping left slivers there that the mop-up fetched from far away. In a generated hall
+/// (gen-lanes-small-4) mobile-BCD's workers drove 45-m lanes the other worker had swept, 300 s with no new
+/// ground.
 fn stretch_covered(world: &World, a: Vec2, b: Vec2) -> bool {
     let map = world.map();
     let raster = &map.raster;
     let covered = &world.covered().words;
     let radius = world.scenario().workers.cover_radius;
-    let samples = (a.distance(b) * STRETCH_SAMPLES_PER_RADIUS / radius)
-        .ceil()
-        .max(1.0) as usize;
+    let (low, high) = (
+        a.min(b) - Vec2::splat(radius),
+        a.max(b) + Vec2::splat(radius),
+    );
+    let cell = |v: f32, origin: f32, count: usize| {
+        ((v - origin) / raster.resolution)
+            .floor()
+            .clamp(0.0, count as f32 - 1.0) as usize
+    };
+    let (c0, c1) = (
+        cell(low.x, raster.origin[0], raster.cols),
+        cell(high.x, raster.origin[0], raster.cols),
+    );
+    let (r0, r1) = (
+        cell(low.y, raster.origin[1], raster.rows),
+        cell(high.y, raster.origin[1], raster.rows),
+    );
     let wpr = map.coverable.words_per_row;
-    (0..=samples).all(|i| {
-        let c = a.lerp(b, i as f32 / samples as f32);
-        disc_rows(raster, c, radius).all(|row| {
-            let Some((lo, hi)) = disc_row_span(raster, c, radius, row) else {
-                return true;
-            };
-            (lo / 64..=hi / 64).all(|word| {
-                let first = if word == lo / 64 { lo % 64 } else { 0 };
-                let last = if word == hi / 64 { hi % 64 } else { 63 };
-                let i = row * wpr + word;
-                map.coverable.words[i] & !covered[i] & span_mask(first, last) == 0
-            })
+    (r0..=r1).all(|row| {
+        (c0 / 64..=c1 / 64).all(|word| {
+            let i = row * wpr + word;
+            let mut left = map.coverable.words[i] & !covered[i];
+            while left != 0 {
+                let col = word * 64 + left.trailing_zeros() as usize;
+                left &= left - 1;
+                if (c0..=c1).contains(&col)
+                    && segment_distance(raster.centre(col, row), a, b) <= radius
+                {
+                    return false;
+                }
+            }
+            true
         })
     })
 }

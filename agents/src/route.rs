@@ -522,7 +522,7 @@ impl Mover {
 }
 
 /// Distance from `c` to the segment from `a` to `b`.
-fn segment_distance(c: Vec2, a: Vec2, b: Vec2) -> f32 {
+pub fn segment_distance(c: Vec2, a: Vec2, b: Vec2) -> f32 {
     let ab = b - a;
     let t = ((c - a).dot(ab) / ab.length_squared().max(1e-9)).clamp(0.0, 1.0);
     c.distance(a + ab * t)
