@@ -82,16 +82,8 @@ pub(crate) fn mstc_routes(
             crew.push(free_workers.remove(at));
         }
         if crew.is_empty() {
-            // Too small for a worker of its own: the worker with the shortest route so far tours it after.
-            let w = (0..routes.len())
-                .min_by_key(|&w| routes[w].len())
-                .expect("a worker");
-            let from = routes[w].last().copied().unwrap_or(depot_near[w]);
-            if let Some(depot) = restricted.nearest_block(from, Some(&cells.mask), &[])
-                && let Ok(plan) = mstc::plan(fine, &[depot], Split::Balanced)
-            {
-                routes[w].extend(plan.tour.iter().map(|&c| restricted.centre(c)));
-            }
+            // Too small for a worker of its own.
+            tour_after_shortest(grid, &cells.mask, &mut routes, depot_near);
             continue;
         }
         crew.sort_unstable();
@@ -202,13 +194,21 @@ fn cluster_routes(
         }
     }
     for mask in unmanned {
-        let w = (0..m).min_by_key(|&w| routes[w].len()).expect("a worker");
-        let from = routes[w].last().copied().unwrap_or(starts[w]);
-        if let Some(route) = mstc_routes(grid, Some(&mask), &[from]).pop() {
-            routes[w].extend(route);
-        }
+        tour_after_shortest(grid, &mask, &mut routes, &starts);
     }
     routes
+}
+
+/// Appends a tour of the cells in `mask` to the shortest of `routes`, from where it ends (or, if empty,
+/// from the worker's start in `starts`).
+fn tour_after_shortest(grid: &WorldGrid, mask: &[bool], routes: &mut [Vec<Vec2>], starts: &[Vec2]) {
+    let Some(w) = (0..routes.len()).min_by_key(|&w| routes[w].len()) else {
+        return;
+    };
+    let from = routes[w].last().copied().unwrap_or(starts[w]);
+    if let Some(route) = mstc_routes(grid, Some(mask), &[from]).pop() {
+        routes[w].extend(route);
+    }
 }
 
 /// A part of the grid's blocks joined by the spanning tree's moves.
