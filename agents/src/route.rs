@@ -279,7 +279,7 @@ impl Mover {
             .centre_of(cells[(nearest + 1).min(cells.len() - 1)])
     }
 
-    /// The parked body `body`'s path to `target` goes around ([`Mover::detour`]), where it was parked
+    /// The parked body that `body`'s path to `target` goes round ([`Mover::detour`]), where it was parked
     /// and the distance kept from it, while that path holds: to the same goal, young enough, and the body
     /// still where it was.
     fn detour_around(
