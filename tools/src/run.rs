@@ -55,9 +55,63 @@ pub struct RunArgs {
     /// docs/training-config.md).
     #[arg(long)]
     station_sees_need: bool,
+    /// Also write a trace of the episode to this CSV: every `--trace-every` steps, one row per agent with
+    /// its pose, charge, dock, the action the planner chose, and the next point of its planned path (to
+    /// see why a planner stalls or slows).
+    #[arg(long)]
+    trace: Option<PathBuf>,
+    /// Steps between the rows of `--trace` (at least 1).
+    #[arg(long, default_value_t = 10)]
+    trace_every: u32,
     /// Print the result as one JSON object instead of the lines of text.
     #[arg(long)]
     json: bool,
+}
+
+/// The header of `tender run --trace`'s CSV.
+const TRACE_HEADER: &str = "step,time,coverage,agent,role,x,y,heading,charge,docked_on,exhausted,linear,angular,next_x,next_y,path_points\n";
+
+/// Appends one row per agent of `world`, about to act with `actions`, to `out` (`tender run --trace`).
+fn trace_rows(
+    world: &World,
+    actions: &[Action],
+    paths: &[(usize, Vec<glam::Vec2>)],
+    out: &mut String,
+) {
+    use std::fmt::Write;
+    for (agent, &[linear, angular]) in actions.iter().enumerate().take(world.agent_count()) {
+        let p = world.position(agent);
+        let worker = agent < world.worker_count();
+        let role = if worker { "worker" } else { "station" };
+        let (charge, docked, exhausted) = if worker {
+            (
+                format!("{:.4}", world.charge(agent)),
+                world
+                    .docked_on(agent)
+                    .map_or(String::new(), |s| s.to_string()),
+                world.is_exhausted(agent).to_string(),
+            )
+        } else {
+            (String::new(), String::new(), String::new())
+        };
+        let path = paths.iter().find(|(a, _)| *a == agent).map(|(_, v)| v);
+        let (next_x, next_y) = path
+            .and_then(|v| v.first())
+            .map_or((String::new(), String::new()), |q| {
+                (format!("{:.3}", q.x), format!("{:.3}", q.y))
+            });
+        let _ = writeln!(
+            out,
+            "{},{:.1},{:.6},{agent},{role},{:.3},{:.3},{:.4},{charge},{docked},{exhausted},{linear:.4},{angular:.4},{next_x},{next_y},{}",
+            world.steps(),
+            world.time(),
+            world.coverage(),
+            p.x,
+            p.y,
+            world.heading(agent),
+            path.map_or(0, Vec::len),
+        );
+    }
 }
 
 /// What `tender run` measured, as `--json` prints it.
@@ -89,6 +143,9 @@ struct RunResult {
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
+    if args.trace.is_some() && args.trace_every == 0 {
+        bail!("--trace-every 0: give at least 1 (steps between trace rows)");
+    }
     let scenario = checked_scenario(&args)?;
     let mut planner = args.planner.make(&scenario)?;
     let mode = args.energy.mode();
@@ -122,8 +179,14 @@ pub fn run(args: RunArgs) -> Result<()> {
     };
     let mut actions: Vec<Action> = vec![[0.0, 0.0]; world.agent_count()];
     let mut gave_up = None;
+    let mut trace = args.trace.as_ref().map(|_| String::from(TRACE_HEADER));
     while !world.terminated() && !world.truncated() {
         planner.act(&world, &mut actions);
+        if let Some(rows) = trace.as_mut()
+            && world.steps().is_multiple_of(args.trace_every)
+        {
+            trace_rows(&world, &actions, &planner.planned_paths(), rows);
+        }
         let result = world.step(&actions);
         if world.steps() == trails_from_step {
             trails.clear();
@@ -148,6 +211,9 @@ pub fn run(args: RunArgs) -> Result<()> {
     }
     trails.record(&world, true);
     render::write_png(&world, &trails, &args.out)?;
+    if let (Some(path), Some(rows)) = (&args.trace, &trace) {
+        crate::write_atomically(path, rows.as_bytes())?;
+    }
     if let Some(path) = &args.observation {
         let options = tender_world::ObservationOptions {
             mark_uncovered: args.mark_uncovered,

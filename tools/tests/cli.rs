@@ -558,3 +558,47 @@ fn run_draws_only_the_trails_from_trails_from_on() {
     assert!(!stderr.contains("panicked"), "{stderr}");
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn run_writes_a_trace_of_every_agent() {
+    let dir = temp_dir("run-trace");
+    let (png, csv) = (dir.join("star.png"), dir.join("trace.csv"));
+    let (ok, _, stderr) = tender(&[
+        "run",
+        "--scenario",
+        "star",
+        "--planner",
+        "static-mstc",
+        "--out",
+        png.to_str().unwrap(),
+        "--trace",
+        csv.to_str().unwrap(),
+        "--trace-every",
+        "20",
+    ]);
+    assert!(ok, "{stderr}");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(header[0], "step");
+    assert!(header.contains(&"next_x") && header.contains(&"charge"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert!(rows.iter().all(|r| r.len() == header.len()));
+    // Star: two workers and a station, a row each every 20 steps, from step 0.
+    assert!(rows.len() >= 3 * 10, "{}", rows.len());
+    assert_eq!(rows.len() % 3, 0);
+    assert!(rows.iter().all(|r| r[0].parse::<u32>().unwrap() % 20 == 0));
+    let coverage: Vec<f64> = rows.iter().map(|r| r[2].parse().unwrap()).collect();
+    assert!(coverage.windows(2).all(|w| w[1] >= w[0]));
+    // A worker following its route has a next point; the static station has none.
+    assert!(rows.iter().any(|r| r[4] == "worker" && !r[13].is_empty()));
+    assert!(rows.iter().all(|r| r[4] != "station" || r[13].is_empty()));
+    let (ok, _, stderr) = tender(&[
+        "run",
+        "--trace",
+        csv.to_str().unwrap(),
+        "--trace-every",
+        "0",
+    ]);
+    assert!(!ok && stderr.contains("--trace-every 0"), "{stderr}");
+}
