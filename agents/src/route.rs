@@ -190,14 +190,20 @@ impl Mover {
     pub fn path_length(&mut self, from: Vec2, to: Vec2) -> Option<f32> {
         let (start, goal) = (self.nav.nearest_free(from)?, self.nav.nearest_free(to)?);
         let cells = self.nav.path_to(start, goal)?;
-        let mut length = from.distance(self.nav.centre_of(cells[0]));
-        for pair in cells.windows(2) {
-            length += self
-                .nav
-                .centre_of(pair[0])
-                .distance(self.nav.centre_of(pair[1]));
-        }
+        let length = from.distance(self.nav.centre_of(cells[0])) + self.cells_length(&cells);
         Some(length + self.nav.centre_of(*cells.last()?).distance(to))
+    }
+
+    /// Length (metres) of a path of navigation cells, centre to centre.
+    fn cells_length(&self, cells: &[usize]) -> f32 {
+        cells
+            .windows(2)
+            .map(|pair| {
+                self.nav
+                    .centre_of(pair[0])
+                    .distance(self.nav.centre_of(pair[1]))
+            })
+            .sum()
     }
 
     /// Of `cells[from..]`'s first [`PATH_WINDOW`], the index of the one nearest `p` and its distance.
@@ -340,17 +346,8 @@ impl Mover {
         let Some(cells) = cells else {
             return false;
         };
-        let length = |cells: &[usize]| {
-            cells
-                .windows(2)
-                .map(|pair| {
-                    self.nav
-                        .centre_of(pair[0])
-                        .distance(self.nav.centre_of(pair[1]))
-                })
-                .sum::<f32>()
-        };
-        if length(&cells) > DETOUR_STRETCH * length(&direct) + DETOUR_SLACK {
+
+        if self.cells_length(&cells) > DETOUR_STRETCH * self.cells_length(&direct) + DETOUR_SLACK {
             return false;
         }
         self.paths[body] = Some(CachedPath {
