@@ -417,6 +417,7 @@ impl Followers {
         self.greedy.reset(world);
         // The mop-up drives workers only (the stations keep their own rules): skip greedy's station paths.
         self.greedy.plan_only(Role::Worker);
+        self.greedy.spread_claims(true);
     }
 
     /// Every worker's action: ride when docked, return in time, follow the route, then mop up.

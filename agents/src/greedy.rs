@@ -12,13 +12,15 @@ use crate::control::steer_to;
 use crate::nav::NavGrid;
 use crate::route::{
     COVER_MARGIN, NAV_RESOLUTION, SHADOW_DISTANCE, WALL_MARGIN, dock_approach, make_way,
-    straight_line_clear,
+    return_slack, straight_line_clear,
 };
 
 /// Steps between re-plans.
 const REPLAN_INTERVAL: u32 = 10;
 /// A navigation cell is a coverage target when uncovered points lie within this fraction of the cover radius.
 const TARGET_REACH: f32 = 0.7;
+/// A claimed goal sees a target when a disc of this radius (metres) moves straight between them.
+const CLAIM_SIGHT_RADIUS: f32 = 0.1;
 /// Path cells ahead of the nearest one that the controller aims at.
 const LOOKAHEAD: usize = 8;
 
@@ -66,6 +68,8 @@ pub struct GreedyPlanner {
     /// Plan only this role ([`Planner::plan_only`]): workers' and stations' plans are independent (a station
     /// heads for the world's neediest worker, a worker for uncovered ground or a station's position).
     only: Option<Role>,
+    /// Wider claims, for a mop-up ([`GreedyPlanner::spread_claims`]).
+    spread: bool,
 }
 
 /// What a restricted greedy planner may target: raster points to cover, and navigation cells (of the worker
@@ -83,6 +87,16 @@ impl GreedyPlanner {
     pub fn worker_goal(&self, worker: usize) -> Option<Vec2> {
         let goal = self.tracks.get(worker)?.goal?;
         Some(self.worker_nav.as_ref()?.centre_of(goal))
+    }
+
+    /// With `true`, a worker's goal also claims the targets in sight of it that are nearer it than the
+    /// worker being planned, when the target left is within a return to a station (`README.md`, "The
+    /// mop-up's claims"). Made for a mop-up, where what is left is a few far patches: static-MSTC*'s and
+    /// mobile-BCD's, and `+mop-up`'s. Off for greedy's own team, whose workers never head back on their
+    /// own (spread, two suite runs ran out of time with workers flat far from the stations), and for
+    /// mobile-MSTC*'s mop-up, a convoy behind its station (spread, 799.6 s on corridor against 775.7 s).
+    pub fn spread_claims(&mut self, spread: bool) {
+        self.spread = spread;
     }
 
     /// Targets only `allowed` (everything for `None`) from now on, across resets.
@@ -252,11 +266,40 @@ impl GreedyPlanner {
             let spacing = world.scenario().workers.cover_radius * 1.5;
             let target = &self.target;
             let grid = nav.grid;
-            let unclaimed = |c: usize| {
+            let spread = self.spread;
+            // A target is another worker's when it lies within `spacing` of that worker's goal, or nearer
+            // its goal than this worker, in sight of it: two mopping workers of a corridor team drove
+            // together to the same far patch, their goals just `spacing` apart, while another patch waited
+            // (static-MSTC*, corridor seed 0). In sight, because in a hall of lanes the goal across a wall
+            // is near by straight line and far by path.
+            let claim_free = |c: usize, wide: bool| {
                 let q = grid.centre(c % grid.cols, c / grid.cols);
-                claimed
-                    .iter()
-                    .all(|o| o.distance_squared(q) > spacing * spacing)
+                let own = q.distance_squared(p);
+                claimed.iter().all(|&o| {
+                    let theirs = o.distance_squared(q);
+                    theirs > spacing * spacing
+                        && (!wide
+                            || theirs >= own
+                            || !straight_line_clear(world, o, q, CLAIM_SIGHT_RADIUS))
+                })
+            };
+            let unclaimed = |c: usize| claim_free(c, spread);
+            // ... but not so far that the worker could not get back to a station from the goal: greedy's
+            // workers have no return rule, and in a hall of lanes with 86-s batteries, sent past the others
+            // to far lanes, three of four ran flat out of their stations' reach (gen-lanes-small-7).
+            let affordable = |path: &Vec<usize>| {
+                let Some(&goal) = path.last() else {
+                    return true;
+                };
+                let goal = grid.centre(goal % grid.cols, goal / grid.cols);
+                let m = world.worker_count();
+                let back = (m..m + world.station_count())
+                    .map(|st| world.position(st).distance(goal))
+                    .reduce(f32::min);
+                back.is_none_or(|back| {
+                    let there = path.len() as f32 * grid.resolution;
+                    return_slack(world, worker, there + back) > 0.0
+                })
             };
             // The last plan's goal while it is still the nearest: along a breadth-first path the cells
             // ahead get nearer by exactly the steps made and every other cell by at most that, and the
@@ -268,10 +311,13 @@ impl GreedyPlanner {
                 return;
             }
             let any_target = self.target_count > 0;
-            let mut path = any_target
+            let mut spread_path = any_target
                 .then(|| nav.search(start, |c| target[c] && unclaimed(c), limit))
-                .flatten()
-                .map(|path| (path, true));
+                .flatten();
+            if spread && spread_path.as_ref().is_some_and(|path| !affordable(path)) {
+                spread_path = nav.search(start, |c| target[c] && claim_free(c, false), limit);
+            }
+            let mut path = spread_path.map(|path| (path, true));
             if path.is_none() && any_target {
                 path = nav
                     .search(start, |c| target[c], limit)

@@ -333,6 +333,8 @@ impl Planner for MobileMstc {
         self.greedy.reset(world);
         // The mop-up drives workers only (the stations keep their own rules): skip greedy's station paths.
         self.greedy.plan_only(Role::Worker);
+        // Greedy's own claims, not the mop-up's wider ones: the team mops up as a convoy behind its station
+        // (`GreedyPlanner::spread_claims`).
     }
 
     fn act(&mut self, world: &World, actions: &mut [Action]) {

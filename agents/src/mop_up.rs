@@ -92,6 +92,7 @@ impl MopUpTakeover {
     pub fn new(rule: MopUpRule) -> MopUpTakeover {
         let mut greedy = GreedyPlanner::default();
         greedy.plan_only(Role::Worker);
+        greedy.spread_claims(true);
         MopUpTakeover {
             rule,
             greedy,

@@ -119,3 +119,92 @@ fn a_mop_up_rule_is_two_positive_numbers() {
         assert!(err.contains(bad), "{bad}: {err}");
     }
 }
+
+/// An open 80 x 20 m yard, two workers side by side in its middle, one station.
+const YARD: &str = r#"
+name = "yard"
+[area]
+outer = [[0.0, 0.0], [80.0, 0.0], [80.0, 20.0], [0.0, 20.0]]
+obstacles = []
+[sim]
+dt = 0.1
+max_steps = 3000
+raster_resolution = 0.25
+[workers]
+count = 2
+start = [[40.0, 9.0, 0.0], [40.0, 11.0, 0.0]]
+body_radius = 0.35
+max_linear_speed = 1.0
+max_angular_speed = 1.5
+cover_radius = 1.0
+energy_capacity = 100.0
+discharge_rate = 0.01
+charge_rate = 25.0
+exhausted_threshold = 0.25
+rendezvous_radius = 1.5
+[stations]
+count = 1
+start = [[40.0, 3.0, 0.0]]
+body_radius = 0.5
+max_linear_speed = 1.2
+max_angular_speed = 1.5
+[interferers]
+count = 0
+start = []
+body_radius = 0.4
+speed = 0.6
+period = 5.0
+[observation]
+perception_resolution = 0.5
+communication_resolution = 1.0
+communication_range = 30.0
+[reward]
+cover_per_m2 = 0.05
+finish = 10.0
+collision = -0.05
+time = -0.005
+energy = 0.01
+"#;
+
+/// Where the two workers are after 25 s of greedy's rule, with everything covered but a 10-m strip 20 m
+/// east of them and a small patch 30 m west, with the mop-up's wider claims or greedy's own.
+fn yard_positions(spread: bool) -> [f32; 2] {
+    let scenario = Scenario::from_toml(YARD, "yard.toml").unwrap();
+    let mut world = World::new(scenario, EnergyMode::Hard);
+    world.reset(0);
+    let east: Vec<(glam::Vec2, f32)> = (0..6)
+        .map(|i| (glam::Vec2::new(60.0 + 2.0 * i as f32, 10.0), 1.5))
+        .collect();
+    let mut holes = east;
+    holes.push((glam::Vec2::new(10.0, 10.0), 1.5));
+    world.precover_except(&holes);
+    let mut greedy = tender_agents::GreedyPlanner::default();
+    greedy.plan_only(tender_world::Role::Worker);
+    greedy.spread_claims(spread);
+    greedy.reset(&world);
+    let mut actions = vec![[0.0, 0.0]; world.agent_count()];
+    for _ in 0..250 {
+        greedy.act(&world, &mut actions);
+        world.step(&actions);
+    }
+    [world.position(0).x, world.position(1).x]
+}
+
+#[test]
+fn the_mop_up_sends_two_workers_to_two_patches_not_both_to_the_nearer() {
+    // Greedy's own claims (a goal claims only what lies within 1.5 cover radii of it): the strip is
+    // longer than that, so both workers head east for it.
+    let own = yard_positions(false);
+    assert!(
+        own.iter().all(|&x| x > 45.0),
+        "greedy's own claims: {own:?}"
+    );
+    // The mop-up's: the strip's far part is nearer the first worker's goal than the second worker, so the
+    // second heads west for the patch.
+    let spread = yard_positions(true);
+    let (west, east) = (spread[0].min(spread[1]), spread[0].max(spread[1]));
+    assert!(
+        west < 30.0 && east > 50.0,
+        "the mop-up's claims: {spread:?}"
+    );
+}
