@@ -417,7 +417,6 @@ impl Followers {
         self.greedy.reset(world);
         // The mop-up drives workers only (the stations keep their own rules): skip greedy's station paths.
         self.greedy.plan_only(Role::Worker);
-        self.greedy.spread_claims(true);
     }
 
     /// Every worker's action: ride when docked, return in time, follow the route, then mop up.
@@ -429,6 +428,7 @@ impl Followers {
             &mut self.greedy,
             &mut self.mop_up_scratch,
             &mut self.mop_up,
+            true,
         );
         for (w, route) in self.routes.iter_mut().enumerate() {
             actions[w] = worker_action(world, w, route, mover, &self.mop_up);
@@ -452,18 +452,22 @@ impl Followers {
 }
 
 /// Runs the greedy planner for mop-up when some worker has finished its route (into `actions`, scratch),
-/// and gives each worker's action and goal.
+/// and gives each worker's action and goal; with `wide_claims`, the workers that mop up search with the
+/// mop-up's wider claims ([`GreedyPlanner::spread_claims`]).
 pub(crate) fn mop_up_actions(
     world: &World,
     routes: &[WorkerRoute],
     greedy: &mut GreedyPlanner,
     actions: &mut Vec<Action>,
     out: &mut Vec<MopUpAdvice>,
+    wide_claims: bool,
 ) {
     out.clear();
     actions.clear();
     actions.resize(world.agent_count(), [0.0, 0.0]);
     if routes.iter().any(WorkerRoute::done) {
+        let mopping: Vec<bool> = routes.iter().map(|r| wide_claims && r.done()).collect();
+        greedy.spread_claims(&mopping);
         greedy.act(world, actions);
     }
     out.extend((0..world.worker_count()).map(|w| MopUpAdvice {

@@ -19,6 +19,12 @@ use crate::route::{
 const REPLAN_INTERVAL: u32 = 10;
 /// A navigation cell is a coverage target when uncovered points lie within this fraction of the cover radius.
 const TARGET_REACH: f32 = 0.7;
+/// The mop-up's wider claims ([`GreedyPlanner::spread_claims`]) reach this many cover radii from a goal:
+/// what lies farther is another patch (and the sight test stays short; unbounded, it halved static-MSTC*'s
+/// steps per second on the large field).
+const WIDE_CLAIM_RADII: f32 = 10.0;
+/// ... and a worker whose nearest target they take looks for another at most this many times as far.
+const WIDE_SEARCH_FARTHER: usize = 2;
 /// A claimed goal sees a target when a disc of this radius (metres) moves straight between them.
 const CLAIM_SIGHT_RADIUS: f32 = 0.1;
 /// Path cells ahead of the nearest one that the controller aims at.
@@ -30,6 +36,10 @@ struct Track {
     /// The goal is a window target ([`GreedyPlanner::target`]) that no earlier worker had claimed when it
     /// was searched: such a track may be kept across re-plans ([`GreedyPlanner::keep_track`]).
     keepable: bool,
+    /// The goal is kept only while the mop-up's wider claims leave it free: it was chosen by them. A goal
+    /// they took, kept for want of another within reach, is kept by greedy's own claims (asked again
+    /// every plan, a search that found nothing was most of mobile-BCD's time on a 400 x 300 m field).
+    wide: bool,
 }
 
 impl Track {
@@ -37,6 +47,7 @@ impl Track {
         path: Vec::new(),
         goal: None,
         keepable: false,
+        wide: false,
     };
 }
 
@@ -68,8 +79,8 @@ pub struct GreedyPlanner {
     /// Plan only this role ([`Planner::plan_only`]): workers' and stations' plans are independent (a station
     /// heads for the world's neediest worker, a worker for uncovered ground or a station's position).
     only: Option<Role>,
-    /// Wider claims, for a mop-up ([`GreedyPlanner::spread_claims`]).
-    spread: bool,
+    /// Per worker: wider claims, for a mop-up ([`GreedyPlanner::spread_claims`]).
+    spread: Vec<bool>,
 }
 
 /// What a restricted greedy planner may target: raster points to cover, and navigation cells (of the worker
@@ -95,8 +106,13 @@ impl GreedyPlanner {
     /// mobile-BCD's, and `+mop-up`'s. Off for greedy's own team, whose workers never head back on their
     /// own (spread, two suite runs ran out of time with workers flat far from the stations), and for
     /// mobile-MSTC*'s mop-up, a convoy behind its station (spread, 799.6 s on corridor against 775.7 s).
-    pub fn spread_claims(&mut self, spread: bool) {
-        self.spread = spread;
+    ///
+    /// `[worker]`, from the next plan on: the workers that mop up. Only they search with the wider claims
+    /// (a worker still on its route does not follow greedy's path, so its search could not be kept from one
+    /// plan to the next, and those searches were most of static-MSTC*'s time on a 400 x 300 m field).
+    pub fn spread_claims(&mut self, which: &[bool]) {
+        self.spread.clear();
+        self.spread.extend_from_slice(which);
     }
 
     /// Targets only `allowed` (everything for `None`) from now on, across resets.
@@ -256,6 +272,7 @@ impl GreedyPlanner {
             return;
         };
         let limit = nav.grid.len();
+        let mut chosen_wide = false;
         let path = if world.is_exhausted(worker) {
             let stations: Vec<usize> = (0..world.station_count())
                 .filter_map(|s| nav.nearest_free(world.position(world.worker_count() + s)))
@@ -266,9 +283,10 @@ impl GreedyPlanner {
             let spacing = world.scenario().workers.cover_radius * 1.5;
             let target = &self.target;
             let grid = nav.grid;
-            let spread = self.spread;
-            // A target is another worker's when it lies within `spacing` of that worker's goal, or nearer
-            // its goal than this worker, in sight of it: two mopping workers of a corridor team drove
+            let spread = self.spread.get(worker).copied().unwrap_or(false);
+            let reach = world.scenario().workers.cover_radius * WIDE_CLAIM_RADII;
+            // A target is another worker's when it lies within `spacing` of that worker's goal, or (wider
+            // claims) nearer its goal than this worker, in sight of it and within `reach` of it: two mopping workers of a corridor team drove
             // together to the same far patch, their goals just `spacing` apart, while another patch waited
             // (static-MSTC*, corridor seed 0). In sight, because in a hall of lanes the goal across a wall
             // is near by straight line and far by path.
@@ -280,6 +298,7 @@ impl GreedyPlanner {
                     theirs > spacing * spacing
                         && (!wide
                             || theirs >= own
+                            || theirs > reach * reach
                             || !straight_line_clear(world, o, q, CLAIM_SIGHT_RADIUS))
                 })
             };
@@ -305,19 +324,35 @@ impl GreedyPlanner {
             // ahead get nearer by exactly the steps made and every other cell by at most that, and the
             // targets only go (points are never uncovered again), so a goal that is still an unclaimed
             // target is still a nearest one (up to ties) for a worker still on the path.
+            let kept_wide = self.tracks[worker].wide;
             if Self::keep_track(&mut self.tracks[worker], start, |c| {
-                target[c] && unclaimed(c)
+                target[c] && claim_free(c, spread && kept_wide)
             }) {
                 return;
             }
             let any_target = self.target_count > 0;
-            let mut spread_path = any_target
-                .then(|| nav.search(start, |c| target[c] && unclaimed(c), limit))
+            // The nearest target by greedy's own claims first; the wider claims search again only when
+            // they take that one (a search that passes over many claimed targets is the dear part).
+            let mut nearest = any_target
+                .then(|| nav.search(start, |c| target[c] && claim_free(c, false), limit))
                 .flatten();
-            if spread && spread_path.as_ref().is_some_and(|path| !affordable(path)) {
-                spread_path = nav.search(start, |c| target[c] && claim_free(c, false), limit);
+            chosen_wide = spread;
+            let wide_claimed =
+                |path: &Vec<usize>| path.last().is_some_and(|&goal| !unclaimed(goal));
+            if let Some(near) = nearest.as_ref().filter(|p| spread && wide_claimed(p)) {
+                chosen_wide = false;
+                // A target at most WIDE_SEARCH_FARTHER times as far as the nearest: a breadth-first
+                // search expands about the square of cells round the start out to a distance, and one
+                // that finds nothing unclaimed searched the whole grid (most of static-MSTC*'s time on a
+                // 400 x 300 m field).
+                let side = 2 * WIDE_SEARCH_FARTHER * near.len() + 1;
+                let farther = nav.search(start, |c| target[c] && unclaimed(c), side * side);
+                if let Some(farther) = farther.filter(affordable) {
+                    nearest = Some(farther);
+                    chosen_wide = true;
+                }
             }
-            let mut path = spread_path.map(|path| (path, true));
+            let mut path = nearest.map(|path| (path, true));
             if path.is_none() && any_target {
                 path = nav
                     .search(start, |c| target[c], limit)
@@ -348,6 +383,7 @@ impl GreedyPlanner {
             goal: path.last().copied(),
             path,
             keepable,
+            wide: chosen_wide,
         };
     }
 
@@ -391,6 +427,7 @@ impl GreedyPlanner {
             goal: path.as_ref().map(|_| goal),
             path: path.unwrap_or_default(),
             keepable: false,
+            wide: false,
         };
     }
 

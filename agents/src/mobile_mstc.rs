@@ -397,6 +397,7 @@ impl Planner for MobileMstc {
             &mut self.greedy,
             &mut self.mop_up_scratch,
             &mut self.mop_up,
+            false,
         );
         let mover = self.worker_mover.as_mut().expect("reset first");
         for w in 0..world.worker_count() {

@@ -92,7 +92,6 @@ impl MopUpTakeover {
     pub fn new(rule: MopUpRule) -> MopUpTakeover {
         let mut greedy = GreedyPlanner::default();
         greedy.plan_only(Role::Worker);
-        greedy.spread_claims(true);
         MopUpTakeover {
             rule,
             greedy,
@@ -128,6 +127,7 @@ impl MopUpTakeover {
         if self.switched.iter().any(|&s| s) {
             self.mop_up.clear();
             self.mop_up.resize(actions.len(), [0.0, 0.0]);
+            self.greedy.spread_claims(&self.switched);
             self.greedy.act(world, &mut self.mop_up);
             for (w, _) in self.switched.iter().enumerate().filter(|(_, s)| **s) {
                 actions[w] = self.mop_up[w];

@@ -136,7 +136,7 @@ start = [[40.0, 9.0, 0.0], [40.0, 11.0, 0.0]]
 body_radius = 0.35
 max_linear_speed = 1.0
 max_angular_speed = 1.5
-cover_radius = 1.0
+cover_radius = 1.5
 energy_capacity = 100.0
 discharge_rate = 0.01
 charge_rate = 25.0
@@ -166,8 +166,9 @@ time = -0.005
 energy = 0.01
 "#;
 
-/// Where the two workers are after 25 s of greedy's rule, with everything covered but a 10-m strip 20 m
-/// east of them and a small patch 30 m west, with the mop-up's wider claims or greedy's own.
+/// Where the two workers are after 25 s of greedy's rule, with everything covered but a 13-m strip 20 m
+/// east of them and a small patch 30 m west, with the mop-up's wider claims or greedy's own (cover radius
+/// 1.5 m: the wider claims reach 15 m from a goal).
 fn yard_positions(spread: bool) -> [f32; 2] {
     let scenario = Scenario::from_toml(YARD, "yard.toml").unwrap();
     let mut world = World::new(scenario, EnergyMode::Hard);
@@ -180,7 +181,7 @@ fn yard_positions(spread: bool) -> [f32; 2] {
     world.precover_except(&holes);
     let mut greedy = tender_agents::GreedyPlanner::default();
     greedy.plan_only(tender_world::Role::Worker);
-    greedy.spread_claims(spread);
+    greedy.spread_claims(&[spread; 2]);
     greedy.reset(&world);
     let mut actions = vec![[0.0, 0.0]; world.agent_count()];
     for _ in 0..250 {
