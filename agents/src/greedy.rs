@@ -100,16 +100,16 @@ impl GreedyPlanner {
         Some(self.worker_nav.as_ref()?.centre_of(goal))
     }
 
-    /// With `true`, a worker's goal also claims the targets in sight of it that are nearer it than the
-    /// worker being planned, when the target left is within a return to a station (`README.md`, "The
-    /// mop-up's claims"). Made for a mop-up, where what is left is a few far patches: static-MSTC*'s and
-    /// mobile-BCD's, and `+mop-up`'s. Off for greedy's own team, whose workers never head back on their
-    /// own (spread, two suite runs ran out of time with workers flat far from the stations), and for
-    /// mobile-MSTC*'s mop-up, a convoy behind its station (spread, 799.6 s on corridor against 775.7 s).
-    ///
-    /// `[worker]`, from the next plan on: the workers that mop up. Only they search with the wider claims
-    /// (a worker still on its route does not follow greedy's path, so its search could not be kept from one
-    /// plan to the next, and those searches were most of static-MSTC*'s time on a 400 x 300 m field).
+    /// The mop-up's wider claims for the workers marked in `which` (`[worker]`, from the next plan on: the
+    /// workers that mop up): another worker's goal also claims the targets in sight of it, within
+    /// `WIDE_CLAIM_RADII` (10 cover radii) of it, that are nearer it than the worker being planned, which then takes
+    /// another target if one lies within `WIDE_SEARCH_FARTHER` (2) times the nearest's distance and a return
+    /// to a station (`README.md`, "The mop-up's wider claims"). Made for a mop-up, where what is left is a
+    /// few far patches: static-MSTC*'s and mobile-BCD's, and `+mop-up`'s. Not for greedy's own team, whose
+    /// workers never head back on their own (with them two suite runs ran out of time, workers flat far
+    /// from the stations), nor for mobile-MSTC*'s mop-up, a convoy behind its station (799.6 s on corridor
+    /// against 775.7 s). Only the workers that mop up: one still on its route does not follow greedy's
+    /// path, so its search could not be kept from one plan to the next.
     pub fn spread_claims(&mut self, which: &[bool]) {
         self.spread.clear();
         self.spread.extend_from_slice(which);
