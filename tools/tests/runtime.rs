@@ -503,3 +503,48 @@ fn an_agent_of_another_protocol_version_exits_with_a_clear_error() {
     let _ = server.kill();
     let _ = server.wait();
 }
+
+/// `tender bench ipc` runs every row with both agent layouts, and the rows with observations also give the
+/// in-process rate that writes them and the ratio to it.
+#[test]
+fn bench_ipc_measures_both_agent_layouts() {
+    let (ok, stdout, stderr) = tender(&[
+        "bench",
+        "ipc",
+        "--steps",
+        "30",
+        "--worlds",
+        "2",
+        "--scenarios",
+        "star",
+        "--agents",
+        "roles,team",
+        "--wake-ups",
+        "event",
+        "--json",
+    ]);
+    assert!(ok, "{stderr}");
+    let rows = json(&stdout)["tables"]["cross_process"]
+        .as_array()
+        .cloned()
+        .unwrap();
+    // Pipelined or not, with observations or not, two layouts each.
+    assert_eq!(rows.len(), 8, "{stdout}");
+    for layout in ["roles", "team"] {
+        assert_eq!(
+            rows.iter().filter(|r| r["agents"] == layout).count(),
+            4,
+            "{stdout}"
+        );
+    }
+    for row in &rows {
+        assert!(row["cross_process"].as_f64().unwrap() > 0.0, "{row}");
+        let observing = row["in_process_observing"].as_f64();
+        if row["observations"] == "yes" {
+            assert!(observing.unwrap() > 0.0, "{row}");
+            assert!(row["ratio_observing"].as_f64().unwrap() > 0.0, "{row}");
+        } else {
+            assert!(observing.is_none(), "{row}");
+        }
+    }
+}

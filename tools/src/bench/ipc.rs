@@ -32,9 +32,31 @@ pub struct IpcBenchArgs {
     /// How the processes of the other tables wait (`event`, `waitset` or `spin:US`).
     #[arg(long, default_value_t = WakeUp::default())]
     wake_up: WakeUp,
+    /// Agent processes of the cross-process table, comma separated: `roles` (a worker agent and a station
+    /// agent, planning in parallel) and `team` (one agent process for the whole team, `--role team`).
+    #[arg(long, value_delimiter = ',', default_values_t = [AgentLayout::Roles, AgentLayout::Team])]
+    agents: Vec<AgentLayout>,
     /// Print one JSON object (the tables as arrays of rows) instead of markdown.
     #[arg(long)]
     json: bool,
+}
+
+/// Which agent processes drive the cluster's worlds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum AgentLayout {
+    /// A worker agent and a station agent (`--role worker`, `--role station`).
+    Roles,
+    /// One agent for the whole team (`--role team`).
+    Team,
+}
+
+impl std::fmt::Display for AgentLayout {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            AgentLayout::Roles => "roles",
+            AgentLayout::Team => "team",
+        })
+    }
 }
 
 /// The echo side of the transport floor (`tender bench floor-echo`, started by `tender bench ipc`).
@@ -94,8 +116,16 @@ fn transport_floor(rounds: u64, wake_up: WakeUp) -> Result<(f64, f64)> {
     Ok((stats.quantile(0.5), stats.quantile(0.99)))
 }
 
-/// Environment steps per second of `worlds` worlds driven by `planner` in this process.
-fn in_process_rate(scenario: &Scenario, planner: &str, worlds: usize, steps: u64) -> Result<f64> {
+/// Environment steps per second of `worlds` worlds driven by `planner` in this process; with `observe`,
+/// every world also writes every agent's observation after each step, as the world-server does when it
+/// publishes them (and as a team that reads them in-process, the learned one, needs).
+fn in_process_rate(
+    scenario: &Scenario,
+    planner: &str,
+    worlds: usize,
+    steps: u64,
+    observe: bool,
+) -> Result<f64> {
     let mut batch = WorldBatch::new(scenario.clone(), EnergyMode::Hard, worlds, 0);
     let agents = batch.agents_per_world();
     let mut planners = Vec::new();
@@ -105,6 +135,7 @@ fn in_process_rate(scenario: &Scenario, planner: &str, worlds: usize, steps: u64
         planners.push(p);
     }
     let mut actions: Vec<Action> = vec![[0.0, 0.0]; agents];
+    let mut observations = vec![0.0f32; batch.worlds()[0].observations_len()];
     let start = Instant::now();
     for _ in 0..steps {
         for (w, p) in batch.worlds_mut().iter_mut().zip(planners.iter_mut()) {
@@ -114,6 +145,9 @@ fn in_process_rate(scenario: &Scenario, planner: &str, worlds: usize, steps: u64
                 let seed = w.seed() + worlds as u64;
                 w.reset(seed);
                 p.reset(w);
+            }
+            if observe {
+                w.observe_all(&mut observations);
             }
         }
     }
@@ -185,6 +219,7 @@ struct Cluster<'a> {
     wake_up: WakeUp,
     /// The world-server pipelines its batch (`--pipeline`).
     pipeline: bool,
+    agents: AgentLayout,
 }
 
 /// The plain measurement that the rows vary: `--wake-up`, no observations, no recorder.
@@ -198,7 +233,20 @@ fn plain_cluster<'a>(args: &'a IpcBenchArgs, scenario: &'a str, worlds: usize) -
         recorder: false,
         wake_up: args.wake_up,
         pipeline: false,
+        agents: AgentLayout::Roles,
     }
+}
+
+/// In-process and cross-process runs per row of the cross-process table, alternating; the rates and
+/// latencies are their medians, the ratios the medians of each pair's ratio.
+const RATE_PAIRS: usize = 3;
+
+/// One pair of the cross-process table: the in-process rate (and, with observations, the rate writing
+/// them), then the cluster's.
+struct Pair {
+    inside: f64,
+    observing: Option<f64>,
+    across: Measured,
 }
 
 /// Runs with and without the recorder per row of the recorder table: one pair moved the ratio by up to
@@ -232,7 +280,7 @@ fn children_cpu_seconds() -> f64 {
     seconds(usage.ru_utime) + seconds(usage.ru_stime)
 }
 
-/// Runs a world-server and two agent processes (and a recorder if asked), waits for all of them.
+/// Runs a world-server and its agent processes (and a recorder if asked), waits for all of them.
 fn cross_process_rate(c: Cluster) -> Result<Measured> {
     use std::process::{Command, Stdio};
     let Cluster {
@@ -244,6 +292,7 @@ fn cross_process_rate(c: Cluster) -> Result<Measured> {
         recorder,
         wake_up,
         pipeline,
+        agents,
     } = c;
     let exe = std::env::current_exe()?;
     let cpu_before = children_cpu_seconds();
@@ -299,7 +348,11 @@ fn cross_process_rate(c: Cluster) -> Result<Measured> {
                 .spawn()
         })
         .transpose()?;
-    let agents: Vec<_> = ["worker", "station"]
+    let roles: &[&str] = match agents {
+        AgentLayout::Roles => &["worker", "station"],
+        AgentLayout::Team => &["team"],
+    };
+    let agents: Vec<_> = roles
         .iter()
         .map(|role| {
             Command::new(&exe)
@@ -358,7 +411,7 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
     let mut report = Report::new(
         args.json,
         format!(
-            "tender bench ipc: planner {} in both, {} steps of the batch; cross-process = world-server + worker agent + station agent processes over iceoryx2; floor = the same services and processes with empty payloads and no work (tender_runtime::floor), measured after each row",
+            "tender bench ipc: planner {} in both, {} steps of the batch; cross-process = world-server + agent processes over iceoryx2 (`roles`: a worker agent and a station agent; `team`: one agent for the team); floor = the same services and processes with empty payloads and no work (tender_runtime::floor), measured after each row; in-process and cross-process alternate {RATE_PAIRS} times per row (medians, and the median of each pair's ratio)",
             args.planner, args.steps
         ),
     );
@@ -367,9 +420,16 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
         column("worlds", "worlds per message", 0),
         column("observations", "observations published", 0),
         column("pipeline", "pipelined (`--pipeline`)", 0),
+        column("agents", "agent processes", 0),
         column("in_process", "in-process env-steps/s", 0),
         column("cross_process", "cross-process env-steps/s", 0),
         column("ratio", "ratio", 2),
+        column(
+            "in_process_observing",
+            "in-process, observations written (env-steps/s)",
+            0,
+        ),
+        column("ratio_observing", "ratio to it", 2),
         column("round_trip_p50_us", "round trip p50 (us)", 0),
         column("round_trip_p99_us", "p99 (us)", 0),
         column("floor_p50_us", "floor p50 (us)", 0),
@@ -387,7 +447,6 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
     let cluster = |scenario, worlds| plain_cluster(&args, scenario, worlds);
     for (name, scenario) in args.scenarios.iter().zip(&scenarios) {
         for &worlds in &args.worlds {
-            let inside = in_process_rate(scenario, &args.planner, worlds, args.steps)?;
             let (worker_us, station_us) =
                 role_planning_us(scenario, &args.planner, worlds, args.steps)?;
             // With two or more worlds, the pipelined server too (its halves are the messages).
@@ -396,18 +455,42 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
             } else {
                 &[false]
             };
-            for (&pipeline, observations) in pipelines.iter().flat_map(|p| [(p, false), (p, true)])
-            {
-                let Measured {
-                    rate: across,
-                    p50_us: p50,
-                    p99_us: p99,
-                    ..
-                } = cross_process_rate(Cluster {
-                    observations,
-                    pipeline,
-                    ..cluster(name, worlds)
-                })?;
+            let mut rows = Vec::new();
+            for &pipeline in pipelines {
+                for observations in [false, true] {
+                    rows.extend(args.agents.iter().map(|&a| (pipeline, observations, a)));
+                }
+            }
+            for (pipeline, observations, agents) in rows {
+                // In-process and cross-process alternate, RATE_PAIRS times: the machine's speed moved
+                // one process's star rate from 162k to 256k steps/s between two runs a minute apart.
+                let mut pairs = Vec::new();
+                for _ in 0..RATE_PAIRS {
+                    let inside =
+                        in_process_rate(scenario, &args.planner, worlds, args.steps, false)?;
+                    let observing = observations
+                        .then(|| in_process_rate(scenario, &args.planner, worlds, args.steps, true))
+                        .transpose()?;
+                    let across = cross_process_rate(Cluster {
+                        observations,
+                        pipeline,
+                        agents,
+                        ..cluster(name, worlds)
+                    })?;
+                    pairs.push(Pair {
+                        inside,
+                        observing,
+                        across,
+                    });
+                }
+                let of = |f: &dyn Fn(&Pair) -> f64| median(pairs.iter().map(f).collect());
+                let inside = of(&|p| p.inside);
+                let across = of(&|p| p.across.rate);
+                let (p50, p99) = (of(&|p| p.across.p50_us), of(&|p| p.across.p99_us));
+                let ratio = of(&|p| p.across.rate / p.inside);
+                let observing = observations.then(|| of(&|p| p.observing.unwrap_or(f64::NAN)));
+                let ratio_observing =
+                    observations.then(|| of(&|p| p.across.rate / p.observing.unwrap_or(f64::NAN)));
                 // The floor right after the row, on the same machine state.
                 let (floor50, floor99) = transport_floor(args.steps, args.wake_up)?;
                 // A message carries the whole batch, or a pipelined half of it (the larger).
@@ -416,15 +499,22 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                     .map(|g| g.len())
                     .max()
                     .unwrap_or(worlds);
-                let planning = worker_us.max(station_us) * carried as f64;
+                // Two agents plan their roles in parallel; one team agent plans both in turn.
+                let planning = match agents {
+                    AgentLayout::Roles => worker_us.max(station_us),
+                    AgentLayout::Team => worker_us + station_us,
+                } * carried as f64;
                 report.row(&[
                     json!(name),
                     json!(worlds),
                     json!(if observations { "yes" } else { "no" }),
                     json!(if pipeline { "yes" } else { "no" }),
+                    json!(agents.to_string()),
                     json!(inside),
                     json!(across),
-                    json!(across / inside),
+                    json!(ratio),
+                    json!(observing),
+                    json!(ratio_observing),
                     json!(p50),
                     json!(p99),
                     json!(floor50),
