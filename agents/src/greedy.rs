@@ -286,10 +286,10 @@ impl GreedyPlanner {
             let spread = self.spread.get(worker).copied().unwrap_or(false);
             let reach = world.scenario().workers.cover_radius * WIDE_CLAIM_RADII;
             // A target is another worker's when it lies within `spacing` of that worker's goal, or (wider
-            // claims) nearer its goal than this worker, in sight of it and within `reach` of it: two mopping workers of a corridor team drove
-            // together to the same far patch, their goals just `spacing` apart, while another patch waited
-            // (static-MSTC*, corridor seed 0). In sight, because in a hall of lanes the goal across a wall
-            // is near by straight line and far by path.
+            // claims) nearer its goal than this worker, in sight of it and within `reach` of it: two
+            // mopping workers of a corridor team drove together to the same far patch, their goals just
+            // `spacing` apart, while another patch waited (static-MSTC*, corridor seed 0). In sight,
+            // because in a hall of lanes the goal across a wall is near by straight line and far by path.
             let claim_free = |c: usize, wide: bool| {
                 let q = grid.centre(c % grid.cols, c / grid.cols);
                 let own = q.distance_squared(p);
@@ -303,9 +303,10 @@ impl GreedyPlanner {
                 })
             };
             let unclaimed = |c: usize| claim_free(c, spread);
-            // ... but not so far that the worker could not get back to a station from the goal: greedy's
-            // workers have no return rule, and in a hall of lanes with 86-s batteries, sent past the others
-            // to far lanes, three of four ran flat out of their stations' reach (gen-lanes-small-7).
+            // ... but not so far that the worker could not get back to a station from the goal: a worker
+            // greedy drives has no return rule, and in a hall of lanes with 86-s batteries greedy's team
+            // with the wider claims sent three of four workers past the others to far lanes, where they
+            // ran flat out of their stations' reach (gen-lanes-small-7).
             let affordable = |path: &Vec<usize>| {
                 let Some(&goal) = path.last() else {
                     return true;
