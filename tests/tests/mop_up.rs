@@ -125,45 +125,15 @@ const YARD: &str = r#"
 name = "yard"
 [area]
 outer = [[0.0, 0.0], [80.0, 0.0], [80.0, 20.0], [0.0, 20.0]]
-obstacles = []
-[sim]
-dt = 0.1
-max_steps = 3000
-raster_resolution = 0.25
 [workers]
 count = 2
 start = [[40.0, 9.0, 0.0], [40.0, 11.0, 0.0]]
-body_radius = 0.35
-max_linear_speed = 1.0
-max_angular_speed = 1.5
 cover_radius = 1.5
-energy_capacity = 100.0
 discharge_rate = 0.01
 charge_rate = 25.0
-exhausted_threshold = 0.25
-rendezvous_radius = 1.5
 [stations]
 count = 1
 start = [[40.0, 3.0, 0.0]]
-body_radius = 0.5
-max_linear_speed = 1.2
-max_angular_speed = 1.5
-[interferers]
-count = 0
-start = []
-body_radius = 0.4
-speed = 0.6
-period = 5.0
-[observation]
-perception_resolution = 0.5
-communication_resolution = 1.0
-communication_range = 30.0
-[reward]
-cover_per_m2 = 0.05
-finish = 10.0
-collision = -0.05
-time = -0.005
-energy = 0.01
 "#;
 
 /// Where the two workers are after 25 s of greedy's rule, with everything covered but a 13-m strip 20 m
