@@ -17,6 +17,10 @@ const POLL: Duration = Duration::from_millis(1);
 /// One world's part of one state sample.
 pub struct Observed {
     pub server_step: u64,
+    /// State samples the observer lost (its buffer overflowed) since the last one it returned, of any
+    /// world: a pipelining server's samples alternate between the halves of its batch, so a world's own
+    /// `server_step`s are not consecutive, but the stream's are.
+    pub missed: u64,
     pub shutdown: bool,
     pub mode: EnergyMode,
     pub snapshot: Vec<u8>,
@@ -32,6 +36,10 @@ pub struct StateObserver {
     idle_exit: Option<Duration>,
     /// State samples rejected for another protocol version or shape.
     pub rejected: u64,
+    /// The `server_step` of the last sample received, of any world.
+    last_received: Option<u64>,
+    /// Samples lost since the last [`Observed`] returned.
+    missed: u64,
 }
 
 impl StateObserver {
@@ -74,6 +82,8 @@ impl StateObserver {
             scenario,
             idle_exit,
             rejected: 0,
+            last_received: None,
+            missed: 0,
         })
     }
 
@@ -92,6 +102,10 @@ impl StateObserver {
                     self.rejected += 1;
                     continue;
                 }
+                if let Some(last) = self.last_received {
+                    self.missed += h.server_step.saturating_sub(last + 1);
+                }
+                self.last_received = Some(h.server_step);
                 // A pipelining server sends each half of its batch in its own samples.
                 let Some(index) = world
                     .checked_sub(h.first_world as usize)
@@ -106,6 +120,7 @@ impl StateObserver {
                 let (snapshot, actions) = bytes.split_at(h.snapshot_len as usize);
                 return Ok(Some(Observed {
                     server_step: h.server_step,
+                    missed: std::mem::take(&mut self.missed),
                     shutdown: h.shutdown != 0,
                     mode: h.energy_mode(),
                     snapshot: snapshot.to_vec(),

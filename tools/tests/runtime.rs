@@ -320,7 +320,72 @@ fn a_live_recording_of_a_pipelined_cluster_replays_and_verifies() {
     );
 }
 
+#[test]
+fn a_live_recording_of_a_pipelined_cluster_stopped_on_its_step_limit_verifies() {
+    // A pipelining server that stops on `--steps` sends the first half's last state again with its
+    // shutdown: the recording must end there, not take it for a state that follows no step.
+    let name = cluster("record-steps");
+    let dir = common::temp_dir("live-record-steps");
+    let file = dir.join("live.mcap");
+    let server = world_server_with(
+        &name,
+        "star",
+        "5000",
+        &["--worlds", "2", "--steps", "300", "--pipeline"],
+    );
+    let recorder = spawn(&[
+        "record",
+        "--cluster",
+        &name,
+        "--out",
+        file.to_str().unwrap(),
+        "--idle-exit",
+        "20",
+        "--json",
+    ]);
+    std::thread::sleep(Duration::from_millis(300));
+    let agents = agents(&name, "greedy");
+    let (ok, _, stderr) = finish(server, Duration::from_secs(120));
+    assert!(ok, "{stderr}");
+    let (ok, recorded, stderr) = finish(recorder, Duration::from_secs(60));
+    assert!(ok, "{recorded}{stderr}");
+    for agent in agents {
+        finish(agent, Duration::from_secs(30));
+    }
+    let recorded = json(&recorded);
+    if recorded["ended"] == "gap" {
+        // Fallen behind on a loaded machine (see `live_recording_attempt`).
+        assert!(
+            recorded["missed_samples"].as_u64().unwrap() > 0,
+            "{recorded}"
+        );
+    } else {
+        assert_eq!(recorded["ended"], "server shut down", "{recorded}");
+        assert_eq!(recorded["steps"], 300, "{recorded}");
+    }
+    let (ok, replayed, stderr) = tender(&["replay", file.to_str().unwrap(), "--verify"]);
+    assert!(ok && replayed.contains("verify: OK"), "{replayed}{stderr}");
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+/// Attempts at a live recording: on a loaded machine the recorder may fall behind and stop at a gap, but
+/// one of these must record the whole episode (a recorder that took a pipelined world's own alternate
+/// states for a gap stopped at its second state every time).
+const RECORDING_ATTEMPTS: usize = 3;
+
 fn live_recording_replays_and_verifies(label: &str, server_args: &[&str], world: &str) {
+    let finished = (0..RECORDING_ATTEMPTS)
+        .map(|attempt| live_recording_attempt(&format!("{label}-{attempt}"), server_args, world))
+        .find(|&finished| finished);
+    assert_eq!(
+        finished,
+        Some(true),
+        "no attempt of {RECORDING_ATTEMPTS} recorded a whole episode"
+    );
+}
+
+/// One live recording, replayed and verified; true if it recorded the whole episode.
+fn live_recording_attempt(label: &str, server_args: &[&str], world: &str) -> bool {
     let name = cluster(label);
     let dir = common::temp_dir(&format!("live-{label}"));
     let file = dir.join("live.mcap");
@@ -349,7 +414,8 @@ fn live_recording_replays_and_verifies(label: &str, server_args: &[&str], world:
     let (ok, replayed, stderr) = tender(&["replay", file.to_str().unwrap(), "--verify"]);
     assert!(ok && replayed.contains("verify: OK"), "{replayed}{stderr}");
     let recorded = json(&recorded);
-    if recorded["ended"] == "episode finished" {
+    let finished = recorded["ended"] == "episode finished";
+    if finished {
         let served = json(&served);
         let episode = served["episodes"]
             .as_array()
@@ -363,10 +429,15 @@ fn live_recording_replays_and_verifies(label: &str, server_args: &[&str], world:
             "{recorded} vs {served}"
         );
     } else {
-        // On a loaded machine the recorder may fall behind; it must then say so and stop cleanly.
+        // The recorder fell behind: it must say so, with the samples it lost, and stop cleanly.
         assert_eq!(recorded["ended"], "gap", "{recorded}");
+        assert!(
+            recorded["missed_samples"].as_u64().unwrap() > 0,
+            "{recorded}"
+        );
     }
     std::fs::remove_dir_all(dir).unwrap();
+    finished
 }
 
 #[test]

@@ -98,7 +98,7 @@ pub fn run(args: RecordArgs) -> Result<()> {
         args.record_every,
         Some(&first.snapshot),
     )?;
-    let mut last = first.server_step;
+    let mut missed = 0u64;
     // The state of the step after `world`'s, restored from the stream; swapped in when it follows on.
     let mut next = world.clone();
     let mut note = "episode finished";
@@ -107,18 +107,24 @@ pub fn run(args: RecordArgs) -> Result<()> {
             note = "no more states (idle)";
             break;
         };
-        if observed.server_step != last + 1 {
+        if observed.missed > 0 {
             eprintln!(
-                "warning: missed states {}..{} (the recorder fell behind); the recording ends before them",
-                last + 1,
-                observed.server_step - 1
+                "warning: missed {} state samples before state {} (the recorder fell behind); the recording \
+                 ends before them",
+                observed.missed, observed.server_step
             );
+            missed = observed.missed;
             note = "gap";
             break;
         }
-        last = observed.server_step;
         next.restore_snapshot(&observed.snapshot)
             .map_err(|e| anyhow::anyhow!("cluster {}: {e}", args.cluster))?;
+        // A pipelining server that stops on its step limit sends the first half's last state again in its
+        // shutdown sample: nothing new to record.
+        if observed.shutdown && next.steps() == world.steps() && next.seed() == world.seed() {
+            note = "server shut down";
+            break;
+        }
         // The server resets a world that ended before it publishes, so the episode's last state is not in
         // the stream: it is the one step simulated here (`tender replay --verify` checks it).
         let follows = next.steps() == world.steps() + 1;
@@ -154,6 +160,8 @@ pub fn run(args: RecordArgs) -> Result<()> {
             t_finish: Option<f32>,
             coverage: f64,
             rejected_samples: u64,
+            /// State samples lost before the gap that ended the recording (0 unless it ended on one).
+            missed_samples: u64,
         }
         let summary = Summary {
             recording: &path,
@@ -162,6 +170,7 @@ pub fn run(args: RecordArgs) -> Result<()> {
             t_finish: world.t_finish(),
             coverage: world.coverage(),
             rejected_samples: rejected,
+            missed_samples: missed,
         };
         println!("{}", serde_json::to_string_pretty(&summary)?);
         return Ok(());

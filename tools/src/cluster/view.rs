@@ -35,7 +35,7 @@ pub struct ViewArgs {
     /// Which world of the batch to show.
     #[arg(long, default_value_t = 0)]
     world: usize,
-    /// Server steps between frames.
+    /// Steps of the world between frames.
     #[arg(long, default_value_t = 5)]
     frame_every: u32,
     /// Exit after this many seconds without a state.
@@ -97,19 +97,19 @@ pub fn run(args: ViewArgs) -> Result<()> {
     let mut world: Option<World> = None;
     let mut frames: Option<SceneFrames> = None;
     let (mut served, mut skipped, mut episodes) = (0u64, 0u64, 0u32);
-    let mut last_step: Option<u64> = None;
+    // This world's states seen: frames are every `frame_every`-th of them (a pipelining server's
+    // `server_step` counts both halves of its batch, so it cannot pace one world).
+    let mut states_seen = 0u64;
     let ended = loop {
         let Some(observed) = observer.next(args.world)? else {
             break "no more states (idle)";
         };
-        if let Some(last) = last_step {
-            skipped += observed.server_step.saturating_sub(last + 1);
-        }
-        last_step = Some(observed.server_step);
+        skipped += observed.missed;
         if observed.shutdown {
             break "server shut down";
         }
-        if !observed.server_step.is_multiple_of(frame_every) {
+        states_seen += 1;
+        if !states_seen.is_multiple_of(frame_every) {
             continue;
         }
         let world =
