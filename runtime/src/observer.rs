@@ -93,6 +93,17 @@ impl StateObserver {
 
     /// The next state sample's part for world `world`, in order; `None` after `idle_exit` without one.
     pub fn next(&mut self, world: usize) -> Result<Option<Observed>, RuntimeError> {
+        self.next_into(world, Vec::new())
+    }
+
+    /// [`StateObserver::next`], its snapshot copied into `spare` (an earlier [`Observed::snapshot`] given
+    /// back): a recorder queues many states, and fresh buffers of a middle-size world's 25 KB each cost it
+    /// more in page faults than the rest of its work.
+    pub fn next_into(
+        &mut self,
+        world: usize,
+        mut spare: Vec<u8>,
+    ) -> Result<Option<Observed>, RuntimeError> {
         let start = Instant::now();
         loop {
             while let Some(sample) = ipc(self.subscriber.receive(), "receive state")? {
@@ -118,12 +129,14 @@ impl StateObserver {
                 };
                 let bytes = &sample.payload()[index * block..(index + 1) * block];
                 let (snapshot, actions) = bytes.split_at(h.snapshot_len as usize);
+                spare.clear();
+                spare.extend_from_slice(snapshot);
                 return Ok(Some(Observed {
                     server_step: h.server_step,
                     missed: std::mem::take(&mut self.missed),
                     shutdown: h.shutdown != 0,
                     mode: h.energy_mode(),
-                    snapshot: snapshot.to_vec(),
+                    snapshot: spare,
                     applied: crate::read_applied_actions(actions),
                 }));
             }

@@ -43,6 +43,12 @@ pub fn run(args: RecordArgs) -> Result<()> {
         State(Observed),
     }
     let (sender, messages) = std::sync::mpsc::channel();
+    // Snapshot buffers given back once recorded, for the reader to fill again.
+    let (recycle, recycled) = std::sync::mpsc::channel::<Vec<u8>>();
+    // The reader starts draining states once the recorder's world (its map, tens of milliseconds on a
+    // campus) is built: states queued meanwhile, at tens of thousands a second, cost the reader page faults
+    // enough to fall behind. Until then the subscriber keeps the newest states.
+    let (start_reading, reading_started) = std::sync::mpsc::channel::<()>();
     let (cluster, index) = (args.cluster.clone(), args.world);
     let idle = Some(Duration::from_secs_f64(args.idle_exit.max(0.1)));
     let reader = std::thread::spawn(move || -> Result<u64, tender_runtime::RuntimeError> {
@@ -53,7 +59,12 @@ pub fn run(args: RecordArgs) -> Result<()> {
         {
             return Ok(observer.rejected);
         }
-        while let Some(observed) = observer.next(index)? {
+        if reading_started.recv().is_err() {
+            return Ok(observer.rejected);
+        }
+        while let Some(observed) =
+            observer.next_into(index, recycled.try_recv().unwrap_or_default())?
+        {
             let shutdown = observed.shutdown;
             if sender.send(Message::State(observed)).is_err() || shutdown {
                 break;
@@ -76,6 +87,8 @@ pub fn run(args: RecordArgs) -> Result<()> {
             bail!("cluster {}: the state reader stopped", args.cluster);
         }
     };
+    let map_built = World::new(scenario, tender_world::EnergyMode::Hard);
+    let _ = start_reading.send(());
     let first = match messages.recv() {
         Ok(Message::State(o)) => o,
         _ => {
@@ -87,7 +100,11 @@ pub fn run(args: RecordArgs) -> Result<()> {
             );
         }
     };
-    let mut world = World::new(scenario, first.mode);
+    let mut world = World::with_map(
+        map_built.scenario_arc().clone(),
+        map_built.map_arc().clone(),
+        first.mode,
+    );
     world
         .restore_snapshot(&first.snapshot)
         .map_err(|e| anyhow::anyhow!("cluster {}: {e}", args.cluster))?;
@@ -103,7 +120,7 @@ pub fn run(args: RecordArgs) -> Result<()> {
     let mut next = world.clone();
     let mut note = "episode finished";
     while !world.terminated() && !world.truncated() {
-        let Ok(Message::State(observed)) = messages.recv() else {
+        let Ok(Message::State(mut observed)) = messages.recv() else {
             note = "no more states (idle)";
             break;
         };
@@ -119,6 +136,8 @@ pub fn run(args: RecordArgs) -> Result<()> {
         }
         next.restore_snapshot(&observed.snapshot)
             .map_err(|e| anyhow::anyhow!("cluster {}: {e}", args.cluster))?;
+        // The reader may be gone already (the server shut down): then the buffer is just dropped.
+        let _ = recycle.send(std::mem::take(&mut observed.snapshot));
         // A pipelining server that stops on its step limit sends the first half's last state again in its
         // shutdown sample: nothing new to record.
         if observed.shutdown && next.steps() == world.steps() && next.seed() == world.seed() {
