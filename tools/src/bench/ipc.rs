@@ -154,57 +154,85 @@ fn in_process_rate(
     Ok((steps * worlds as u64) as f64 / start.elapsed().as_secs_f64())
 }
 
-/// Microseconds per world step that each role's planning takes in this process, (workers, stations): one
-/// planner per role and world, each planning only its role ([`tender_agents::Planner::plan_only`]), as the
-/// cluster's worker and station agents do. A message's round trip holds the transport and the slower role's
-/// planning of the worlds it carries (the two agents plan in parallel, each after the state arrives and
-/// before its actions leave), so floor plus that planning estimates the least round trip the cluster could
-/// show; an estimate, not a bound, since the floor is measured after the row and moves with the machine.
-fn role_planning_us(
-    scenario: &Scenario,
-    planner: &str,
+/// Each role's planning of every world at every step in this process, microseconds: one planner per role
+/// and world, each planning only its role ([`tender_agents::Planner::plan_only`]), as the cluster's worker
+/// and station agents do. A message's round trip holds the transport and the planning of the worlds it
+/// carries (the slower role's, when a worker and a station agent plan in parallel; both roles', one after
+/// the other, in a team agent), so floor plus that planning estimates the least round trip the cluster
+/// could show; an estimate, not a bound, since the floor is measured after the row and moves with the
+/// machine.
+struct RolePlanning {
     worlds: usize,
-    steps: u64,
-) -> Result<(f64, f64)> {
-    use tender_world::Role;
-    let mut batch = WorldBatch::new(scenario.clone(), EnergyMode::Hard, worlds, 0);
-    let agents = batch.agents_per_world();
-    let build =
-        |role: Role, world: &tender_world::World| -> Result<Box<dyn tender_agents::Planner>> {
-            let mut p = tender_agents::planner_by_name(planner).map_err(anyhow::Error::msg)?;
-            p.plan_only(role);
-            p.reset(world);
-            Ok(p)
-        };
-    let mut planners = Vec::new();
-    for w in batch.worlds() {
-        planners.push([build(Role::Worker, w)?, build(Role::Station, w)?]);
-    }
-    let (mut actions, mut station_actions): (Vec<Action>, Vec<Action>) =
-        (vec![[0.0, 0.0]; agents], vec![[0.0, 0.0]; agents]);
-    let mut spent = [std::time::Duration::ZERO; 2];
-    for _ in 0..steps {
-        for (w, [workers, stations]) in batch.worlds_mut().iter_mut().zip(planners.iter_mut()) {
-            let m = w.worker_count();
-            let t = Instant::now();
-            workers.act(w, &mut actions);
-            spent[0] += t.elapsed();
-            let t = Instant::now();
-            stations.act(w, &mut station_actions);
-            spent[1] += t.elapsed();
-            actions[m..].copy_from_slice(&station_actions[m..]);
-            w.step(&actions);
-            if w.terminated() || w.truncated() {
-                let seed = w.seed() + worlds as u64;
-                w.reset(seed);
-                workers.reset(w);
-                stations.reset(w);
+    /// `[worker, station]` microseconds, step-major: world `w` of step `s` at `s * worlds + w`.
+    us: Vec<[f64; 2]>,
+}
+
+impl RolePlanning {
+    fn measure(scenario: &Scenario, planner: &str, worlds: usize, steps: u64) -> Result<Self> {
+        use tender_world::Role;
+        let mut batch = WorldBatch::new(scenario.clone(), EnergyMode::Hard, worlds, 0);
+        let agents = batch.agents_per_world();
+        let build =
+            |role: Role, world: &tender_world::World| -> Result<Box<dyn tender_agents::Planner>> {
+                let mut p = tender_agents::planner_by_name(planner).map_err(anyhow::Error::msg)?;
+                p.plan_only(role);
+                p.reset(world);
+                Ok(p)
+            };
+        let mut planners = Vec::new();
+        for w in batch.worlds() {
+            planners.push([build(Role::Worker, w)?, build(Role::Station, w)?]);
+        }
+        let (mut actions, mut station_actions): (Vec<Action>, Vec<Action>) =
+            (vec![[0.0, 0.0]; agents], vec![[0.0, 0.0]; agents]);
+        let mut us = Vec::with_capacity(steps as usize * worlds);
+        for _ in 0..steps {
+            for (w, [workers, stations]) in batch.worlds_mut().iter_mut().zip(planners.iter_mut()) {
+                let m = w.worker_count();
+                let t = Instant::now();
+                workers.act(w, &mut actions);
+                let worker = t.elapsed();
+                let t = Instant::now();
+                stations.act(w, &mut station_actions);
+                let station = t.elapsed();
+                us.push([worker.as_secs_f64() * 1e6, station.as_secs_f64() * 1e6]);
+                actions[m..].copy_from_slice(&station_actions[m..]);
+                w.step(&actions);
+                if w.terminated() || w.truncated() {
+                    let seed = w.seed() + worlds as u64;
+                    w.reset(seed);
+                    workers.reset(w);
+                    stations.reset(w);
+                }
             }
         }
+        Ok(RolePlanning { worlds, us })
     }
-    let per_world_step =
-        |d: std::time::Duration| d.as_secs_f64() * 1e6 / (steps * worlds as u64) as f64;
-    Ok((per_world_step(spent[0]), per_world_step(spent[1])))
+
+    /// The planning each message of `carried` worlds holds for `layout`, microseconds: (mean, p99) over
+    /// the messages (a batch's first `carried` worlds, and the rest when it is pipelined in halves).
+    fn per_message(&self, carried: usize, layout: AgentLayout) -> (f64, f64) {
+        let mut messages = Vec::new();
+        for step in self.us.chunks(self.worlds) {
+            for message in step.chunks(carried.max(1)) {
+                let [worker, station] = message
+                    .iter()
+                    .fold([0.0, 0.0], |[a, b], [w, s]| [a + w, b + s]);
+                messages.push(match layout {
+                    AgentLayout::Roles => worker.max(station),
+                    AgentLayout::Team => worker + station,
+                });
+            }
+        }
+        let mean = messages.iter().sum::<f64>() / messages.len().max(1) as f64;
+        messages.sort_by(f64::total_cmp);
+        let p99 = messages
+            .get((messages.len() as f64 * 0.99) as usize)
+            .or(messages.last())
+            .copied()
+            .unwrap_or(f64::NAN);
+        (mean, p99)
+    }
 }
 
 /// One cross-process measurement: what runs.
@@ -240,6 +268,16 @@ fn plain_cluster<'a>(args: &'a IpcBenchArgs, scenario: &'a str, worlds: usize) -
 /// In-process and cross-process runs per row of the cross-process table, alternating; the rates and
 /// latencies are their medians, the ratios the medians of each pair's ratio.
 const RATE_PAIRS: usize = 3;
+
+/// The agent layout of the recorder table: the team agent if `--agents` has it (the faster layout on this
+/// 2-core machine, `docs/runtime.md`), else the first given.
+fn recorder_agents(layouts: &[AgentLayout]) -> AgentLayout {
+    if layouts.contains(&AgentLayout::Team) {
+        AgentLayout::Team
+    } else {
+        layouts.first().copied().unwrap_or(AgentLayout::Roles)
+    }
+}
 
 /// One pair of the cross-process table: the in-process rate (and, with observations, the rate writing
 /// them), then the cluster's.
@@ -437,18 +475,27 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
         column("p50_over_floor", "p50 / floor", 2),
         column("p99_over_floor", "p99 / floor", 2),
         column(
-            "slower_role_planning_us",
-            "slower role's planning per message, in-process (us)",
+            "planning_us",
+            "agents' planning per message (the slower role's, or the team's), in-process (us)",
             1,
         ),
         column("least_p50_over_floor", "(floor + planning) / floor", 2),
+        column(
+            "planning_p99_us",
+            "its planning per message, p99, in-process (us)",
+            1,
+        ),
+        column(
+            "least_p99_over_floor",
+            "(floor p99 + planning p99) / floor p99",
+            2,
+        ),
     ];
     report.table("cross_process", None, RATES);
     let cluster = |scenario, worlds| plain_cluster(&args, scenario, worlds);
     for (name, scenario) in args.scenarios.iter().zip(&scenarios) {
         for &worlds in &args.worlds {
-            let (worker_us, station_us) =
-                role_planning_us(scenario, &args.planner, worlds, args.steps)?;
+            let planning = RolePlanning::measure(scenario, &args.planner, worlds, args.steps)?;
             // With two or more worlds, the pipelined server too (its halves are the messages).
             let pipelines: &[bool] = if worlds >= 2 {
                 &[false, true]
@@ -499,11 +546,7 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                     .map(|g| g.len())
                     .max()
                     .unwrap_or(worlds);
-                // Two agents plan their roles in parallel; one team agent plans both in turn.
-                let planning = match agents {
-                    AgentLayout::Roles => worker_us.max(station_us),
-                    AgentLayout::Team => worker_us + station_us,
-                } * carried as f64;
+                let (planning_us, planning_p99_us) = planning.per_message(carried, agents);
                 report.row(&[
                     json!(name),
                     json!(worlds),
@@ -521,8 +564,10 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                     json!(floor99),
                     json!(p50 / floor50),
                     json!(p99 / floor99),
-                    json!(planning),
-                    json!((floor50 + planning) / floor50),
+                    json!(planning_us),
+                    json!((floor50 + planning_us) / floor50),
+                    json!(planning_p99_us),
+                    json!((floor99 + planning_p99_us) / floor99),
                 ]);
             }
         }
@@ -544,7 +589,8 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
     report.table(
         "recorder",
         Some(&format!(
-            "Live recorder (`tender record --cluster`) attached, observations not published, world 0 recorded; medians of {RECORDER_PAIRS} runs without and with it, alternating (the ratio is the median of each pair's ratio; CPU is all processes' user + system time per step of the batch):"
+            "Live recorder (`tender record --cluster`) attached, observations not published, world 0 recorded, {} agent processes, the server pipelined with 2 or more worlds; medians of {RECORDER_PAIRS} runs without and with it, alternating (the ratio is the median of each pair's ratio; CPU is all processes' user + system time per step of the batch):",
+            recorder_agents(&args.agents)
         )),
         RECORDER,
     );
@@ -552,10 +598,15 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
         for &worlds in &args.worlds {
             let (mut without, mut with, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
             for _ in 0..RECORDER_PAIRS {
-                let alone = cross_process_rate(cluster(name, worlds))?;
+                let plain = Cluster {
+                    pipeline: worlds >= 2,
+                    agents: recorder_agents(&args.agents),
+                    ..cluster(name, worlds)
+                };
+                let alone = cross_process_rate(plain)?;
                 let recorded = cross_process_rate(Cluster {
                     recorder: true,
-                    ..cluster(name, worlds)
+                    ..plain
                 })?;
                 ratios.push(recorded.rate / alone.rate);
                 without.push(alone);
