@@ -106,44 +106,88 @@ impl StateObserver {
     ) -> Result<Option<Observed>, RuntimeError> {
         let start = Instant::now();
         loop {
-            while let Some(sample) = ipc(self.subscriber.receive(), "receive state")? {
-                let h: StateHeader = *sample.user_header();
-                let block = h.block_len();
-                if !h.is_well_formed(sample.payload().len()) {
-                    self.rejected += 1;
-                    continue;
-                }
-                if let Some(last) = self.last_received {
-                    self.missed += h.server_step.saturating_sub(last + 1);
-                }
-                self.last_received = Some(h.server_step);
-                // A pipelining server sends each half of its batch in its own samples.
-                let Some(index) = world
-                    .checked_sub(h.first_world as usize)
-                    .filter(|&i| i < h.worlds as usize)
-                else {
-                    if h.first_world == 0 {
-                        self.rejected += 1; // a batch without this world at all
-                    }
-                    continue;
-                };
-                let bytes = &sample.payload()[index * block..(index + 1) * block];
-                let (snapshot, actions) = bytes.split_at(h.snapshot_len as usize);
-                spare.clear();
-                spare.extend_from_slice(snapshot);
-                return Ok(Some(Observed {
-                    server_step: h.server_step,
-                    missed: std::mem::take(&mut self.missed),
-                    shutdown: h.shutdown != 0,
-                    mode: h.energy_mode(),
-                    snapshot: spare,
-                    applied: crate::read_applied_actions(actions),
-                }));
+            if let Some(observed) = self.take_waiting(world, &mut spare)? {
+                return Ok(Some(observed));
             }
             if self.idle_exit.is_some_and(|limit| start.elapsed() > limit) {
                 return Ok(None);
             }
             std::thread::sleep(POLL);
         }
+    }
+
+    /// Every state of world `world` waiting, in order, into `out`, after waiting for the first (`out` stays
+    /// empty after `idle_exit` without one); up to a shutdown state, which comes last. Snapshots are copied
+    /// into buffers taken from `spares` (see [`StateObserver::next_into`]). One hand-over per poll instead
+    /// of one per state: a recorder's thread that takes them then wakes a thousand times a second at most.
+    pub fn next_waiting(
+        &mut self,
+        world: usize,
+        spares: &mut Vec<Vec<u8>>,
+        out: &mut Vec<Observed>,
+    ) -> Result<(), RuntimeError> {
+        let start = Instant::now();
+        loop {
+            loop {
+                let mut spare = spares.pop().unwrap_or_default();
+                let Some(observed) = self.take_waiting(world, &mut spare)? else {
+                    spares.push(spare);
+                    break;
+                };
+                let shutdown = observed.shutdown;
+                out.push(observed);
+                if shutdown {
+                    return Ok(());
+                }
+            }
+            if !out.is_empty() || self.idle_exit.is_some_and(|limit| start.elapsed() > limit) {
+                return Ok(());
+            }
+            std::thread::sleep(POLL);
+        }
+    }
+
+    /// The next waiting state sample's part for world `world`, its snapshot moved out of `spare` (filled
+    /// first); `None` if no such sample is waiting.
+    fn take_waiting(
+        &mut self,
+        world: usize,
+        spare: &mut Vec<u8>,
+    ) -> Result<Option<Observed>, RuntimeError> {
+        while let Some(sample) = ipc(self.subscriber.receive(), "receive state")? {
+            let h: StateHeader = *sample.user_header();
+            let block = h.block_len();
+            if !h.is_well_formed(sample.payload().len()) {
+                self.rejected += 1;
+                continue;
+            }
+            if let Some(last) = self.last_received {
+                self.missed += h.server_step.saturating_sub(last + 1);
+            }
+            self.last_received = Some(h.server_step);
+            // A pipelining server sends each half of its batch in its own samples.
+            let Some(index) = world
+                .checked_sub(h.first_world as usize)
+                .filter(|&i| i < h.worlds as usize)
+            else {
+                if h.first_world == 0 {
+                    self.rejected += 1; // a batch without this world at all
+                }
+                continue;
+            };
+            let bytes = &sample.payload()[index * block..(index + 1) * block];
+            let (snapshot, actions) = bytes.split_at(h.snapshot_len as usize);
+            spare.clear();
+            spare.extend_from_slice(snapshot);
+            return Ok(Some(Observed {
+                server_step: h.server_step,
+                missed: std::mem::take(&mut self.missed),
+                shutdown: h.shutdown != 0,
+                mode: h.energy_mode(),
+                snapshot: std::mem::take(spare),
+                applied: crate::read_applied_actions(actions),
+            }));
+        }
+        Ok(None)
     }
 }

@@ -347,7 +347,8 @@ impl Recorder {
         let metrics = metrics(world, self.last_reward);
         self.write(world, self.channels.metrics, &metrics)?;
         if every_tenth {
-            self.write_proto(world, self.channels.coverage, &scene::coverage(world))?;
+            let grid = self.scene.coverage(world);
+            self.write_proto(world, self.channels.coverage, &grid)?;
             if !paths.is_empty() {
                 self.write_proto(world, self.channels.paths, &scene::paths(world, paths))?;
             }
@@ -398,7 +399,8 @@ impl Recorder {
     /// Writes the final state, closes the file and moves it into place.
     pub fn finish(mut self, world: &World) -> Result<PathBuf> {
         self.write_actions(world)?;
-        self.write_proto(world, self.channels.coverage, &scene::coverage(world))?;
+        let grid = self.scene.coverage(world);
+        self.write_proto(world, self.channels.coverage, &grid)?;
         let state = final_state(world);
         self.write(world, self.channels.final_state, &state)?;
         let file = self.path.display().to_string();

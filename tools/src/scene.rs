@@ -166,42 +166,114 @@ pub fn transforms(world: &World) -> FrameTransforms {
 
 /// The covered percentage per cell (`/coverage`): 0-100, or 255 where there is nothing to cover.
 pub fn coverage(world: &World) -> Grid {
-    let map = world.map();
-    let raster = &map.raster;
-    let factor = ((raster.len() as f64 / GRID_CELLS as f64).sqrt().ceil() as usize).max(1);
-    let (cols, rows) = (raster.cols.div_ceil(factor), raster.rows.div_ceil(factor));
-    let mut data = vec![0u8; cols * rows];
-    for (cell, value) in data.iter_mut().enumerate() {
-        let (gc, gr) = (cell % cols, cell / cols);
-        let (mut coverable, mut covered) = (0u32, 0u32);
-        for r in gr * factor..((gr + 1) * factor).min(raster.rows) {
-            for c in gc * factor..((gc + 1) * factor).min(raster.cols) {
-                if map.coverable.get(c, r) {
-                    coverable += 1;
-                    covered += world.covered().get(c, r) as u32;
-                }
-            }
+    CoverageGrid::new(world).grid(world)
+}
+
+/// The `/coverage` grid kept up to date between calls: each call counts only the points covered since the
+/// last (a live recorder draws the grid every 50 steps; a campus raster has ~10^5 points and its grid
+/// ~5 x 10^4 cells, too many to count anew each time).
+pub struct CoverageGrid {
+    /// Raster points per grid cell side.
+    factor: usize,
+    cols: usize,
+    /// Coverable raster points per grid cell (the map's; fixed).
+    coverable: Vec<u32>,
+    /// Covered points per grid cell, as of `seen`.
+    covered: Vec<u32>,
+    /// The world's coverage bits the counts were taken from.
+    seen: Vec<u64>,
+    /// The grid's values (see [`coverage`]), as of `seen`.
+    data: Vec<u8>,
+}
+
+impl CoverageGrid {
+    pub fn new(world: &World) -> CoverageGrid {
+        let map = world.map();
+        let raster = &map.raster;
+        let factor = ((raster.len() as f64 / GRID_CELLS as f64).sqrt().ceil() as usize).max(1);
+        let (cols, rows) = (raster.cols.div_ceil(factor), raster.rows.div_ceil(factor));
+        let mut grid = CoverageGrid {
+            factor,
+            cols,
+            coverable: vec![0; cols * rows],
+            covered: vec![0; cols * rows],
+            seen: vec![0; map.coverable.words.len()],
+            data: vec![0; cols * rows],
+        };
+        let words_per_row = map.coverable.words_per_row;
+        for (w, &word) in map.coverable.words.iter().enumerate() {
+            grid.for_each_bit(w, word, words_per_row, |cell, counts| {
+                counts.coverable[cell] += 1
+            });
         }
-        *value = (covered * 100)
-            .checked_div(coverable)
+        for cell in 0..cols * rows {
+            grid.update(cell);
+        }
+        grid
+    }
+
+    /// Calls `count(cell, self)` for each set bit of raster word `w` (`word`), with the grid cell it is in.
+    fn for_each_bit(
+        &mut self,
+        w: usize,
+        mut word: u64,
+        words_per_row: usize,
+        mut count: impl FnMut(usize, &mut CoverageGrid),
+    ) {
+        let (row, first_col) = (w / words_per_row, (w % words_per_row) * 64);
+        let cell_row = (row / self.factor) * self.cols;
+        while word != 0 {
+            let col = first_col + word.trailing_zeros() as usize;
+            count(cell_row + col / self.factor, self);
+            word &= word - 1;
+        }
+    }
+
+    fn update(&mut self, cell: usize) {
+        self.data[cell] = (self.covered[cell] * 100)
+            .checked_div(self.coverable[cell])
             .map_or(255, |p| p as u8);
     }
-    let size = f64::from(raster.resolution) * factor as f64;
-    Grid {
-        timestamp: Some(timestamp(time_nanos(world))),
-        frame_id: "world".into(),
-        pose: pose(raster.origin[0], raster.origin[1], -0.05, 0.0),
-        // The grid's sides are bounded by the raster's (a few thousand cells); `u32` holds them.
-        column_count: cols as u32,
-        cell_size: Some(Vector2 { x: size, y: size }),
-        row_stride: cols as u32,
-        cell_stride: 1,
-        fields: vec![PackedElementField {
-            name: "covered_percent".into(),
-            offset: 0,
-            r#type: packed_element_field::NumericType::Uint8 as i32,
-        }],
-        data: data.into(),
+
+    /// The grid of `world`'s coverage now.
+    pub fn grid(&mut self, world: &World) -> Grid {
+        let covered = world.covered();
+        let words_per_row = covered.words_per_row;
+        for w in 0..self.seen.len() {
+            let (now, before) = (covered.words[w], self.seen[w]);
+            if now == before {
+                continue;
+            }
+            // Coverage only grows in an episode; a new one (or a restored snapshot) may clear bits.
+            self.for_each_bit(w, before & !now, words_per_row, |cell, grid| {
+                grid.covered[cell] -= 1;
+                grid.update(cell);
+            });
+            self.for_each_bit(w, now & !before, words_per_row, |cell, grid| {
+                grid.covered[cell] += 1;
+                grid.update(cell);
+            });
+            self.seen[w] = now;
+        }
+        let map = world.map();
+        let raster = &map.raster;
+        let size = f64::from(raster.resolution) * self.factor as f64;
+        Grid {
+            timestamp: Some(timestamp(time_nanos(world))),
+            frame_id: "world".into(),
+            pose: pose(raster.origin[0], raster.origin[1], -0.05, 0.0),
+            // The grid's sides are bounded by the raster's (a few thousand cells); `u32` holds them.
+            column_count: self.cols as u32,
+            cell_size: Some(Vector2 { x: size, y: size }),
+            row_stride: self.cols as u32,
+            cell_stride: 1,
+            fields: vec![PackedElementField {
+                name: "covered_percent".into(),
+                offset: 0,
+                r#type: packed_element_field::NumericType::Uint8 as i32,
+            }],
+            data: self.data.clone().into(),
+        }
     }
 }
 
@@ -236,6 +308,7 @@ pub struct SceneFrames {
     segments: u32,
     /// A segment's lifetime: [`TRAIL_SEGMENTS`] segments' worth of simulated time.
     trail_lifetime: Duration,
+    coverage: CoverageGrid,
 }
 
 impl SceneFrames {
@@ -253,7 +326,13 @@ impl SceneFrames {
                 lifetime.floor().min(f64::from(i32::MAX)) as i32,
                 (lifetime.fract() * 1e9) as u32,
             ),
+            coverage: CoverageGrid::new(world),
         }
+    }
+
+    /// `/coverage` now ([`CoverageGrid`]).
+    pub fn coverage(&mut self, world: &World) -> Grid {
+        self.coverage.grid(world)
     }
 
     /// Frames built so far.
@@ -379,5 +458,71 @@ fn body_entity(world: &World, body: usize, name: String, nanos: u64) -> SceneEnt
         }],
         texts,
         ..entity(nanos, name)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use tender_world::{EnergyMode, Scenario, World};
+
+    /// The grid as first written, a point at a time.
+    fn coverage_point_by_point(world: &World) -> Vec<u8> {
+        let map = world.map();
+        let raster = &map.raster;
+        let factor = ((raster.len() as f64 / super::GRID_CELLS as f64)
+            .sqrt()
+            .ceil() as usize)
+            .max(1);
+        let (cols, rows) = (raster.cols.div_ceil(factor), raster.rows.div_ceil(factor));
+        let mut data = vec![0u8; cols * rows];
+        for (cell, value) in data.iter_mut().enumerate() {
+            let (gc, gr) = (cell % cols, cell / cols);
+            let (mut coverable, mut covered) = (0u32, 0u32);
+            for r in gr * factor..((gr + 1) * factor).min(raster.rows) {
+                for c in gc * factor..((gc + 1) * factor).min(raster.cols) {
+                    if map.coverable.get(c, r) {
+                        coverable += 1;
+                        covered += world.covered().get(c, r) as u32;
+                    }
+                }
+            }
+            *value = (covered * 100)
+                .checked_div(coverable)
+                .map_or(255, |p| p as u8);
+        }
+        data
+    }
+
+    #[test]
+    fn the_coverage_grid_kept_between_calls_counts_as_point_by_point() {
+        // cuhksz-2's raster is coarsened (several points a cell, rows several words wide); star's is not.
+        for name in ["star", "cuhksz-2"] {
+            let mut world = World::new(Scenario::load(name).unwrap(), EnergyMode::Soft);
+            let mut kept = super::CoverageGrid::new(&world);
+            let actions = vec![[1.0, 0.3]; world.agent_count()];
+            // Through a new episode too, which clears the coverage the grid has counted.
+            for episode in 0..2 {
+                for step in 0..300 {
+                    world.step(&actions);
+                    if step % 50 == 49 {
+                        let expected = coverage_point_by_point(&world);
+                        assert_eq!(
+                            kept.grid(&world).data.as_ref(),
+                            expected.as_slice(),
+                            "{name}, episode {episode}, step {step}"
+                        );
+                        assert_eq!(super::coverage(&world).data.as_ref(), expected.as_slice());
+                    }
+                }
+                assert!(world.covered_count() > 0, "{name}: nothing covered");
+                assert!(
+                    coverage_point_by_point(&world)
+                        .iter()
+                        .any(|&v| v > 0 && v != 255),
+                    "{name}: no covered cell"
+                );
+                world.reset(1);
+            }
+        }
     }
 }

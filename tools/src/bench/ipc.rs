@@ -318,6 +318,31 @@ fn children_cpu_seconds() -> f64 {
     seconds(usage.ru_utime) + seconds(usage.ru_stime)
 }
 
+/// Waits until a recorder has built its world and started reading (its "recording ..." line), so that the
+/// rate measured once the agents attach is the recorder's steady cost, not its start (building a campus
+/// map, tens of milliseconds of a core); its other lines are drained in the background.
+fn wait_until_recording(mut recorder: std::process::Child) -> Result<std::process::Child> {
+    use std::io::BufRead;
+    let stderr = recorder
+        .stderr
+        .take()
+        .context("the recorder's stderr is not piped")?;
+    let mut lines = std::io::BufReader::new(stderr);
+    let mut line = String::new();
+    loop {
+        line.clear();
+        if lines.read_line(&mut line)? == 0 {
+            let status = recorder.wait()?;
+            anyhow::bail!("the recorder exited ({status}) before it started recording");
+        }
+        if line.starts_with("recording world") {
+            break;
+        }
+    }
+    std::thread::spawn(move || std::io::copy(&mut lines, &mut std::io::sink()));
+    Ok(recorder)
+}
+
 /// Runs a world-server and its agent processes (and a recorder if asked), waits for all of them.
 fn cross_process_rate(c: Cluster) -> Result<Measured> {
     use std::process::{Command, Stdio};
@@ -382,9 +407,11 @@ fn cross_process_rate(c: Cluster) -> Result<Measured> {
                     recording.to_str().unwrap_or("bench.mcap"),
                 ])
                 .stdout(Stdio::null())
-                .stderr(Stdio::null())
+                .stderr(Stdio::piped())
                 .spawn()
         })
+        .transpose()?
+        .map(wait_until_recording)
         .transpose()?;
     let roles: &[&str] = match agents {
         AgentLayout::Roles => &["worker", "station"],
@@ -589,7 +616,7 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
     report.table(
         "recorder",
         Some(&format!(
-            "Live recorder (`tender record --cluster`) attached, observations not published, world 0 recorded, {} agent processes, the server pipelined with 2 or more worlds; medians of {RECORDER_PAIRS} runs without and with it, alternating (the ratio is the median of each pair's ratio; CPU is all processes' user + system time per step of the batch):",
+            "Live recorder (`tender record --cluster`) attached, observations not published, world 0 recorded, {} agent processes, the server pipelined with 2 or more worlds, the agents started once the recorder records (its start, building the map, is not measured); medians of {RECORDER_PAIRS} runs without and with it, alternating (the ratio is the median of each pair's ratio; CPU is all processes' user + system time per step of the batch):",
             recorder_agents(&args.agents)
         )),
         RECORDER,

@@ -2,7 +2,7 @@
 
 use std::time::Duration;
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 
 #[derive(clap::Args)]
 pub struct RecordArgs {
@@ -40,7 +40,8 @@ pub fn run(args: RecordArgs) -> Result<()> {
     // arrives, so that compressing the file never lets the bounded subscriber buffer overflow.
     enum Message {
         Scenario(Box<tender_world::Scenario>),
-        State(Observed),
+        /// The states waiting at one poll, in order (never empty).
+        States(Vec<Observed>),
     }
     let (sender, messages) = std::sync::mpsc::channel();
     // Snapshot buffers given back once recorded, for the reader to fill again.
@@ -62,11 +63,13 @@ pub fn run(args: RecordArgs) -> Result<()> {
         if reading_started.recv().is_err() {
             return Ok(observer.rejected);
         }
-        while let Some(observed) =
-            observer.next_into(index, recycled.try_recv().unwrap_or_default())?
-        {
-            let shutdown = observed.shutdown;
-            if sender.send(Message::State(observed)).is_err() || shutdown {
+        let mut spares = Vec::new();
+        loop {
+            spares.extend(recycled.try_iter());
+            let mut states = Vec::new();
+            observer.next_waiting(index, &mut spares, &mut states)?;
+            let shutdown = states.last().is_some_and(|o| o.shutdown);
+            if states.is_empty() || sender.send(Message::States(states)).is_err() || shutdown {
                 break;
             }
         }
@@ -89,8 +92,14 @@ pub fn run(args: RecordArgs) -> Result<()> {
     };
     let map_built = World::new(scenario, tender_world::EnergyMode::Hard);
     let _ = start_reading.send(());
+    let mut waiting = std::collections::VecDeque::new();
     let first = match messages.recv() {
-        Ok(Message::State(o)) => o,
+        Ok(Message::States(states)) => {
+            waiting.extend(states);
+            waiting
+                .pop_front()
+                .context("an empty hand-over of states")?
+        }
         _ => {
             finish_reader(reader)?;
             bail!(
@@ -115,14 +124,27 @@ pub fn run(args: RecordArgs) -> Result<()> {
         args.record_every,
         Some(&first.snapshot),
     )?;
+    // On stderr, so `--json` keeps stdout one object; `tender bench ipc` waits for this line.
+    eprintln!(
+        "recording world {} of cluster {} from step {} of its episode",
+        args.world,
+        args.cluster,
+        world.steps()
+    );
     let mut missed = 0u64;
     // The state of the step after `world`'s, restored from the stream; swapped in when it follows on.
     let mut next = world.clone();
     let mut note = "episode finished";
     while !world.terminated() && !world.truncated() {
-        let Ok(Message::State(mut observed)) = messages.recv() else {
-            note = "no more states (idle)";
-            break;
+        if waiting.is_empty() {
+            let Ok(Message::States(states)) = messages.recv() else {
+                note = "no more states (idle)";
+                break;
+            };
+            waiting.extend(states);
+        }
+        let Some(mut observed) = waiting.pop_front() else {
+            continue;
         };
         if observed.missed > 0 {
             eprintln!(

@@ -139,7 +139,7 @@ pub fn run(args: ViewArgs) -> Result<()> {
             channels.map.log_with_time(&scene::map(world), nanos);
             channels
                 .coverage
-                .log_with_time(&scene::coverage(world), nanos);
+                .log_with_time(&frames.coverage(world), nanos);
         }
         channels.tf.log_with_time(&scene::transforms(world), nanos);
         channels.scene.log_with_time(&frames.frame(world), nanos);
