@@ -16,8 +16,21 @@ use common::{agents, finish, json, spawn};
 
 #[test]
 fn a_live_view_serves_the_cluster_to_a_foxglove_client() {
-    let name = format!("test-view-{}", std::process::id());
-    let server = spawn(&[
+    serves_a_foxglove_client("view", &[], 5);
+}
+
+#[test]
+fn a_live_view_of_a_pipelined_cluster_paces_frames_by_the_world() {
+    // World 0 is the first half: its samples carry every other `server_step`, all odd, so a view paced by
+    // the server's count with an even `--frame-every` never drew a frame.
+    serves_a_foxglove_client("view-pipeline", &["--worlds", "2", "--pipeline"], 2);
+}
+
+/// A live view of a star cluster (`server_args` added to the world-server's), drawing a frame every
+/// `frame_every` steps, seen by a Foxglove WebSocket client.
+fn serves_a_foxglove_client(label: &str, server_args: &[&str], frame_every: u64) {
+    let name = format!("test-{label}-{}", std::process::id());
+    let mut args = vec![
         "world-server",
         "--cluster",
         &name,
@@ -26,7 +39,10 @@ fn a_live_view_serves_the_cluster_to_a_foxglove_client() {
         "--action-timeout",
         "5000",
         "--json",
-    ]);
+    ];
+    args.extend_from_slice(server_args);
+    let server = spawn(&args);
+    let frame_every_arg = frame_every.to_string();
     let mut view = spawn(&[
         "view",
         "--cluster",
@@ -35,6 +51,8 @@ fn a_live_view_serves_the_cluster_to_a_foxglove_client() {
         "0",
         "--idle-exit",
         "30",
+        "--frame-every",
+        &frame_every_arg,
     ]);
     // The first line names the port it took.
     let mut view_out = BufReader::new(view.stdout.take().unwrap());
@@ -200,16 +218,15 @@ fn a_live_view_serves_the_cluster_to_a_foxglove_client() {
         transforms >= 39 && clock_messages >= 30,
         "{transforms} tf, {clock_messages} clock"
     );
-    // Log times are the simulated clock: whole steps of 0.1 s, a frame every 5 steps (a view that fell
+    // Log times are the simulated clock: a frame at every `frame_every`-th step of 0.1 s (a view that fell
     // behind skips states, never sends them out of order).
+    let frame_nanos = frame_every * 100_000_000;
     assert!(
-        scene_times.iter().all(|t| t % 100_000_000 == 0),
+        scene_times.iter().all(|t| t % frame_nanos == 0),
         "{scene_times:?}"
     );
     assert!(
-        scene_times
-            .windows(2)
-            .all(|w| w[1] > w[0] && (w[1] - w[0]) % 500_000_000 == 0),
+        scene_times.windows(2).all(|w| w[1] > w[0]),
         "{scene_times:?}"
     );
     worker_positions.dedup();

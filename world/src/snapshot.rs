@@ -242,6 +242,17 @@ impl World {
         Ok(())
     }
 
+    /// The step count a snapshot of this scenario holds, read without restoring it (a viewer that draws
+    /// every few steps looks at each state's count first); `None` for bytes of another length or magic.
+    pub fn snapshot_steps(&self, bytes: &[u8]) -> Option<u32> {
+        if bytes.len() != self.snapshot_len() || bytes[..4] != MAGIC.to_le_bytes() {
+            return None;
+        }
+        // The tail: steps, terminated, truncated, seed, rng word position, stream.
+        let at = bytes.len() - (4 + 1 + 1 + 8 + 16 + 8);
+        Some(u32::from_le_bytes(bytes[at..at + 4].try_into().ok()?))
+    }
+
     /// Replaces this world's dynamic state with a snapshot of a world of the same scenario. A snapshot of
     /// another length or shape, or holding a state no world could reach, is an error and changes nothing.
     pub fn restore_snapshot(&mut self, bytes: &[u8]) -> Result<(), SnapshotError> {

@@ -151,6 +151,8 @@ fn a_restored_snapshot_continues_bit_for_bit() {
     original.write_snapshot(&mut bytes);
     let mut mirror = World::new(scenario, EnergyMode::Soft);
     mirror.restore_snapshot(&bytes).unwrap();
+    assert_eq!(mirror.snapshot_steps(&bytes), Some(700));
+    assert_eq!(mirror.snapshot_steps(&bytes[1..]), None);
     let mut rng_b = rng.clone();
     for _ in 0..700 {
         step(&mut original, &mut rng);

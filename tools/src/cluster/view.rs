@@ -97,9 +97,6 @@ pub fn run(args: ViewArgs) -> Result<()> {
     let mut world: Option<World> = None;
     let mut frames: Option<SceneFrames> = None;
     let (mut served, mut skipped, mut episodes) = (0u64, 0u64, 0u32);
-    // This world's states seen: frames are every `frame_every`-th of them (a pipelining server's
-    // `server_step` counts both halves of its batch, so it cannot pace one world).
-    let mut states_seen = 0u64;
     let ended = loop {
         let Some(observed) = observer.next(args.world)? else {
             break "no more states (idle)";
@@ -108,12 +105,16 @@ pub fn run(args: ViewArgs) -> Result<()> {
         if observed.shutdown {
             break "server shut down";
         }
-        states_seen += 1;
-        if !states_seen.is_multiple_of(frame_every) {
-            continue;
-        }
         let world =
             world.get_or_insert_with(|| World::new(observer.scenario().clone(), observed.mode));
+        // A frame every `frame_every` steps of the world, as in a recording (not of the server: a pipelining
+        // server's `server_step` counts both halves of its batch), read before restoring.
+        if world
+            .snapshot_steps(&observed.snapshot)
+            .is_some_and(|steps| !u64::from(steps).is_multiple_of(frame_every))
+        {
+            continue;
+        }
         let before = world.steps();
         world
             .restore_snapshot(&observed.snapshot)
