@@ -324,68 +324,24 @@ fn a_live_recording_of_a_pipelined_cluster_replays_and_verifies() {
 fn a_live_recording_of_a_pipelined_cluster_stopped_on_its_step_limit_verifies() {
     // A pipelining server that stops on `--steps` sends the first half's last state again with its
     // shutdown: the recording must end there, not take it for a state that follows no step.
-    let name = cluster("record-steps");
-    let dir = common::temp_dir("live-record-steps");
-    let file = dir.join("live.mcap");
-    let server = world_server_with(
-        &name,
-        "star",
-        "5000",
+    let (_, recorded) = record_live(
+        "record-steps",
         &["--worlds", "2", "--steps", "300", "--pipeline"],
+        "0",
     );
-    let recorder = spawn(&[
-        "record",
-        "--cluster",
-        &name,
-        "--out",
-        file.to_str().unwrap(),
-        "--idle-exit",
-        "20",
-        "--json",
-    ]);
-    std::thread::sleep(Duration::from_millis(300));
-    let agents = agents(&name, "greedy");
-    let (ok, _, stderr) = finish(server, Duration::from_secs(120));
-    assert!(ok, "{stderr}");
-    let (ok, recorded, stderr) = finish(recorder, Duration::from_secs(60));
-    assert!(ok, "{recorded}{stderr}");
-    for agent in agents {
-        finish(agent, Duration::from_secs(30));
-    }
-    let recorded = json(&recorded);
-    if recorded["ended"] == "gap" {
-        // Fallen behind on a loaded machine (see `live_recording_attempt`).
-        assert!(
-            recorded["missed_samples"].as_u64().unwrap() > 0,
-            "{recorded}"
-        );
-    } else {
+    if !fell_behind(&recorded) {
         assert_eq!(recorded["ended"], "server shut down", "{recorded}");
         assert_eq!(recorded["steps"], 300, "{recorded}");
     }
-    let (ok, replayed, stderr) = tender(&["replay", file.to_str().unwrap(), "--verify"]);
-    assert!(ok && replayed.contains("verify: OK"), "{replayed}{stderr}");
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
-/// Attempts at a live recording: on a loaded machine the recorder may fall behind and stop at a gap, but
-/// one of these must record the whole episode (a recorder that took a pipelined world's own alternate
-/// states for a gap stopped at its second state every time).
-const RECORDING_ATTEMPTS: usize = 3;
-
-fn live_recording_replays_and_verifies(label: &str, server_args: &[&str], world: &str) {
-    let finished = (0..RECORDING_ATTEMPTS)
-        .map(|attempt| live_recording_attempt(&format!("{label}-{attempt}"), server_args, world))
-        .find(|&finished| finished);
-    assert_eq!(
-        finished,
-        Some(true),
-        "no attempt of {RECORDING_ATTEMPTS} recorded a whole episode"
-    );
-}
-
-/// One live recording, replayed and verified; true if it recorded the whole episode.
-fn live_recording_attempt(label: &str, server_args: &[&str], world: &str) -> bool {
+/// Records world `world` of a star cluster (`server_args` added to the world-server's) with greedy agents
+/// and checks that the file replays and verifies; the world-server's summary and the recorder's.
+fn record_live(
+    label: &str,
+    server_args: &[&str],
+    world: &str,
+) -> (serde_json::Value, serde_json::Value) {
     let name = cluster(label);
     let dir = common::temp_dir(&format!("live-{label}"));
     let file = dir.join("live.mcap");
@@ -407,37 +363,63 @@ fn live_recording_attempt(label: &str, server_args: &[&str], world: &str) -> boo
     let (ok, served, stderr) = finish(server, Duration::from_secs(120));
     assert!(ok, "{stderr}");
     let (ok, recorded, stderr) = finish(recorder, Duration::from_secs(60));
-    assert!(ok, "{stderr}");
+    assert!(ok, "{recorded}{stderr}");
     for agent in agents {
         finish(agent, Duration::from_secs(30));
     }
     let (ok, replayed, stderr) = tender(&["replay", file.to_str().unwrap(), "--verify"]);
     assert!(ok && replayed.contains("verify: OK"), "{replayed}{stderr}");
-    let recorded = json(&recorded);
-    let finished = recorded["ended"] == "episode finished";
-    if finished {
-        let served = json(&served);
-        let episode = served["episodes"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|e| e["world"].as_u64().map(|w| w.to_string()).as_deref() == Some(world))
-            .unwrap_or_else(|| panic!("no episode of world {world}: {served}"))
-            .clone();
-        assert_eq!(
-            recorded["t_finish"], episode["t_finish"],
-            "{recorded} vs {served}"
-        );
-    } else {
-        // The recorder fell behind: it must say so, with the samples it lost, and stop cleanly.
-        assert_eq!(recorded["ended"], "gap", "{recorded}");
+    std::fs::remove_dir_all(dir).unwrap();
+    (json(&served), json(&recorded))
+}
+
+/// Whether the recorder fell behind (a loaded machine): then it must say so, with the samples it lost.
+fn fell_behind(recorded: &serde_json::Value) -> bool {
+    let gap = recorded["ended"] == "gap";
+    if gap {
         assert!(
             recorded["missed_samples"].as_u64().unwrap() > 0,
             "{recorded}"
         );
     }
-    std::fs::remove_dir_all(dir).unwrap();
-    finished
+    gap
+}
+
+/// Attempts at a live recording: on a loaded machine the recorder may fall behind and stop at a gap, but
+/// one of these must record the whole episode (a recorder that took a pipelined world's own alternate
+/// states for a gap stopped at its second state every time).
+const RECORDING_ATTEMPTS: usize = 3;
+
+fn live_recording_replays_and_verifies(label: &str, server_args: &[&str], world: &str) {
+    let finished = (0..RECORDING_ATTEMPTS)
+        .map(|attempt| live_recording_attempt(&format!("{label}-{attempt}"), server_args, world))
+        .find(|&finished| finished);
+    assert_eq!(
+        finished,
+        Some(true),
+        "no attempt of {RECORDING_ATTEMPTS} recorded a whole episode"
+    );
+}
+
+/// One live recording, replayed and verified; true if it recorded the whole episode.
+fn live_recording_attempt(label: &str, server_args: &[&str], world: &str) -> bool {
+    let (served, recorded) = record_live(label, server_args, world);
+    if fell_behind(&recorded) {
+        return false;
+    }
+    assert_eq!(recorded["ended"], "episode finished", "{recorded}");
+    let episode = served["episodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|e| e["world"].as_u64().map(|w| w.to_string()).as_deref() == Some(world))
+        .unwrap_or_else(|| panic!("no episode of world {world}: {served}"))
+        .clone();
+    assert_eq!(
+        recorded["t_finish"], episode["t_finish"],
+        "{recorded} vs {served}"
+    );
+    true
 }
 
 #[test]
