@@ -56,6 +56,13 @@ pub struct SoakArgs {
     /// `spin:US`; `tender bench ipc` measures them): a soak shows whether one holds up for hours.
     #[arg(long, default_value_t = tender_runtime::WakeUp::default())]
     wake_up: tender_runtime::WakeUp,
+    /// The world-server steps its batch as two halves in a pipeline (`tender world-server --pipeline`).
+    #[arg(long)]
+    pipeline: bool,
+    /// The agent processes killed and restarted: a worker and a station agent (`roles`), or one for the
+    /// whole team (`team`).
+    #[arg(long, value_enum, default_value_t = crate::cluster::AgentLayout::Roles)]
+    agents: crate::cluster::AgentLayout,
     /// Folder for the recordings and the samples CSV (default: a new temporary folder).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -249,7 +256,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
     let warm = total.as_secs_f64() * args.warm_up;
 
     // The world-server, whose episode lines arrive through a reader thread.
-    let server_args = vec![
+    let mut server_args = vec![
         s("world-server"),
         s("--cluster"),
         cluster.clone(),
@@ -266,6 +273,9 @@ pub fn run(args: SoakArgs) -> Result<()> {
         s("--wake-up"),
         args.wake_up.to_string(),
     ];
+    if args.pipeline {
+        server_args.push(s("--pipeline"));
+    }
     let mut server = Process::start("world-server", server_args, Stdio::piped())?;
     let (episodes_tx, episodes_rx) = mpsc::channel::<bool>();
     let stdout = server.child.stdout.take().context("the server's output")?;
@@ -298,7 +308,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
         ]
     };
     let mut agents = Vec::new();
-    for (role, name) in [("worker", "worker-agent"), ("station", "station-agent")] {
+    for &(role, name) in args.agents.processes() {
         let a = agent(role);
         agents.push(Process::start(name, a, Stdio::null())?);
     }

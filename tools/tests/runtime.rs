@@ -505,6 +505,44 @@ fn cluster_up_ends_by_itself_after_its_episodes() {
     assert!(!ok && stderr.contains("bad name!"), "{stderr}");
 }
 
+#[test]
+fn cluster_up_brings_up_one_team_agent_pipelined_and_spinning() {
+    // The fastest layout on two cores (docs/runtime.md): the world-server and one agent for the team.
+    let name = cluster("fast");
+    let up = spawn(&[
+        "cluster",
+        "up",
+        "--name",
+        &name,
+        "--scenario",
+        "star",
+        "--worlds",
+        "2",
+        "--episodes",
+        "2",
+        "--action-timeout",
+        "5000",
+        "--pipeline",
+        "--agents",
+        "team",
+        "--wake-up",
+        "spin:200",
+    ]);
+    let (ok, stdout, stderr) = finish(up, Duration::from_secs(120));
+    assert!(ok, "{stderr}");
+    assert!(stderr.contains("up (2 processes)"), "{stderr}");
+    assert_eq!(
+        stdout.matches("coverage 100.00%").count(),
+        2,
+        "two episodes, both finished: {stdout}"
+    );
+    assert_eq!(
+        stdout.matches("misses per agent [0, 0, 0]").count(),
+        2,
+        "{stdout}"
+    );
+}
+
 /// SIGKILL of the world-server: its agents notice (iceoryx2's dead-node cleanup leaves its state service
 /// without a publisher) and exit with a clear message within about a second, instead of waiting silently.
 #[test]

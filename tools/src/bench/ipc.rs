@@ -10,6 +10,7 @@ use tender_runtime::WakeUp;
 use tender_world::{Action, EnergyMode, Scenario, WorldBatch};
 
 use super::{Column, Report, column};
+use crate::cluster::AgentLayout;
 
 #[derive(clap::Args)]
 pub struct IpcBenchArgs {
@@ -39,24 +40,6 @@ pub struct IpcBenchArgs {
     /// Print one JSON object (the tables as arrays of rows) instead of markdown.
     #[arg(long)]
     json: bool,
-}
-
-/// Which agent processes drive the cluster's worlds.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum AgentLayout {
-    /// A worker agent and a station agent (`--role worker`, `--role station`).
-    Roles,
-    /// One agent for the whole team (`--role team`).
-    Team,
-}
-
-impl std::fmt::Display for AgentLayout {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            AgentLayout::Roles => "roles",
-            AgentLayout::Team => "team",
-        })
-    }
 }
 
 /// The echo side of the transport floor (`tender bench floor-echo`, started by `tender bench ipc`).
@@ -413,13 +396,10 @@ fn cross_process_rate(c: Cluster) -> Result<Measured> {
         .transpose()?
         .map(wait_until_recording)
         .transpose()?;
-    let roles: &[&str] = match agents {
-        AgentLayout::Roles => &["worker", "station"],
-        AgentLayout::Team => &["team"],
-    };
-    let agents: Vec<_> = roles
+    let agents: Vec<_> = agents
+        .processes()
         .iter()
-        .map(|role| {
+        .map(|(role, _)| {
             Command::new(&exe)
                 .args([
                     "agent",

@@ -39,6 +39,13 @@ pub struct UpArgs {
     /// The world-server steps its batch as two halves in a pipeline (`tender world-server --pipeline`).
     #[arg(long)]
     pipeline: bool,
+    /// The agent processes: a worker and a station agent (`roles`), or one for the whole team (`team`).
+    #[arg(long, value_enum, default_value_t = super::AgentLayout::Roles)]
+    agents: super::AgentLayout,
+    /// How the world-server and the agents wait for each other (`event`, `waitset` or `spin:US`;
+    /// docs/runtime.md).
+    #[arg(long, default_value_t = tender_runtime::WakeUp::default())]
+    wake_up: tender_runtime::WakeUp,
 }
 
 #[derive(clap::Args)]
@@ -135,6 +142,8 @@ pub fn up(args: UpArgs) -> Result<()> {
         args.episodes.to_string(),
         s("--action-timeout"),
         args.action_timeout.to_string(),
+        s("--wake-up"),
+        args.wake_up.to_string(),
     ];
     if args.pipeline {
         server_args.push(s("--pipeline"));
@@ -160,7 +169,7 @@ pub fn up(args: UpArgs) -> Result<()> {
             restarts: 0,
         });
     }
-    for role in ["worker", "station"] {
+    for &(role, name) in args.agents.processes() {
         let mut agent_args = vec![
             s("agent"),
             s("--role"),
@@ -171,17 +180,15 @@ pub fn up(args: UpArgs) -> Result<()> {
             args.name.clone(),
             s("--idle-exit"),
             s("30"),
+            s("--wake-up"),
+            args.wake_up.to_string(),
         ];
         if let Some(path) = &checkpoint {
             agent_args.push(s("--checkpoint"));
             agent_args.push(path.display().to_string());
         }
         members.push(Member {
-            role: if role == "worker" {
-                "worker-agent"
-            } else {
-                "station-agent"
-            },
+            role: name,
             child: spawn(&agent_args)?,
             args: agent_args,
             restarts: 0,
