@@ -152,6 +152,14 @@ fn a_restored_snapshot_continues_bit_for_bit() {
     let mut mirror = World::new(scenario, EnergyMode::Soft);
     mirror.restore_snapshot(&bytes).unwrap();
     assert_eq!(mirror.snapshot_steps(&bytes), Some(700));
+    // What is derived from the snapshot, not in it (each coarse cell's uncovered fraction), agrees too:
+    // the observations are the same.
+    let observations = |w: &World| {
+        let mut out = vec![0.0f32; w.observations_len()];
+        w.observe_all(&mut out);
+        out
+    };
+    assert_eq!(observations(&original), observations(&mirror));
     assert_eq!(mirror.snapshot_steps(&bytes[1..]), None);
     let mut rng_b = rng.clone();
     for _ in 0..700 {
@@ -165,6 +173,12 @@ fn a_restored_snapshot_continues_bit_for_bit() {
         a, b,
         "the mirror diverged (interferer turns come from the restored generator)"
     );
+    // Back to the earlier state, onto a mirror 700 steps further on: every coverage count changes back.
+    mirror.restore_snapshot(&bytes).unwrap();
+    let mut again = World::new(Scenario::load("corridor").unwrap(), EnergyMode::Soft);
+    again.restore_snapshot(&bytes).unwrap();
+    assert_eq!(observations(&again), observations(&mirror));
+    assert!(observations(&again) != observations(&original));
     assert!(mirror.restore_snapshot(&bytes[1..]).is_err());
     let mut bad = bytes.clone();
     bad[0] ^= 1;

@@ -93,28 +93,73 @@ fn measure(batch: &mut WorldBatch, parallel: bool, observe: bool, seconds: f64) 
     }
 }
 
-/// Microseconds per snapshot write and per checked restore of `world`'s state, over about `seconds`.
-fn measure_snapshots(world: &mut World, seconds: f64) -> (f64, f64) {
-    let mut bytes = vec![0u8; world.snapshot_len()];
-    let budget = Duration::from_secs_f64(seconds / 2.0);
-    let time = |f: &mut dyn FnMut()| {
+/// What a snapshot costs, microseconds: written; restored (checked) onto a mirror one step behind, as an
+/// agent process restores each new state of a world it follows; and restored onto a mirror of another
+/// episode's state, which changes everything.
+struct SnapshotCosts {
+    write_us: f64,
+    restore_next_us: f64,
+    restore_other_us: f64,
+}
+
+/// Steps of the snapshot sequence the step-to-step restore cycles through.
+const SNAPSHOT_SEQUENCE: usize = 64;
+
+/// [`SnapshotCosts`] of `world` (already some steps into its episode) over about `seconds`, stepping it on
+/// with `act` to record consecutive snapshots.
+fn measure_snapshots(
+    world: &mut World,
+    mut act: impl FnMut(&World) -> Vec<Action>,
+    seconds: f64,
+) -> SnapshotCosts {
+    let len = world.snapshot_len();
+    let mut sequence = Vec::with_capacity(SNAPSHOT_SEQUENCE);
+    for _ in 0..SNAPSHOT_SEQUENCE {
+        let actions = act(world);
+        world.step(&actions);
+        let mut bytes = vec![0u8; len];
+        world.write_snapshot(&mut bytes);
+        sequence.push(bytes);
+    }
+    // Another episode's state: its start under another seed.
+    let other = {
+        let mut start = world.clone();
+        start.reset(world.seed() + 1);
+        let mut bytes = vec![0u8; len];
+        start.write_snapshot(&mut bytes);
+        bytes
+    };
+    let budget = Duration::from_secs_f64(seconds / 3.0);
+    let time = |f: &mut dyn FnMut(usize)| {
         let start = Instant::now();
-        let mut n = 0u64;
+        let mut n = 0usize;
         while start.elapsed() < budget {
             for _ in 0..16 {
-                f();
+                f(n);
+                n += 1;
             }
-            n += 16;
         }
         start.elapsed().as_secs_f64() * 1e6 / n as f64
     };
-    let write = time(&mut || world.write_snapshot(std::hint::black_box(&mut bytes)));
-    let mut copy = world.clone();
-    let restore = time(&mut || {
-        copy.restore_snapshot(std::hint::black_box(&bytes))
+    let mut out = vec![0u8; len];
+    let write_us = time(&mut |_| world.write_snapshot(std::hint::black_box(&mut out)));
+    let mut mirror = world.clone();
+    let restore = |mirror: &mut World, bytes: &[u8]| {
+        mirror
+            .restore_snapshot(std::hint::black_box(bytes))
             .expect("a world's own snapshot restores")
+    };
+    // One jump back per lap (the last snapshot to the first), as an episode's end is one in its length.
+    let restore_next_us = time(&mut |n| restore(&mut mirror, &sequence[n % SNAPSHOT_SEQUENCE]));
+    let restore_other_us = time(&mut |n| {
+        let bytes = if n % 2 == 0 { &other } else { &sequence[0] };
+        restore(&mut mirror, bytes)
     });
-    (write, restore)
+    SnapshotCosts {
+        write_us,
+        restore_next_us,
+        restore_other_us,
+    }
 }
 
 pub fn run(args: WorldBenchArgs) -> Result<()> {
@@ -171,28 +216,44 @@ pub fn run(args: WorldBenchArgs) -> Result<()> {
         column("scenario", "scenario", 0),
         column("snapshot_bytes", "bytes", 0),
         column("write_us", "write (us)", 2),
-        column("restore_us", "checked restore (us)", 2),
+        column(
+            "restore_next_us",
+            "checked restore, the next step's (us)",
+            2,
+        ),
+        column(
+            "restore_other_us",
+            "checked restore, another episode's (us)",
+            2,
+        ),
     ];
     report.table(
         "snapshots",
-        Some("snapshots, one thread (a world after 200 random steps)"),
+        Some(
+            "snapshots, one thread (a world after 200 random steps; restored onto a mirror one step behind, \
+             over 64 consecutive steps, and alternately onto another episode's start)",
+        ),
         SNAPSHOT_COLUMNS,
     );
     for (name, scenario) in names.iter().zip(scenarios) {
         let mut world = World::new(scenario, EnergyMode::Soft);
         let mut rng = ChaCha8Rng::seed_from_u64(7);
-        for _ in 0..200 {
-            let actions: Vec<Action> = (0..world.agent_count())
+        let mut act = |w: &World| -> Vec<Action> {
+            (0..w.agent_count())
                 .map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)])
-                .collect();
+                .collect()
+        };
+        for _ in 0..200 {
+            let actions = act(&world);
             world.step(&actions);
         }
-        let (write, restore) = measure_snapshots(&mut world, args.seconds);
+        let costs = measure_snapshots(&mut world, act, args.seconds);
         report.row(&[
             json!(name),
             json!(world.snapshot_len()),
-            json!(write),
-            json!(restore),
+            json!(costs.write_us),
+            json!(costs.restore_next_us),
+            json!(costs.restore_other_us),
         ]);
     }
     report.finish()
