@@ -93,17 +93,7 @@ impl StateObserver {
 
     /// The next state sample's part for world `world`, in order; `None` after `idle_exit` without one.
     pub fn next(&mut self, world: usize) -> Result<Option<Observed>, RuntimeError> {
-        self.next_into(world, Vec::new())
-    }
-
-    /// [`StateObserver::next`], its snapshot copied into `spare` (an earlier [`Observed::snapshot`] given
-    /// back): a recorder queues many states, and fresh buffers of a middle-size world's 25 KB each cost it
-    /// more in page faults than the rest of its work.
-    pub fn next_into(
-        &mut self,
-        world: usize,
-        mut spare: Vec<u8>,
-    ) -> Result<Option<Observed>, RuntimeError> {
+        let mut spare = Vec::new();
         let start = Instant::now();
         loop {
             if let Some(observed) = self.take_waiting(world, &mut spare)? {
@@ -118,8 +108,10 @@ impl StateObserver {
 
     /// Every state of world `world` waiting, in order, into `out`, after waiting for the first (`out` stays
     /// empty after `idle_exit` without one); up to a shutdown state, which comes last. Snapshots are copied
-    /// into buffers taken from `spares` (see [`StateObserver::next_into`]). One hand-over per poll instead
-    /// of one per state: a recorder's thread that takes them then wakes a thousand times a second at most.
+    /// into buffers taken from `spares` (earlier [`Observed::snapshot`]s given back: fresh buffers of a
+    /// middle-size world's 25 KB each cost a recorder more in page faults than the rest of its work). One
+    /// hand-over per poll instead of one per state: a recorder's thread that takes them then wakes a
+    /// thousand times a second at most.
     pub fn next_waiting(
         &mut self,
         world: usize,
