@@ -306,15 +306,12 @@ impl World {
             .zip(r.u32s(cells))
             .zip(&map.comm_coverable)
         {
-            // A division only where the count changed: from one step to the next, few cells do.
-            if *c != value {
-                *c = value;
-                *fraction = if total > 0 {
-                    value as f32 / total as f32
-                } else {
-                    0.0
-                };
-            }
+            *c = value;
+            *fraction = if total > 0 {
+                value as f32 / total as f32
+            } else {
+                0.0
+            };
         }
         let agents = self.collisions.len();
         for (c, value) in self.collisions.iter_mut().zip(r.u32s(agents)) {
@@ -325,20 +322,12 @@ impl World {
         let [terminated, truncated] = r.take::<2>();
         self.terminated = terminated != 0;
         self.truncated = truncated != 0;
-        let seed = r.u64();
+        self.seed = r.u64();
         let word_pos = u128::from_le_bytes(r.take());
         let stream = r.u64();
-        // The generator is rebuilt only when it differs: a mirror that follows a world sees it move only
-        // when the world draws (an interferer's turn), not every step.
-        if seed != self.seed
-            || stream != self.rng.get_stream()
-            || word_pos != self.rng.get_word_pos()
-        {
-            self.seed = seed;
-            self.rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed);
-            self.rng.set_stream(stream);
-            self.rng.set_word_pos(word_pos);
-        }
+        self.rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(self.seed);
+        self.rng.set_stream(stream);
+        self.rng.set_word_pos(word_pos);
         Ok(())
     }
 }
