@@ -480,22 +480,26 @@ fn cluster_up_supervises_restarts_a_killed_agent_and_goes_down() {
     );
 }
 
-#[test]
-fn cluster_up_ends_by_itself_after_its_episodes() {
-    let name = cluster("done");
-    let up = spawn(&[
+/// `tender cluster up` of star (`extra` added to its flags), run to its end: (success, stdout, stderr).
+fn cluster_up_to_the_end(label: &str, extra: &[&str]) -> (bool, String, String) {
+    let name = cluster(label);
+    let mut args = vec![
         "cluster",
         "up",
         "--name",
         &name,
         "--scenario",
         "star",
-        "--episodes",
-        "1",
         "--action-timeout",
         "5000",
-    ]);
-    let (ok, stdout, stderr) = finish(up, Duration::from_secs(120));
+    ];
+    args.extend_from_slice(extra);
+    finish(spawn(&args), Duration::from_secs(120))
+}
+
+#[test]
+fn cluster_up_ends_by_itself_after_its_episodes() {
+    let (ok, stdout, stderr) = cluster_up_to_the_end("done", &["--episodes", "1"]);
     assert!(ok, "{stderr}");
     assert!(
         stdout.contains("coverage 100.00%") && stdout.contains("misses per agent [0, 0, 0]"),
@@ -508,27 +512,20 @@ fn cluster_up_ends_by_itself_after_its_episodes() {
 #[test]
 fn cluster_up_brings_up_one_team_agent_pipelined_and_spinning() {
     // The fastest layout on two cores (docs/runtime.md): the world-server and one agent for the team.
-    let name = cluster("fast");
-    let up = spawn(&[
-        "cluster",
-        "up",
-        "--name",
-        &name,
-        "--scenario",
-        "star",
-        "--worlds",
-        "2",
-        "--episodes",
-        "2",
-        "--action-timeout",
-        "5000",
-        "--pipeline",
-        "--agents",
-        "team",
-        "--wake-up",
-        "spin:200",
-    ]);
-    let (ok, stdout, stderr) = finish(up, Duration::from_secs(120));
+    let (ok, stdout, stderr) = cluster_up_to_the_end(
+        "fast",
+        &[
+            "--worlds",
+            "2",
+            "--episodes",
+            "2",
+            "--pipeline",
+            "--agents",
+            "team",
+            "--wake-up",
+            "spin:200",
+        ],
+    );
     assert!(ok, "{stderr}");
     assert!(stderr.contains("up (2 processes)"), "{stderr}");
     assert_eq!(
