@@ -164,12 +164,8 @@ pub fn transforms(world: &World) -> FrameTransforms {
     }
 }
 
-/// The covered percentage per cell (`/coverage`): 0-100, or 255 where there is nothing to cover.
-pub fn coverage(world: &World) -> Grid {
-    CoverageGrid::new(world).grid(world)
-}
-
-/// The `/coverage` grid kept up to date between calls: each call counts only the points covered since the
+/// The `/coverage` grid, the covered percentage per cell (0-100, or 255 where there is nothing to cover),
+/// kept up to date between calls: each call counts only the points covered since the
 /// last (a live recorder draws the grid every 50 steps; a campus raster has ~10^5 points and its grid
 /// ~5 x 10^4 cells, too many to count anew each time).
 pub struct CoverageGrid {
@@ -182,7 +178,7 @@ pub struct CoverageGrid {
     covered: Vec<u32>,
     /// The world's coverage bits the counts were taken from.
     seen: Vec<u64>,
-    /// The grid's values (see [`coverage`]), as of `seen`.
+    /// The grid's values, as of `seen`.
     data: Vec<u8>,
 }
 
@@ -511,7 +507,8 @@ mod tests {
                             expected.as_slice(),
                             "{name}, episode {episode}, step {step}"
                         );
-                        assert_eq!(super::coverage(&world).data.as_ref(), expected.as_slice());
+                        let fresh = super::CoverageGrid::new(&world).grid(&world);
+                        assert_eq!(fresh.data.as_ref(), expected.as_slice());
                     }
                 }
                 assert!(world.covered_count() > 0, "{name}: nothing covered");

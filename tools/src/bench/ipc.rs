@@ -208,13 +208,7 @@ impl RolePlanning {
             }
         }
         let mean = messages.iter().sum::<f64>() / messages.len().max(1) as f64;
-        messages.sort_by(f64::total_cmp);
-        let p99 = messages
-            .get((messages.len() as f64 * 0.99) as usize)
-            .or(messages.last())
-            .copied()
-            .unwrap_or(f64::NAN);
-        (mean, p99)
+        (mean, quantile(messages, 0.99))
     }
 }
 
@@ -274,10 +268,17 @@ struct Pair {
 /// 1.5x on this 2-core machine (a star world per message steps at 14-36k a second from run to run).
 const RECORDER_PAIRS: usize = 3;
 
-/// The middle value (the upper one of an even count).
-fn median(mut values: Vec<f64>) -> f64 {
+/// The `q`-quantile: the value at index `len * q` once sorted (the upper middle of an even count for
+/// `q = 0.5`); NaN without any.
+fn quantile(mut values: Vec<f64>, q: f64) -> f64 {
     values.sort_by(f64::total_cmp);
-    values[values.len() / 2]
+    let at = ((values.len() as f64 * q) as usize).min(values.len().saturating_sub(1));
+    values.get(at).copied().unwrap_or(f64::NAN)
+}
+
+/// The middle value (the upper one of an even count).
+fn median(values: Vec<f64>) -> f64 {
+    quantile(values, 0.5)
 }
 
 /// What one cross-process measurement gave.
