@@ -33,8 +33,9 @@ use iceoryx2::prelude::*;
 
 /// Bumped on any change of a message layout or meaning; peers with another version are rejected.
 /// Version 2: `first_world` in the state, observation and action headers (a pipelining server sends each
-/// half of its batch in its own samples).
-pub const PROTOCOL_VERSION: u32 = 2;
+/// half of its batch in its own samples). Version 3: snapshots of layout `TWS2`, with the coverage digest
+/// that lets a mirror one step behind derive the coverage (`tender_world::Restored::NextStep`).
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// Header of a `state` sample.
 #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]

@@ -99,6 +99,26 @@ pub struct StepResult {
 
 const NOT_DOCKED: u8 = u8::MAX;
 
+/// The hash of raster point `point` (its bit index in the coverage bits) in [`World::coverage_digest`]:
+/// SplitMix64's output function (Steele, Lea and Flood, "Fast splittable pseudorandom number generators",
+/// OOPSLA 2014), so that nearby points get unrelated hashes.
+pub(crate) fn point_hash(point: usize) -> u64 {
+    let mut z = (point as u64).wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// What a restore that derives coverage overwrote (`World::journal`).
+#[derive(Clone, Debug, Default)]
+pub(crate) struct CoverageJournal {
+    pub(crate) active: bool,
+    /// (word index, its value before).
+    pub(crate) words: Vec<(usize, u64)>,
+    /// (coarse cell, its uncovered count and fraction before).
+    pub(crate) cells: Vec<(usize, u32, f32)>,
+}
+
 /// What stopped a move.
 enum Blocked {
     Wall,
@@ -134,6 +154,13 @@ pub struct World {
     pub(crate) covered_count: u64,
     pub(crate) comm_uncovered: Vec<u32>,
     pub(crate) comm_uncovered_fraction: Vec<f32>,
+    /// A fingerprint of the covered set: the XOR of [`point_hash`] over the covered points. Snapshots carry
+    /// it, so that a mirror one step behind can derive the next step's coverage from its own and tell that
+    /// it got the same bits (`World::restore_snapshot`).
+    pub(crate) coverage_digest: u64,
+    /// Coverage words and coarse cells as they were before a restore that derives coverage changed them,
+    /// to put back when the snapshot disagrees (recorded only while `journal.active`).
+    pub(crate) journal: CoverageJournal,
     // Bookkeeping.
     pub(crate) collisions: Vec<u32>,
     pub(crate) total_collisions: u64,
@@ -177,6 +204,8 @@ impl World {
             covered_count: 0,
             comm_uncovered: map.comm_coverable.clone(),
             comm_uncovered_fraction: vec![0.0; map.comm.len()],
+            coverage_digest: 0,
+            journal: CoverageJournal::default(),
             collisions: vec![0; m + n],
             total_collisions: 0,
             steps: 0,
@@ -238,6 +267,7 @@ impl World {
         self.coverage_credit.fill(0);
         self.covered.clear();
         self.covered_count = 0;
+        self.coverage_digest = 0;
         self.comm_uncovered
             .copy_from_slice(&self.map.comm_coverable);
         for (f, &c) in self
@@ -555,7 +585,7 @@ impl World {
 
     /// Covers the sample points within `radius` of `centre`; returns how many were newly covered and keeps
     /// the coarse uncovered counts current.
-    fn cover_disc(&mut self, centre: Vec2, radius: f32) -> u32 {
+    pub(crate) fn cover_disc(&mut self, centre: Vec2, radius: f32) -> u32 {
         let map = &self.map;
         let grid = &map.raster;
         let wpr = self.covered.words_per_row;
@@ -574,12 +604,23 @@ impl World {
                 if fresh == 0 {
                     continue;
                 }
+                if self.journal.active {
+                    self.journal.words.push((idx, self.covered.words[idx]));
+                }
                 self.covered.words[idx] |= fresh;
                 newly += fresh.count_ones();
                 while fresh != 0 {
                     let bit = fresh.trailing_zeros() as usize;
                     fresh &= fresh - 1;
+                    self.coverage_digest ^= point_hash(idx * 64 + bit);
                     let cell = comm_row + map.comm_col_of[word * 64 + bit] as usize;
+                    if self.journal.active {
+                        self.journal.cells.push((
+                            cell,
+                            self.comm_uncovered[cell],
+                            self.comm_uncovered_fraction[cell],
+                        ));
+                    }
                     // Saturating: a restored snapshot's per-cell counts are checked only in sum
                     // (`World::restore_snapshot`); in any world a step produced this never saturates.
                     self.comm_uncovered[cell] = self.comm_uncovered[cell].saturating_sub(1);
@@ -652,6 +693,7 @@ impl World {
                 while fresh != 0 {
                     let bit = fresh.trailing_zeros() as usize;
                     fresh &= fresh - 1;
+                    self.coverage_digest ^= point_hash(idx * 64 + bit);
                     let cell = comm_row + map.comm_col_of[word * 64 + bit] as usize;
                     self.comm_uncovered[cell] -= 1;
                     self.comm_uncovered_fraction[cell] =
@@ -801,6 +843,11 @@ impl World {
     }
     pub fn covered_count(&self) -> u64 {
         self.covered_count
+    }
+    /// The covered set's fingerprint: the XOR over covered points of a hash of each point's index in
+    /// [`World::covered`] (SplitMix64's output function). Equal sets have equal digests.
+    pub fn coverage_digest(&self) -> u64 {
+        self.coverage_digest
     }
     /// Covered fraction of the coverable points.
     pub fn coverage(&self) -> f64 {

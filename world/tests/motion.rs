@@ -3,7 +3,7 @@
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tender_world::{Action, EnergyMode, Scenario, World};
+use tender_world::{Action, EnergyMode, Restored, Scenario, World};
 
 fn assert_no_overlap(world: &World, step: u32) {
     let walls = &world.map().walls;
@@ -269,4 +269,138 @@ fn an_impossible_snapshot_is_refused_and_changes_nothing() {
         );
     }
     mirror.restore_snapshot(&good).unwrap();
+}
+
+fn snapshot_of(world: &World) -> Vec<u8> {
+    let mut bytes = vec![0u8; world.snapshot_len()];
+    world.write_snapshot(&mut bytes);
+    bytes
+}
+
+/// A mirror that follows a world step by step (as an agent process does) derives each step's coverage
+/// instead of reading it, and ends every step byte for byte the world's state, through dockings (hard
+/// energy on cuhksz-2) and an episode's reset.
+#[test]
+fn a_mirror_one_step_behind_derives_the_coverage_and_stays_the_same_world() {
+    let scenario = Scenario::load("cuhksz-2").unwrap();
+    let mut world = World::new(scenario.clone(), EnergyMode::Hard);
+    world.reset(11);
+    let mut mirror = World::new(scenario, EnergyMode::Hard);
+    assert_eq!(
+        mirror.restore_snapshot(&snapshot_of(&world)),
+        Ok(Restored::Full),
+        "a mirror of another episode reads everything"
+    );
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let (mut derived, mut credited, mut full) = (0, 0, 0);
+    for step in 0..1500 {
+        if step == 900 {
+            // A new episode: the mirror is not one step behind it.
+            world.reset(12);
+        }
+        let actions: Vec<Action> = (0..world.agent_count())
+            .map(|_| [rng.random_range(0.2..1.0), rng.random_range(-1.0..1.0)])
+            .collect();
+        if step != 900 {
+            world.step(&actions);
+        }
+        let bytes = snapshot_of(&world);
+        match mirror.restore_snapshot(&bytes).unwrap() {
+            Restored::NextStep => derived += 1,
+            Restored::Full => full += 1,
+        }
+        credited += u32::from(world.coverage_credit().iter().any(|&c| c > 0));
+        assert_eq!(snapshot_of(&mirror), bytes, "step {step}");
+        assert_eq!(mirror.coverage_digest(), world.coverage_digest());
+        if step % 100 == 0 {
+            let observations = |w: &World| {
+                let mut out = vec![0.0f32; w.observations_len()];
+                w.observe_all(&mut out);
+                out
+            };
+            assert_eq!(observations(&mirror), observations(&world), "step {step}");
+        }
+    }
+    assert_eq!(full, 1, "only the new episode's start is read in full");
+    assert_eq!(derived, 1499);
+    assert!(
+        credited > 500,
+        "steps that covered new points: {credited} (the derivation must be exercised)"
+    );
+}
+
+/// A snapshot of the next step that disagrees with the coverage the mirror derives is restored in full
+/// (and refused there if it is impossible), and a refused one changes nothing.
+#[test]
+fn a_next_step_snapshot_that_disagrees_is_read_in_full_or_refused_unchanged() {
+    let scenario = Scenario::load("corridor").unwrap();
+    let mut world = World::new(scenario.clone(), EnergyMode::Soft);
+    world.reset(2);
+    let mut mirror = World::new(scenario, EnergyMode::Soft);
+    let forward = vec![[1.0, 0.1]; world.agent_count()];
+    for _ in 0..30 {
+        world.step(&forward);
+    }
+    // The next step in which some worker covers new points.
+    let mut next = world.clone();
+    next.step(&forward);
+    while next.coverage_credit().iter().all(|&c| c == 0) {
+        world = next.clone();
+        next.step(&forward);
+    }
+    mirror.restore_snapshot(&snapshot_of(&world)).unwrap();
+    let before = snapshot_of(&mirror);
+    let good = snapshot_of(&next);
+    let worker = next.coverage_credit().iter().position(|&c| c > 0).unwrap();
+    let header = 5 * 4;
+    let credit_at = header + next.body_count() * 5 * 4 + worker * 21 + 17;
+    let digest_at = {
+        // The digest follows the coarse counts, which follow the covered count.
+        let needle = next.coverage_digest().to_le_bytes();
+        good.windows(8).rposition(|w| w == needle).unwrap()
+    };
+    let count_at = {
+        let needle = next.covered_count().to_le_bytes();
+        good.windows(8).rposition(|w| w == needle).unwrap()
+    };
+
+    // Another digest: the derived coverage does not match it, so the snapshot is read in full, as it is.
+    let mut other_digest = good.clone();
+    other_digest[digest_at] ^= 1;
+    let mut copy = mirror.clone();
+    assert_eq!(copy.restore_snapshot(&other_digest), Ok(Restored::Full));
+    assert_eq!(snapshot_of(&copy), other_digest);
+
+    // One more point credited and counted than the bits hold: derived coverage disagrees, and the full
+    // read refuses it; the mirror is as it was.
+    let mut overclaimed = good.clone();
+    let credit = u32::from_le_bytes(overclaimed[credit_at..credit_at + 4].try_into().unwrap());
+    overclaimed[credit_at..credit_at + 4].copy_from_slice(&(credit + 1).to_le_bytes());
+    let count = next.covered_count() + 1;
+    overclaimed[count_at..count_at + 8].copy_from_slice(&count.to_le_bytes());
+    let err = mirror
+        .restore_snapshot(&overclaimed)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("covered count"), "{err}");
+    assert_eq!(
+        snapshot_of(&mirror),
+        before,
+        "a refused snapshot changed the mirror"
+    );
+
+    // The true snapshot still derives.
+    assert_eq!(mirror.restore_snapshot(&good), Ok(Restored::NextStep));
+    assert_eq!(snapshot_of(&mirror), good);
+}
+
+#[test]
+fn a_snapshot_of_the_first_layout_is_refused_by_name() {
+    let world = World::new(Scenario::load("star").unwrap(), EnergyMode::Hard);
+    let mut old = snapshot_of(&world);
+    old[..4].copy_from_slice(b"TWS1");
+    old.truncate(old.len() - 8);
+    let mut mirror = world.clone();
+    let err = mirror.restore_snapshot(&old).unwrap_err().to_string();
+    assert!(err.contains("TWS1") && err.contains("TWS2"), "{err}");
 }

@@ -2,6 +2,7 @@
 //! observations, on one thread and on all cores (actions uniform random from a fixed seed); and what a
 //! snapshot costs to write and to restore (checked), which every agent process pays per world and step.
 
+use std::cell::Cell;
 use std::time::{Duration, Instant};
 
 use anyhow::Result;
@@ -10,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use serde_json::json;
 
 use tender_world::scenario::builtin_names;
-use tender_world::{Action, EnergyMode, Scenario, StepResult, World, WorldBatch};
+use tender_world::{Action, EnergyMode, Restored, Scenario, StepResult, World, WorldBatch};
 
 use super::{Column, Report, column};
 
@@ -94,11 +95,15 @@ fn measure(batch: &mut WorldBatch, parallel: bool, observe: bool, seconds: f64) 
 }
 
 /// What a snapshot costs, microseconds: written; restored (checked) onto a mirror one step behind, as an
-/// agent process restores each new state of a world it follows; and restored onto a mirror of another
-/// episode's state, which changes everything.
+/// agent process restores each new state of a world it follows (the coverage derived, not read:
+/// `tender_world::Restored::NextStep`); and restored onto a mirror of another episode's state, which
+/// changes everything and is read in full.
 struct SnapshotCosts {
     write_us: f64,
     restore_next_us: f64,
+    /// Of the restores onto a mirror one step behind, the share that derived the coverage (all but the
+    /// jump back at the end of each lap of the sequence, if the derivation works).
+    derived_share: f64,
     restore_other_us: f64,
 }
 
@@ -144,13 +149,17 @@ fn measure_snapshots(
     let mut out = vec![0u8; len];
     let write_us = time(&mut |_| world.write_snapshot(std::hint::black_box(&mut out)));
     let mut mirror = world.clone();
+    let (restores, derived) = (Cell::new(0u64), Cell::new(0u64));
     let restore = |mirror: &mut World, bytes: &[u8]| {
-        mirror
+        let how = mirror
             .restore_snapshot(std::hint::black_box(bytes))
-            .expect("a world's own snapshot restores")
+            .expect("a world's own snapshot restores");
+        restores.set(restores.get() + 1);
+        derived.set(derived.get() + u64::from(how == Restored::NextStep));
     };
     // One jump back per lap (the last snapshot to the first), as an episode's end is one in its length.
     let restore_next_us = time(&mut |n| restore(&mut mirror, &sequence[n % SNAPSHOT_SEQUENCE]));
+    let derived_share = derived.get() as f64 / restores.get() as f64;
     let restore_other_us = time(&mut |n| {
         let bytes = if n % 2 == 0 { &other } else { &sequence[0] };
         restore(&mut mirror, bytes)
@@ -158,6 +167,7 @@ fn measure_snapshots(
     SnapshotCosts {
         write_us,
         restore_next_us,
+        derived_share,
         restore_other_us,
     }
 }
@@ -221,6 +231,7 @@ pub fn run(args: WorldBenchArgs) -> Result<()> {
             "checked restore, the next step's (us)",
             2,
         ),
+        column("derived_share", "of those, coverage derived (share)", 3),
         column(
             "restore_other_us",
             "checked restore, another episode's (us)",
@@ -253,6 +264,7 @@ pub fn run(args: WorldBenchArgs) -> Result<()> {
             json!(world.snapshot_len()),
             json!(costs.write_us),
             json!(costs.restore_next_us),
+            json!(costs.derived_share),
             json!(costs.restore_other_us),
         ]);
     }

@@ -132,7 +132,7 @@ pub fn run(args: RecordArgs) -> Result<()> {
         world.steps()
     );
     let mut missed = 0u64;
-    // The state of the step after `world`'s, restored from the stream; swapped in when it follows on.
+    // A state that does not follow `world`'s (a new episode's, or a repeated one), restored to look at.
     let mut next = world.clone();
     let mut note = "episode finished";
     while !world.terminated() && !world.truncated() {
@@ -156,22 +156,40 @@ pub fn run(args: RecordArgs) -> Result<()> {
             note = "gap";
             break;
         }
-        next.restore_snapshot(&observed.snapshot)
-            .map_err(|e| anyhow::anyhow!("cluster {}: {e}", args.cluster))?;
+        // The usual case: the next state of the episode, restored onto the world one step behind it (its
+        // coverage derived, `tender_world::Restored::NextStep`).
+        let follows = world.snapshot_steps(&observed.snapshot) == Some(world.steps() + 1);
+        if follows {
+            let seed = world.seed();
+            world
+                .restore_snapshot(&observed.snapshot)
+                .map_err(|e| anyhow::anyhow!("cluster {}: {e}", args.cluster))?;
+            if world.seed() != seed {
+                bail!(
+                    "cluster {}: state {} is the next step of another episode",
+                    args.cluster,
+                    observed.server_step
+                );
+            }
+        } else {
+            next.restore_snapshot(&observed.snapshot)
+                .map_err(|e| anyhow::anyhow!("cluster {}: {e}", args.cluster))?;
+        }
         // The reader may be gone already (the server shut down): then the buffer is just dropped.
         let _ = recycle.send(std::mem::take(&mut observed.snapshot));
         // A pipelining server that stops on its step limit sends the first half's last state again in its
         // shutdown sample: nothing new to record.
-        if observed.shutdown && next.steps() == world.steps() && next.seed() == world.seed() {
+        if !follows
+            && observed.shutdown
+            && next.steps() == world.steps()
+            && next.seed() == world.seed()
+        {
             note = "server shut down";
             break;
         }
         // The server resets a world that ended before it publishes, so the episode's last state is not in
         // the stream: it is the one step simulated here (`tender replay --verify` checks it).
-        let follows = next.steps() == world.steps() + 1;
-        if follows {
-            std::mem::swap(&mut world, &mut next);
-        } else {
+        if !follows {
             world.step(&observed.applied);
         }
         recorder.record_step(&world, &observed.applied, None, Vec::new)?;
