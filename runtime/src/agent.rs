@@ -37,6 +37,11 @@ pub struct AgentStats {
     /// State samples rejected for another protocol version or scenario shape, and snapshots a driver could
     /// not restore.
     pub rejected: u64,
+    /// Time from the first state answered to the last answer sent.
+    pub active: Duration,
+    /// Of `active`, the time spent answering (restoring, planning, sending): the rest is waiting for the
+    /// server's next state. Near all of `active`: this agent is the bottleneck.
+    pub busy: Duration,
 }
 
 /// One state of the server's worlds, as a driver sees it.
@@ -221,6 +226,7 @@ pub fn run_driver<D: TeamDriver>(
     let mut last_server_check = Instant::now();
     // A state received while looking ahead, answered next.
     let mut ahead = None;
+    let mut first_state: Option<Instant> = None;
     loop {
         // The state to answer: the oldest waiting, unless the next one waiting is a newer state of the same
         // worlds (the older is then stale). A pipelining server has one state of each half of its batch in
@@ -272,6 +278,7 @@ pub fn run_driver<D: TeamDriver>(
             continue;
         };
         last_state = Instant::now();
+        let first_answer = *first_state.get_or_insert(last_state);
         let h: StateHeader = *sample.user_header();
         if h.protocol_version != config.protocol_version {
             return Err(RuntimeError::Cluster(
@@ -343,6 +350,8 @@ pub fn run_driver<D: TeamDriver>(
         ipc(notifier.notify(), "notify acted")?;
         last_answered = h.server_step;
         stats.answered += 1;
+        stats.busy += last_state.elapsed();
+        stats.active = first_answer.elapsed();
         if answer.stop {
             return Ok(stats);
         }

@@ -74,13 +74,20 @@ pub struct ServerStats {
     pub steps: u64,
     /// Action samples rejected for another protocol version or a wrong shape.
     pub rejected: u64,
-    /// Wall time from the first step's publication on (the wait for agents to attach excluded).
+    /// Wall time from the moment every group of worlds had its first answer (the agents' attaching and
+    /// their first answer's setup, such as building their planners, excluded).
     pub elapsed: Duration,
+    /// Of `steps`, those stepped before `elapsed` began (the first answer's groups): the rate is
+    /// `(steps - untimed_steps) / elapsed`.
+    pub untimed_steps: u64,
     /// Round trips (state published -> every role's actions in), microseconds, the first excluded: all of
     /// them up to [`ROUND_TRIP_SAMPLES`], beyond that a uniform sample of that many (sorted at the end).
     pub round_trips_us: Vec<f32>,
     /// Round trips seen (the sample's denominator).
     pub round_trips_seen: u64,
+    /// Of `elapsed`, the time spent gathering actions (waiting for the agents): the rest is the server's
+    /// own work (stepping, writing and publishing). Near all of `elapsed`: the agents are the bottleneck.
+    pub waiting: Duration,
     /// State of the sampling generator (xorshift64*).
     sample_state: u64,
 }
@@ -90,6 +97,11 @@ pub struct ServerStats {
 pub const ROUND_TRIP_SAMPLES: usize = 100_000;
 
 impl ServerStats {
+    /// World steps per second over `elapsed`.
+    pub fn rate(&self) -> f64 {
+        (self.steps - self.untimed_steps) as f64 / self.elapsed.as_secs_f64().max(1e-9)
+    }
+
     /// The `q`-quantile (0..1) of the round trips, microseconds.
     pub fn round_trip_quantile(&self, q: f64) -> Option<f32> {
         let n = self.round_trips_us.len();
@@ -338,7 +350,8 @@ pub fn run(
             } else {
                 config.action_timeout
             };
-            let deadline = Instant::now() + wait;
+            let gathering = Instant::now();
+            let deadline = gathering + wait;
             let mut answered = [false; 2];
             let group_actions = &mut actions[range.start * agents..range.end * agents];
             group_actions.fill([0.0, 0.0]);
@@ -425,12 +438,16 @@ pub fn run(
                 )?;
             }
             if step == 1 {
-                // Timing starts once the agents are attached.
-                if g == 0 {
+                // Timing starts once the agents are attached and have answered every group once: a
+                // pipelining server's second half is the agents' first look at those worlds, whose setup
+                // (a planner per world) is not a step's work.
+                if g + 1 == groups.len() {
                     start = Instant::now();
+                    stats.untimed_steps = stats.steps;
                 }
             } else {
                 stats.record_round_trip(published_at.elapsed().as_secs_f32() * 1e6);
+                stats.waiting += gathering.elapsed();
             }
             count_misses(&roles, answered, &mut misses[range.clone()]);
             finished += step_worlds(

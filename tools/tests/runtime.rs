@@ -155,10 +155,20 @@ fn a_pipelined_world_server_plays_every_episode_as_the_sequential_one() {
         let agents = agents(&name, "greedy");
         let (ok, stdout, stderr) = finish(server, Duration::from_secs(120));
         for a in agents {
-            let (agent_ok, _, agent_err) = finish(a, Duration::from_secs(30));
+            let (agent_ok, agent_out, agent_err) = finish(a, Duration::from_secs(30));
             assert!(agent_ok, "{agent_err}");
+            // Where an agent's time went: answering, or waiting for the server.
+            let busy: f64 = agent_out
+                .split("busy answering ")
+                .nth(1)
+                .and_then(|rest| rest.split('%').next())
+                .and_then(|n| n.parse().ok())
+                .unwrap_or_else(|| panic!("no busy share in {agent_out:?}"));
+            assert!((0.0..=100.0).contains(&busy), "{agent_out}");
         }
         assert!(ok, "{stderr}");
+        let waiting = json(&stdout)["waiting_for_agents"].as_f64().unwrap();
+        assert!(waiting > 0.0 && waiting < 1.0, "{stdout}");
         let mut episodes: Vec<serde_json::Value> =
             json(&stdout)["episodes"].as_array().unwrap().clone();
         assert_eq!(episodes.len(), 3, "{stdout}");

@@ -60,9 +60,13 @@ pub fn run(args: AgentArgs) -> Result<()> {
     let stats = agent::run(&config, |scenario| {
         args.planner.make(scenario).map_err(|e| format!("{e:#}"))
     })?;
+    let active = stats.active.as_secs_f64();
     println!(
-        "agent: answered {} steps, rejected {} state samples",
-        stats.answered, stats.rejected
+        "agent: answered {} steps, rejected {} state samples | busy answering {:.0}% of {active:.2} s (the rest \
+         waiting for the server)",
+        stats.answered,
+        stats.rejected,
+        100.0 * stats.busy.as_secs_f64() / active.max(1e-9)
     );
     Ok(())
 }

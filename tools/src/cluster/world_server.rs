@@ -78,6 +78,8 @@ struct Summary<'a> {
     world_steps_per_second: f64,
     round_trip_p50_us: Option<f32>,
     round_trip_p99_us: Option<f32>,
+    /// Share of `seconds` spent waiting for the agents' actions (the rest is stepping and publishing).
+    waiting_for_agents: f64,
     rejected_action_samples: u64,
 }
 
@@ -136,9 +138,10 @@ pub fn run(args: WorldServerArgs) -> Result<()> {
         }
     })?;
     let seconds = stats.elapsed.as_secs_f64();
-    let rate = stats.steps as f64 / seconds.max(1e-9);
+    let rate = stats.rate();
     let p50 = stats.round_trip_quantile(0.5);
     let p99 = stats.round_trip_quantile(0.99);
+    let waiting = stats.waiting.as_secs_f64() / seconds.max(1e-9);
     if args.json {
         let summary = Summary {
             cluster: &args.cluster,
@@ -150,15 +153,17 @@ pub fn run(args: WorldServerArgs) -> Result<()> {
             world_steps_per_second: rate,
             round_trip_p50_us: p50,
             round_trip_p99_us: p99,
+            waiting_for_agents: waiting,
             rejected_action_samples: stats.rejected,
         };
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         println!(
-            "world-server: {} world-steps in {seconds:.3} s ({rate:.0} per second) | round trip p50 {:.0} us p99 {:.0} us | {} rejected action samples",
+            "world-server: {} world-steps in {seconds:.3} s ({rate:.0} per second) | round trip p50 {:.0} us p99 {:.0} us | waiting for the agents {:.0}% of the time | {} rejected action samples",
             stats.steps,
             p50.unwrap_or(f32::NAN),
             p99.unwrap_or(f32::NAN),
+            100.0 * waiting,
             stats.rejected
         );
     }
