@@ -210,7 +210,10 @@ impl Recorder {
     ) -> Result<Recorder> {
         let options = mcap::WriteOptions::new()
             .library(format!("tender {}", env!("CARGO_PKG_VERSION")))
-            .emit_message_indexes(false);
+            .emit_message_indexes(false)
+            // zstd's fastest level: a quarter less CPU for the live recorder than the default (3), for
+            // files 3-4% larger (docs/data/recorder/recorder-cpu-zstd-level.md).
+            .compression_level(1);
         let mut writer = options
             .create(BufWriter::new(file))
             .with_context(|| format!("{}: cannot start the MCAP file", path.display()))?;
