@@ -154,11 +154,7 @@ fn a_restored_snapshot_continues_bit_for_bit() {
     assert_eq!(mirror.snapshot_steps(&bytes), Some(700));
     // What is derived from the snapshot, not in it (each coarse cell's uncovered fraction), agrees too:
     // the observations are the same.
-    let observations = |w: &World| {
-        let mut out = vec![0.0f32; w.observations_len()];
-        w.observe_all(&mut out);
-        out
-    };
+    let observations = observations_of;
     assert_eq!(observations(&original), observations(&mirror));
     assert_eq!(mirror.snapshot_steps(&bytes[1..]), None);
     let mut rng_b = rng.clone();
@@ -271,6 +267,13 @@ fn an_impossible_snapshot_is_refused_and_changes_nothing() {
     mirror.restore_snapshot(&good).unwrap();
 }
 
+/// Every agent's observation of `world`.
+fn observations_of(world: &World) -> Vec<f32> {
+    let mut out = vec![0.0f32; world.observations_len()];
+    world.observe_all(&mut out);
+    out
+}
+
 fn snapshot_of(world: &World) -> Vec<u8> {
     let mut bytes = vec![0u8; world.snapshot_len()];
     world.write_snapshot(&mut bytes);
@@ -278,8 +281,8 @@ fn snapshot_of(world: &World) -> Vec<u8> {
 }
 
 /// A mirror that follows a world step by step (as an agent process does) derives each step's coverage
-/// instead of reading it, and ends every step byte for byte the world's state, through dockings (hard
-/// energy on cuhksz-2) and an episode's reset.
+/// instead of reading it, and ends every step byte for byte the world's state (hard energy, cuhksz-2's
+/// eight agents), through an episode's reset.
 #[test]
 fn a_mirror_one_step_behind_derives_the_coverage_and_stays_the_same_world() {
     let scenario = Scenario::load("cuhksz-2").unwrap();
@@ -313,12 +316,11 @@ fn a_mirror_one_step_behind_derives_the_coverage_and_stays_the_same_world() {
         assert_eq!(snapshot_of(&mirror), bytes, "step {step}");
         assert_eq!(mirror.coverage_digest(), world.coverage_digest());
         if step % 100 == 0 {
-            let observations = |w: &World| {
-                let mut out = vec![0.0f32; w.observations_len()];
-                w.observe_all(&mut out);
-                out
-            };
-            assert_eq!(observations(&mirror), observations(&world), "step {step}");
+            assert_eq!(
+                observations_of(&mirror),
+                observations_of(&world),
+                "step {step}"
+            );
         }
     }
     assert_eq!(full, 1, "only the new episode's start is read in full");
