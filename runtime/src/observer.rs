@@ -23,6 +23,7 @@ pub struct Observed {
     pub missed: u64,
     pub shutdown: bool,
     pub mode: EnergyMode,
+    /// The state, empty if the caller's filter did not keep it ([`StateObserver::next_waiting`]).
     pub snapshot: Vec<u8>,
     /// Actions applied in the step that produced this state.
     pub applied: Vec<Action>,
@@ -32,9 +33,11 @@ pub struct StateObserver {
     _node: iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
     subscriber:
         iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, [u8], StateHeader>,
+    cluster: String,
     scenario: Scenario,
     idle_exit: Option<Duration>,
-    /// State samples rejected for another protocol version or shape.
+    /// State samples rejected for another protocol version or shape (not those of the other half of a
+    /// pipelining server's batch).
     pub rejected: u64,
     /// The `server_step` of the last sample received, of any world.
     last_received: Option<u64>,
@@ -79,6 +82,7 @@ impl StateObserver {
         Ok(StateObserver {
             _node: node,
             subscriber,
+            cluster: cluster.to_string(),
             scenario,
             idle_exit,
             rejected: 0,
@@ -96,7 +100,7 @@ impl StateObserver {
         let mut spare = Vec::new();
         let start = Instant::now();
         loop {
-            if let Some(observed) = self.take_waiting(world, &mut spare)? {
+            if let Some(observed) = self.take_waiting(world, &mut spare, &mut |_, _| true)? {
                 return Ok(Some(observed));
             }
             if self.idle_exit.is_some_and(|limit| start.elapsed() > limit) {
@@ -107,23 +111,31 @@ impl StateObserver {
     }
 
     /// Every state of world `world` waiting, in order, into `out`, after waiting for the first (`out` stays
-    /// empty after `idle_exit` without one); up to a shutdown state, which comes last. Snapshots are copied
-    /// into buffers taken from `spares` (earlier [`Observed::snapshot`]s given back: fresh buffers of a
-    /// middle-size world's 25 KB each cost a recorder more in page faults than the rest of its work). One
-    /// hand-over per poll instead of one per state: a recorder's thread that takes them then wakes a
-    /// thousand times a second at most.
+    /// empty after `idle_exit` without one); up to a shutdown state, which comes last. One hand-over per
+    /// poll instead of one per state: a recorder's thread that takes them then wakes a thousand times a
+    /// second at most.
+    ///
+    /// `keep(snapshot, shutdown)` says which states' snapshots to copy: the others come with an empty
+    /// [`Observed::snapshot`] (a recorder that draws every fifth state copies a fifth of them). Snapshots
+    /// are copied into buffers taken from `spares` (earlier [`Observed::snapshot`]s given back: fresh
+    /// buffers of a middle-size world's 25 KB each cost a recorder more in page faults than the rest of its
+    /// work).
     pub fn next_waiting(
         &mut self,
         world: usize,
         spares: &mut Vec<Vec<u8>>,
         out: &mut Vec<Observed>,
+        keep: &mut impl FnMut(&[u8], bool) -> bool,
     ) -> Result<(), RuntimeError> {
         let start = Instant::now();
         loop {
             loop {
                 let mut spare = spares.pop().unwrap_or_default();
-                let Some(observed) = self.take_waiting(world, &mut spare)? else {
+                let observed = self.take_waiting(world, &mut spare, keep)?;
+                if spare.capacity() > 0 {
                     spares.push(spare);
+                }
+                let Some(observed) = observed else {
                     break;
                 };
                 let shutdown = observed.shutdown;
@@ -140,11 +152,12 @@ impl StateObserver {
     }
 
     /// The next waiting state sample's part for world `world`, its snapshot moved out of `spare` (filled
-    /// first); `None` if no such sample is waiting.
+    /// first) if `keep` says so, else left empty; `None` if no such sample is waiting.
     fn take_waiting(
         &mut self,
         world: usize,
         spare: &mut Vec<u8>,
+        keep: &mut impl FnMut(&[u8], bool) -> bool,
     ) -> Result<Option<Observed>, RuntimeError> {
         while let Some(sample) = ipc(self.subscriber.receive(), "receive state")? {
             let h: StateHeader = *sample.user_header();
@@ -158,25 +171,36 @@ impl StateObserver {
             }
             self.last_received = Some(h.server_step);
             // A pipelining server sends each half of its batch in its own samples.
+            let end = h.first_world as usize + h.worlds as usize;
             let Some(index) = world
                 .checked_sub(h.first_world as usize)
                 .filter(|&i| i < h.worlds as usize)
             else {
-                if h.first_world == 0 {
-                    self.rejected += 1; // a batch without this world at all
+                // The second half, and the shutdown sample, end where the batch ends.
+                if world >= end && (h.first_world > 0 || h.shutdown != 0) {
+                    return Err(RuntimeError::Cluster(
+                        self.cluster.clone(),
+                        format!("its batch has {end} worlds: there is no world {world}"),
+                    ));
                 }
                 continue;
             };
             let bytes = &sample.payload()[index * block..(index + 1) * block];
             let (snapshot, actions) = bytes.split_at(h.snapshot_len as usize);
-            spare.clear();
-            spare.extend_from_slice(snapshot);
+            let shutdown = h.shutdown != 0;
+            let snapshot = if keep(snapshot, shutdown) {
+                spare.clear();
+                spare.extend_from_slice(snapshot);
+                std::mem::take(spare)
+            } else {
+                Vec::new()
+            };
             return Ok(Some(Observed {
                 server_step: h.server_step,
                 missed: std::mem::take(&mut self.missed),
-                shutdown: h.shutdown != 0,
+                shutdown,
                 mode: h.energy_mode(),
-                snapshot: std::mem::take(spare),
+                snapshot,
                 applied: crate::read_applied_actions(actions),
             }));
         }

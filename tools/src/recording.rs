@@ -33,7 +33,7 @@ use serde_json::{Value, json};
 use tender_world::files::WriteTarget;
 use tender_world::{Action, EnergyMode, World};
 
-use crate::scene::{self, SceneFrames, time_nanos};
+use crate::scene::{self, SceneFrames, step_nanos, time_nanos};
 use foxglove::schemas::{FrameTransforms, Grid, SceneUpdate};
 
 /// Format version of the file. Version 3 writes Foxglove's channels in protobuf (trails as segments,
@@ -158,6 +158,8 @@ pub struct Recorder {
     /// Actions of the steps not written yet (from step `pending_from` on).
     pending_actions: Vec<Vec<[messages::ExactF32; 2]>>,
     pending_from: u32,
+    /// Simulated nanoseconds per step ([`scene::step_nanos`]).
+    step_nanos: u64,
 }
 
 impl Recorder {
@@ -269,6 +271,7 @@ impl Recorder {
             buffer: Vec::new(),
             pending_actions: Vec::new(),
             pending_from: 0,
+            step_nanos: step_nanos(world),
         };
         let episode = json!({
             "recording_version": RECORDING_VERSION,
@@ -283,30 +286,26 @@ impl Recorder {
             "start_step": world.steps(),
             "start_snapshot": start.map(|b| base64::engine::general_purpose::STANDARD.encode(b)),
         });
-        recorder.write(world, recorder.channels.episode, &episode)?;
-        recorder.write_proto(world, recorder.channels.map, &scene::map(world))?;
+        let nanos = time_nanos(world);
+        recorder.write(nanos, recorder.channels.episode, &episode)?;
+        recorder.write_proto(nanos, recorder.channels.map, &scene::map(world))?;
         recorder.frame(world, &[])?;
         Ok(recorder)
     }
 
-    fn write(
-        &mut self,
-        world: &World,
-        channel: u16,
-        message: &impl serde::Serialize,
-    ) -> Result<()> {
+    fn write(&mut self, nanos: u64, channel: u16, message: &impl serde::Serialize) -> Result<()> {
         let mut data = std::mem::take(&mut self.buffer);
         data.clear();
         let encoded = serde_json::to_writer(&mut data, message);
         self.buffer = data;
         encoded?;
-        self.write_bytes(world, channel)
+        self.write_bytes(nanos, channel)
     }
 
     /// Writes one message of Foxglove's schemas, protobuf-encoded.
     fn write_proto(
         &mut self,
-        world: &World,
+        nanos: u64,
         channel: u16,
         message: &impl foxglove::Encode,
     ) -> Result<()> {
@@ -315,12 +314,11 @@ impl Recorder {
         let encoded = message.encode(&mut data);
         self.buffer = data;
         encoded.map_err(|e| anyhow::anyhow!("cannot encode a message: {e}"))?;
-        self.write_bytes(world, channel)
+        self.write_bytes(nanos, channel)
     }
 
-    /// Writes the message in `self.buffer` to `channel` at the world's time.
-    fn write_bytes(&mut self, world: &World, channel: u16) -> Result<()> {
-        let nanos = time_nanos(world);
+    /// Writes the message in `self.buffer` to `channel` at simulated time `nanos`.
+    fn write_bytes(&mut self, nanos: u64, channel: u16) -> Result<()> {
         let data = std::mem::take(&mut self.buffer);
         let sequence = self.sequence;
         let written = self.writer().write_to_known_channel(
@@ -339,27 +337,29 @@ impl Recorder {
     }
 
     fn frame(&mut self, world: &World, paths: &[(usize, Vec<Vec2>)]) -> Result<()> {
-        self.write_actions(world)?;
+        let nanos = time_nanos(world);
+        self.write_actions(nanos)?;
         let every_tenth = self
             .scene
             .frames()
             .is_multiple_of(scene::COVERAGE_EVERY_FRAMES);
-        self.write_proto(world, self.channels.tf, &scene::transforms(world))?;
+        self.write_proto(nanos, self.channels.tf, &scene::transforms(world))?;
         let frame = self.scene.frame(world);
-        self.write_proto(world, self.channels.scene, &frame)?;
+        self.write_proto(nanos, self.channels.scene, &frame)?;
         let metrics = metrics(world, self.last_reward);
-        self.write(world, self.channels.metrics, &metrics)?;
+        self.write(nanos, self.channels.metrics, &metrics)?;
         if every_tenth {
             let grid = self.scene.coverage(world);
-            self.write_proto(world, self.channels.coverage, &grid)?;
+            self.write_proto(nanos, self.channels.coverage, &grid)?;
             if !paths.is_empty() {
-                self.write_proto(world, self.channels.paths, &scene::paths(world, paths))?;
+                self.write_proto(nanos, self.channels.paths, &scene::paths(world, paths))?;
             }
         }
         Ok(())
     }
 
-    /// Records the actions the world was just stepped with (call after `World::step`).
+    /// Records the actions the world was just stepped with (call after `World::step`), and draws a frame
+    /// if the step is one of every `frame_every`.
     pub fn record_step(
         &mut self,
         world: &World,
@@ -368,16 +368,9 @@ impl Recorder {
         paths: impl FnOnce() -> Vec<(usize, Vec<Vec2>)>,
     ) -> Result<()> {
         self.last_reward = reward;
-        if self.pending_actions.is_empty() {
-            self.pending_from = world.steps();
-        }
-        self.pending_actions.push(
-            actions
-                .iter()
-                .map(|a| [messages::ExactF32(a[0]), messages::ExactF32(a[1])])
-                .collect(),
-        );
-        if world.steps().is_multiple_of(self.frame_every) {
+        let step = world.steps();
+        self.push_actions(step, actions)?;
+        if step.is_multiple_of(self.frame_every) {
             let paths = if self
                 .scene
                 .frames()
@@ -389,8 +382,41 @@ impl Recorder {
             };
             self.frame(world, &paths)?;
         }
-        if world.steps().is_multiple_of(FLUSH_STEPS) {
-            self.write_actions(world)?;
+        self.flush_at(step)
+    }
+
+    /// Records the actions of a step whose state is not drawn (`step` is the world's step count after it,
+    /// never a multiple of `frame_every`), without the world: a live recorder copies and restores only
+    /// the states it draws. Steps come in order, as with [`Recorder::record_step`].
+    pub fn record_actions(&mut self, step: u32, actions: &[Action]) -> Result<()> {
+        debug_assert!(!step.is_multiple_of(self.frame_every));
+        self.push_actions(step, actions)?;
+        self.flush_at(step)
+    }
+
+    fn push_actions(&mut self, step: u32, actions: &[Action]) -> Result<()> {
+        if self.pending_actions.is_empty() {
+            self.pending_from = step;
+        } else if self.pending_from + self.pending_actions.len() as u32 != step {
+            anyhow::bail!(
+                "{}: the actions of step {step} do not follow those of step {}",
+                self.path.display(),
+                self.pending_from + self.pending_actions.len() as u32 - 1
+            );
+        }
+        self.pending_actions.push(
+            actions
+                .iter()
+                .map(|a| [messages::ExactF32(a[0]), messages::ExactF32(a[1])])
+                .collect(),
+        );
+        Ok(())
+    }
+
+    /// Every [`FLUSH_STEPS`] steps, writes the actions and flushes the chunk.
+    fn flush_at(&mut self, step: u32) -> Result<()> {
+        if step.is_multiple_of(FLUSH_STEPS) {
+            self.write_actions(u64::from(step) * self.step_nanos)?;
             let file = self.path.display().to_string();
             self.writer()
                 .flush()
@@ -401,11 +427,12 @@ impl Recorder {
 
     /// Writes the final state, closes the file and moves it into place.
     pub fn finish(mut self, world: &World) -> Result<PathBuf> {
-        self.write_actions(world)?;
+        let nanos = time_nanos(world);
+        self.write_actions(nanos)?;
         let grid = self.scene.coverage(world);
-        self.write_proto(world, self.channels.coverage, &grid)?;
+        self.write_proto(nanos, self.channels.coverage, &grid)?;
         let state = final_state(world);
-        self.write(world, self.channels.final_state, &state)?;
+        self.write(nanos, self.channels.final_state, &state)?;
         let file = self.path.display().to_string();
         let mut writer = self.writer.take().expect("open until finish");
         writer
@@ -420,8 +447,8 @@ impl Recorder {
         Ok(self.path.clone())
     }
 
-    /// Writes the actions of the steps since the last `/actions` message, if any.
-    fn write_actions(&mut self, world: &World) -> Result<()> {
+    /// Writes the actions of the steps since the last `/actions` message, if any, at time `nanos`.
+    fn write_actions(&mut self, nanos: u64) -> Result<()> {
         if self.pending_actions.is_empty() {
             return Ok(());
         }
@@ -430,7 +457,7 @@ impl Recorder {
             first_step: self.pending_from,
             steps: &steps,
         };
-        let written = self.write(world, self.channels.actions, &message);
+        let written = self.write(nanos, self.channels.actions, &message);
         self.pending_actions = steps;
         self.pending_actions.clear();
         written
@@ -478,6 +505,15 @@ mod tests {
     /// What replay does with an action component: a JSON number parsed to `f64`, cast to `f32`.
     fn read_back(text: &str) -> f32 {
         serde_json::from_str::<f64>(text).unwrap() as f32
+    }
+
+    #[test]
+    fn a_final_state_reads_back_exactly() {
+        // serde_json's default parser read this coverage back one ulp off (as 0.9490511551155116), and
+        // `tender replay --verify` failed a correct recording.
+        let state = serde_json::json!({ "coverage": 4601.0f64 / 4848.0 });
+        let back: serde_json::Value = serde_json::from_str(&state.to_string()).unwrap();
+        assert_eq!(back, state);
     }
 
     #[test]

@@ -334,20 +334,20 @@ pub fn replay(args: ReplayArgs) -> Result<()> {
         };
         let replayed = final_state(&world);
         if &replayed != recorded {
-            let keys = [
-                "steps",
-                "terminated",
-                "covered_count",
-                "positions",
-                "headings",
-                "energies",
-                "collisions",
-            ];
+            // The first field that differs, in the order `final_state` writes them.
+            let keys = replayed
+                .as_object()
+                .map(|o| o.keys().cloned().collect::<Vec<_>>());
             let first = keys
-                .iter()
-                .find(|k| replayed[**k] != recorded[**k])
-                .unwrap_or(&"state");
-            bail!("{file}: verify FAILED: the re-simulated `{first}` differs from the recording");
+                .unwrap_or_default()
+                .into_iter()
+                .find(|k| replayed[k.as_str()] != recorded[k.as_str()])
+                .unwrap_or_else(|| "state".to_string());
+            bail!(
+                "{file}: verify FAILED: the re-simulated `{first}` differs from the recording ({} against {})",
+                replayed[first.as_str()],
+                recorded[first.as_str()]
+            );
         }
         println!("verify: OK, the re-simulated final state matches the recording bit for bit");
     }

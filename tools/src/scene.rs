@@ -32,8 +32,12 @@ const GRID_CELLS: usize = 60_000;
 /// A message's log time, simulated time in nanoseconds: whole steps of `dt` rounded to the microsecond
 /// (`dt = 0.1` read as an `f32` is 0.100000001 s; the viewer's clock needs no nanoseconds of it).
 pub fn time_nanos(world: &World) -> u64 {
-    let step_micros = (f64::from(world.scenario().sim.dt) * 1e6).round() as u64;
-    u64::from(world.steps()) * step_micros * 1000
+    u64::from(world.steps()) * step_nanos(world)
+}
+
+/// One step's share of [`time_nanos`].
+pub fn step_nanos(world: &World) -> u64 {
+    (f64::from(world.scenario().sim.dt) * 1e6).round() as u64 * 1000
 }
 
 fn timestamp(nanos: u64) -> Timestamp {

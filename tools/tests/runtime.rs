@@ -433,6 +433,165 @@ fn live_recording_attempt(label: &str, server_args: &[&str], world: &str) -> boo
 }
 
 #[test]
+fn a_live_recorder_records_every_episode_until_shutdown_drawing_every_fifth_state_as_every_one() {
+    let attempts: Vec<bool> = (0..RECORDING_ATTEMPTS)
+        .map(every_episode_attempt)
+        .take_while(|&whole| !whole)
+        .collect();
+    assert!(
+        attempts.len() < RECORDING_ATTEMPTS,
+        "every attempt of {RECORDING_ATTEMPTS} fell behind"
+    );
+}
+
+/// Two recorders of world 1 of a pipelined star cluster, until the server stops after five episodes: one
+/// drawing every state (each restored), one every fifth (only those copied and restored, the rest
+/// kept as actions). Both must write one file per episode of that world, the same actions and final
+/// states, the server's T_finish, and each file must verify. False if a recorder fell behind.
+fn every_episode_attempt(attempt: usize) -> bool {
+    let name = cluster(&format!("record-all-{attempt}"));
+    let dir = common::temp_dir(&format!("live-all-{attempt}"));
+    let server = world_server_with(
+        &name,
+        "star",
+        "5000",
+        &["--worlds", "2", "--episodes", "5", "--pipeline"],
+    );
+    let recorder = |label: &str, every: &str| {
+        let out = dir.join(format!("{label}-{{episode}}.mcap"));
+        spawn(&[
+            "record",
+            "--cluster",
+            &name,
+            "--world",
+            "1",
+            "--episodes",
+            "0",
+            "--record-every",
+            every,
+            "--out",
+            out.to_str().unwrap(),
+            "--idle-exit",
+            "20",
+            "--json",
+        ])
+    };
+    let (every_state, every_fifth) = (recorder("every-state", "1"), recorder("every-fifth", "5"));
+    std::thread::sleep(Duration::from_millis(300));
+    let agents = agents(&name, "greedy");
+    let (ok, served, stderr) = finish(server, Duration::from_secs(120));
+    assert!(ok, "{stderr}");
+    for agent in agents {
+        finish(agent, Duration::from_secs(30));
+    }
+    let results = |recorder| {
+        let (ok, out, stderr) = finish(recorder, Duration::from_secs(60));
+        assert!(ok, "{out}{stderr}");
+        out.lines().map(json).collect::<Vec<_>>()
+    };
+    let (dense, sparse) = (results(every_state), results(every_fifth));
+    if dense.iter().chain(&sparse).any(fell_behind) {
+        std::fs::remove_dir_all(dir).unwrap();
+        return false;
+    }
+    let served = json(&served);
+    let finished: Vec<_> = served["episodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["world"] == 1)
+        .collect();
+    assert!(finished.len() >= 2, "{served}");
+    // Every episode of world 1 the server finished, then the one it was in when it stopped.
+    assert_eq!(dense.len(), finished.len() + 1, "{dense:?} vs {served}");
+    for results in [&dense, &sparse] {
+        assert_eq!(results.len(), dense.len(), "{results:?} vs {dense:?}");
+        for recorded in results.iter() {
+            // The other half's samples are not this world's, not rejected ones.
+            assert_eq!(recorded["rejected_samples"], 0, "{recorded}");
+        }
+        for (recorded, episode) in results.iter().zip(&finished) {
+            assert_eq!(recorded["ended"], "episode finished", "{recorded}");
+            assert_eq!(
+                recorded["t_finish"], episode["t_finish"],
+                "{recorded} vs {episode}"
+            );
+        }
+        assert_eq!(
+            results.last().unwrap()["ended"],
+            "server shut down",
+            "{results:?}"
+        );
+    }
+    for (d, s) in dense.iter().zip(&sparse) {
+        assert_eq!(d["steps"], s["steps"], "{d} vs {s}");
+        let read = |r: &serde_json::Value| {
+            let path = r["recording"].as_str().unwrap();
+            let (ok, replayed, stderr) = tender(&["replay", path, "--verify"]);
+            assert!(
+                ok && replayed.contains("verify: OK"),
+                "{path}: {replayed}{stderr}"
+            );
+            tender_tools::replay::read(std::path::Path::new(path)).unwrap()
+        };
+        let (d, s) = (read(d), read(s));
+        assert_eq!(d.actions, s.actions);
+        assert_eq!(d.final_state, s.final_state);
+        assert_eq!(d.episode["seed"], s.episode["seed"]);
+    }
+    std::fs::remove_dir_all(dir).unwrap();
+    true
+}
+
+#[test]
+fn a_live_recorder_of_a_world_the_cluster_does_not_have_says_so() {
+    let name = cluster("record-no-world");
+    let server = world_server_with(&name, "star", "5000", &["--worlds", "2", "--pipeline"]);
+    let recorder = spawn(&[
+        "record",
+        "--cluster",
+        &name,
+        "--world",
+        "2",
+        "--out",
+        "/dev/null/never.mcap",
+        "--idle-exit",
+        "20",
+    ]);
+    std::thread::sleep(Duration::from_millis(300));
+    let agents = agents(&name, "greedy");
+    let (ok, _, stderr) = finish(server, Duration::from_secs(120));
+    assert!(ok, "{stderr}");
+    for agent in agents {
+        finish(agent, Duration::from_secs(30));
+    }
+    let (ok, out, stderr) = finish(recorder, Duration::from_secs(30));
+    assert!(!ok, "{out}");
+    assert!(
+        stderr.contains(&name) && stderr.contains("no world 2"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn a_live_recorder_of_several_episodes_needs_a_numbered_path() {
+    let (ok, out, stderr) = tender(&[
+        "record",
+        "--cluster",
+        "never-started",
+        "--episodes",
+        "3",
+        "--out",
+        "live.mcap",
+    ]);
+    assert!(!ok, "{out}");
+    assert!(
+        stderr.contains("--out live.mcap") && stderr.contains("{episode}"),
+        "{stderr}"
+    );
+}
+
+#[test]
 fn cluster_up_supervises_restarts_a_killed_agent_and_goes_down() {
     let name = cluster("up");
     let up = spawn(&[

@@ -25,5 +25,5 @@ pub use observe::{
     COMMUNICATION_SIZE, ObservationLayout, ObservationOptions, PERCEPTION_SIZE, ZERO_RANGE_LEN,
 };
 pub use scenario::{CoverReward, EnergyPenalty, Scenario, ScenarioError};
-pub use snapshot::{Restored, SnapshotError};
+pub use snapshot::{Restored, SnapshotError, StepReader};
 pub use world::{Action, BodyKind, EnergyMode, RewardParts, Role, StepResult, World};

@@ -134,6 +134,26 @@ const CREDIT_AT: usize = 4 + 1 + 8 + 4;
 const TAIL_LEN: usize = 8 + 4 + 1 + 1 + 8 + 16 + 8;
 
 /// Where each part of a snapshot starts, for one world's shape.
+/// Reads the steps count of a snapshot of one world's shape without the world (a live recorder's reader
+/// thread uses it to copy only the states it draws): [`World::snapshot_step_reader`].
+#[derive(Clone, Copy, Debug)]
+pub struct StepReader {
+    len: usize,
+    at: usize,
+}
+
+impl StepReader {
+    /// The steps count of `bytes`, if they are a snapshot of the world's length and layout version.
+    pub fn steps(&self, bytes: &[u8]) -> Option<u32> {
+        if bytes.len() != self.len || bytes[..4] != MAGIC.to_le_bytes() {
+            return None;
+        }
+        Some(u32::from_le_bytes(
+            bytes[self.at..self.at + 4].try_into().ok()?,
+        ))
+    }
+}
+
 struct Layout {
     bodies: usize,
     workers: usize,
@@ -319,13 +339,16 @@ impl World {
     /// The step count a snapshot of this scenario holds, read without restoring it (a viewer that draws
     /// every few steps looks at each state's count first); `None` for bytes of another length or magic.
     pub fn snapshot_steps(&self, bytes: &[u8]) -> Option<u32> {
+        self.snapshot_step_reader().steps(bytes)
+    }
+
+    /// What [`World::snapshot_steps`] needs of this world, for a thread without one.
+    pub fn snapshot_step_reader(&self) -> StepReader {
         let layout = self.snapshot_layout();
-        if bytes.len() != layout.len || bytes[..4] != MAGIC.to_le_bytes() {
-            return None;
+        StepReader {
+            len: layout.len,
+            at: layout.steps,
         }
-        Some(u32::from_le_bytes(
-            bytes[layout.steps..layout.steps + 4].try_into().ok()?,
-        ))
     }
 
     /// Replaces this world's dynamic state with a snapshot of a world of the same scenario. A snapshot of

@@ -379,7 +379,14 @@ fn cross_process_rate(c: Cluster) -> Result<Measured> {
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()?;
-    let recording = std::env::temp_dir().join(format!("{cluster}.mcap"));
+    // The recorder records every episode of world 0 for as long as the server runs, one file each, into a
+    // folder removed afterwards.
+    let recordings = std::env::temp_dir().join(format!("{cluster}-recordings"));
+    if recorder {
+        std::fs::create_dir_all(&recordings)
+            .with_context(|| format!("{}: cannot create", recordings.display()))?;
+    }
+    let recording = recordings.join("episode-{episode}.mcap");
     let recorder = recorder
         .then(|| {
             Command::new(&exe)
@@ -387,8 +394,10 @@ fn cross_process_rate(c: Cluster) -> Result<Measured> {
                     "record",
                     "--cluster",
                     &cluster,
+                    "--episodes",
+                    "0",
                     "--out",
-                    recording.to_str().unwrap_or("bench.mcap"),
+                    recording.to_str().unwrap_or("episode-{episode}.mcap"),
                 ])
                 .stdout(Stdio::null())
                 .stderr(Stdio::piped())
@@ -424,7 +433,7 @@ fn cross_process_rate(c: Cluster) -> Result<Measured> {
     for mut a in agents.into_iter().chain(recorder) {
         let _ = a.wait();
     }
-    let _ = std::fs::remove_file(&recording);
+    let _ = std::fs::remove_dir_all(&recordings);
     let text = String::from_utf8_lossy(&out.stdout);
     if !out.status.success() {
         anyhow::bail!(
@@ -597,7 +606,7 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
     report.table(
         "recorder",
         Some(&format!(
-            "Live recorder (`tender record --cluster`) attached, observations not published, world 0 recorded, {} agent processes, the server pipelined with 2 or more worlds, the agents started once the recorder records (its start, building the map, is not measured); medians of {RECORDER_PAIRS} runs without and with it, alternating (the ratio is the median of each pair's ratio; CPU is all processes' user + system time per step of the batch):",
+            "Live recorder (`tender record --cluster`) attached, observations not published, world 0 recorded, {} agent processes, the server pipelined with 2 or more worlds, the agents started once the recorder records (its start, building the map, is not measured), every episode of the run recorded; medians of {RECORDER_PAIRS} runs without and with it, alternating (the ratio is the median of each pair's ratio; CPU is all processes' user + system time per step of the batch):",
             recorder_agents(&args.agents)
         )),
         RECORDER,
