@@ -62,35 +62,43 @@ pub(crate) mod messages {
         pub collisions: u64,
         pub recharges: u32,
     }
-    /// The actions of the steps since the last message: replay must read back the very f32 the world was
-    /// stepped with ([`ExactF32`]).
-    #[derive(Serialize)]
-    pub struct Actions<'a> {
-        pub first_step: u32,
-        pub steps: &'a [Vec<[ExactF32; 2]>],
-    }
-    /// An `f32` written as the shortest text that reads back as the same `f32` the way replay reads it
-    /// (`serde_json` parses a number to `f64`, then it is cast to `f32`; the cast rounds a second time, so
-    /// the shortest `f32` text is checked by reading it back, and written as the exact `f64` text of the
-    /// value where the check fails). Both are plain JSON numbers: version-2 readers read either.
-    #[derive(Clone, Copy)]
-    pub struct ExactF32(pub f32);
-    impl Serialize for ExactF32 {
-        fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
-            let v = self.0;
-            // An f32's JSON text is at most 16 bytes ("-1.1754944e-38").
-            let mut text = [0u8; 32];
-            let mut cursor = std::io::Cursor::new(&mut text[..]);
-            let short_reads_back = serde_json::to_writer(&mut cursor, &v).is_ok() && {
-                let len = cursor.position() as usize;
-                serde_json::from_slice::<f64>(&text[..len])
-                    .is_ok_and(|back| (back as f32).to_bits() == v.to_bits())
-            };
-            if short_reads_back {
-                serializer.serialize_f32(v)
-            } else {
-                serializer.serialize_f64(f64::from(v))
+    /// `/actions`: the actions of the steps since the last message, `{"first_step":N,"steps":[[[v,w],
+    /// ...],...]}` (one list of `[linear, angular]` per step), written by hand: it is most of what a
+    /// recording writes per step. Replay must read back the very f32 the world was stepped with
+    /// ([`write_exact_f32`]).
+    pub fn write_actions(out: &mut Vec<u8>, first_step: u32, agents: usize, actions: &[[f32; 2]]) {
+        use std::io::Write as _;
+        let _ = write!(out, "{{\"first_step\":{first_step},\"steps\":[");
+        for (i, step) in actions.chunks(agents.max(1)).enumerate() {
+            out.extend_from_slice(if i == 0 { b"[" } else { b",[" });
+            for (j, [v, w]) in step.iter().enumerate() {
+                out.extend_from_slice(if j == 0 { b"[" } else { b",[" });
+                write_exact_f32(out, *v);
+                out.push(b',');
+                write_exact_f32(out, *w);
+                out.push(b']');
             }
+            out.push(b']');
+        }
+        out.extend_from_slice(b"]}");
+    }
+
+    /// Appends `v` as the shortest text that reads back as the same `f32` the way replay reads it
+    /// (`serde_json` parses a number to the nearest `f64`, then it is cast to `f32`; the cast rounds a
+    /// second time, so the shortest `f32` text is checked by reading it back the same way, and written as
+    /// the exact `f64` text of the value where the check fails). Both are plain JSON numbers: version-2
+    /// readers read either.
+    pub fn write_exact_f32(out: &mut Vec<u8>, v: f32) {
+        let start = out.len();
+        let _ = serde_json::to_writer(&mut *out, &v);
+        // Rust's parser rounds to the nearest `f64`, as serde_json's does with `float_roundtrip`.
+        let reads_back = std::str::from_utf8(&out[start..])
+            .ok()
+            .and_then(|text| text.parse::<f64>().ok())
+            .is_some_and(|back| (back as f32).to_bits() == v.to_bits());
+        if !reads_back {
+            out.truncate(start);
+            let _ = serde_json::to_writer(&mut *out, &f64::from(v));
         }
     }
 }
@@ -155,9 +163,10 @@ pub struct Recorder {
     last_reward: Option<f32>,
     /// The last message's bytes, its allocation kept for the next.
     buffer: Vec<u8>,
-    /// Actions of the steps not written yet (from step `pending_from` on).
-    pending_actions: Vec<Vec<[messages::ExactF32; 2]>>,
+    /// Actions of the steps not written yet (from step `pending_from` on), `agents` per step.
+    pending_actions: Vec<[f32; 2]>,
     pending_from: u32,
+    agents: usize,
     /// Simulated nanoseconds per step ([`scene::step_nanos`]).
     step_nanos: u64,
 }
@@ -271,6 +280,7 @@ impl Recorder {
             buffer: Vec::new(),
             pending_actions: Vec::new(),
             pending_from: 0,
+            agents: world.agent_count(),
             step_nanos: step_nanos(world),
         };
         let episode = json!({
@@ -395,21 +405,25 @@ impl Recorder {
     }
 
     fn push_actions(&mut self, step: u32, actions: &[Action]) -> Result<()> {
-        if self.pending_actions.is_empty() {
+        let pending = (self.pending_actions.len() / self.agents.max(1)) as u32;
+        if pending == 0 {
             self.pending_from = step;
-        } else if self.pending_from + self.pending_actions.len() as u32 != step {
+        } else if self.pending_from + pending != step {
             anyhow::bail!(
                 "{}: the actions of step {step} do not follow those of step {}",
                 self.path.display(),
-                self.pending_from + self.pending_actions.len() as u32 - 1
+                self.pending_from + pending - 1
             );
         }
-        self.pending_actions.push(
-            actions
-                .iter()
-                .map(|a| [messages::ExactF32(a[0]), messages::ExactF32(a[1])])
-                .collect(),
-        );
+        if actions.len() != self.agents {
+            anyhow::bail!(
+                "{}: {} actions for step {step}, the world has {} agents",
+                self.path.display(),
+                actions.len(),
+                self.agents
+            );
+        }
+        self.pending_actions.extend_from_slice(actions);
         Ok(())
     }
 
@@ -452,15 +466,17 @@ impl Recorder {
         if self.pending_actions.is_empty() {
             return Ok(());
         }
-        let steps = std::mem::take(&mut self.pending_actions);
-        let message = messages::Actions {
-            first_step: self.pending_from,
-            steps: &steps,
-        };
-        let written = self.write(nanos, self.channels.actions, &message);
-        self.pending_actions = steps;
+        let mut data = std::mem::take(&mut self.buffer);
+        data.clear();
+        messages::write_actions(
+            &mut data,
+            self.pending_from,
+            self.agents,
+            &self.pending_actions,
+        );
+        self.buffer = data;
         self.pending_actions.clear();
-        written
+        self.write_bytes(nanos, self.channels.actions)
     }
 
     fn writer(&mut self) -> &mut mcap::Writer<BufWriter<File>> {
@@ -500,7 +516,7 @@ pub fn final_state(world: &World) -> Value {
 
 #[cfg(test)]
 mod tests {
-    use super::messages::ExactF32;
+    use super::messages::{write_actions, write_exact_f32};
 
     /// What replay does with an action component: a JSON number parsed to `f64`, cast to `f32`.
     fn read_back(text: &str) -> f32 {
@@ -514,6 +530,23 @@ mod tests {
         let state = serde_json::json!({ "coverage": 4601.0f64 / 4848.0 });
         let back: serde_json::Value = serde_json::from_str(&state.to_string()).unwrap();
         assert_eq!(back, state);
+    }
+
+    #[test]
+    fn an_actions_message_is_the_json_replay_reads() {
+        let actions = [[0.5f32, -1.0], [0.1, 0.0], [1e-45, f32::MAX], [-0.0, 0.3]];
+        let mut out = Vec::new();
+        write_actions(&mut out, 7, 2, &actions);
+        let message: serde_json::Value = serde_json::from_slice(&out).unwrap();
+        assert_eq!(message["first_step"], 7);
+        let steps: Vec<Vec<[f32; 2]>> = serde_json::from_value(message["steps"].clone()).unwrap();
+        let bits = |a: &[[f32; 2]]| a.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(steps.len(), 2);
+        assert_eq!(bits(&steps.concat()), bits(&actions));
+        assert_eq!(
+            String::from_utf8(out).unwrap(),
+            r#"{"first_step":7,"steps":[[[0.5,-1.0],[0.1,0.0]],[[1e-45,3.4028235e+38],[-0.0,0.3]]]}"#
+        );
     }
 
     #[test]
@@ -534,7 +567,9 @@ mod tests {
         ];
         let random = (0..400_000).map(|_| f32::from_bits(rng.random::<u32>()));
         for v in special.into_iter().chain(random).filter(|v| v.is_finite()) {
-            let text = serde_json::to_string(&ExactF32(v)).unwrap();
+            let mut bytes = Vec::new();
+            write_exact_f32(&mut bytes, v);
+            let text = String::from_utf8(bytes).unwrap();
             assert_eq!(
                 read_back(&text).to_bits(),
                 v.to_bits(),

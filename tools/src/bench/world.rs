@@ -172,6 +172,103 @@ fn measure_snapshots(
     }
 }
 
+/// What writing a recording costs, per step of an episode in one process.
+struct RecordingCosts {
+    /// CPU of the whole process (the mcap crate's compression threads too) per step, over a run that
+    /// records against the same run without.
+    cpu_us: f64,
+    /// Of that, time spent in [`Recorder::record_step`] on the stepping thread.
+    calling_thread_us: f64,
+    bytes_per_step: f64,
+}
+
+/// Steps of one recorded run of [`measure_recording`].
+const RECORDING_STEPS: u32 = 2000;
+/// Runs with and without the recorder, alternating; the medians are reported.
+const RECORDING_ROUNDS: usize = 5;
+
+/// CPU time (user + system) of this process so far, all threads, in seconds.
+fn process_cpu_seconds() -> f64 {
+    // SAFETY: `getrusage` writes one `rusage` struct into the zeroed one we own; no other memory is touched.
+    let usage = unsafe {
+        let mut usage: libc::rusage = std::mem::zeroed();
+        libc::getrusage(libc::RUSAGE_SELF, &mut usage);
+        usage
+    };
+    let seconds = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    seconds(usage.ru_utime) + seconds(usage.ru_stime)
+}
+
+/// [`RecordingCosts`] of `scenario`: [`RECORDING_STEPS`] steps of random actions from one seed, frames
+/// every 5 steps (the default of `tender run --record` and `tender record`), written to a temporary file.
+fn measure_recording(scenario: &Scenario) -> Result<RecordingCosts> {
+    let map_built = World::new(scenario.clone(), EnergyMode::Soft);
+    let path = std::env::temp_dir().join(format!(
+        "tender-bench-recording-{}.mcap",
+        std::process::id()
+    ));
+    let run = |record: bool| -> Result<(f64, f64, u64)> {
+        let mut world = World::with_map(
+            map_built.scenario_arc().clone(),
+            map_built.map_arc().clone(),
+            EnergyMode::Soft,
+        );
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut recorder = record
+            .then(|| crate::recording::Recorder::create(&path, &world, "bench", 5, None))
+            .transpose()?;
+        let mut in_recorder = Duration::ZERO;
+        let cpu = process_cpu_seconds();
+        for _ in 0..RECORDING_STEPS {
+            let actions: Vec<Action> = (0..world.agent_count())
+                .map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)])
+                .collect();
+            let result = world.step(&actions);
+            if let Some(recorder) = recorder.as_mut() {
+                let start = Instant::now();
+                recorder.record_step(&world, &actions, Some(result.reward), Vec::new)?;
+                in_recorder += start.elapsed();
+            }
+            if result.terminated || result.truncated {
+                break;
+            }
+        }
+        let steps = world.steps();
+        let mut bytes = 0;
+        if let Some(recorder) = recorder {
+            let start = Instant::now();
+            recorder.finish(&world)?;
+            in_recorder += start.elapsed();
+            bytes = std::fs::metadata(&path)?.len();
+            std::fs::remove_file(&path)?;
+        }
+        let cpu = process_cpu_seconds() - cpu;
+        let per_step = |seconds: f64| seconds * 1e6 / f64::from(steps.max(1));
+        Ok((
+            per_step(cpu),
+            per_step(in_recorder.as_secs_f64()),
+            bytes / u64::from(steps.max(1)),
+        ))
+    };
+    let (mut cpu, mut calling, mut bytes) = (Vec::new(), Vec::new(), 0);
+    for _ in 0..RECORDING_ROUNDS {
+        let (without, _, _) = run(false)?;
+        let (with, in_recorder, per_step) = run(true)?;
+        cpu.push(with - without);
+        calling.push(in_recorder);
+        bytes = per_step;
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    Ok(RecordingCosts {
+        cpu_us: median(cpu),
+        calling_thread_us: median(calling),
+        bytes_per_step: bytes as f64,
+    })
+}
+
 pub fn run(args: WorldBenchArgs) -> Result<()> {
     let names: Vec<String> = if args.scenarios.is_empty() {
         builtin_names().map(str::to_string).collect()
@@ -246,7 +343,7 @@ pub fn run(args: WorldBenchArgs) -> Result<()> {
         ),
         SNAPSHOT_COLUMNS,
     );
-    for (name, scenario) in names.iter().zip(scenarios) {
+    for (name, scenario) in names.iter().zip(scenarios.iter().cloned()) {
         let mut world = World::new(scenario, EnergyMode::Soft);
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let mut act = |w: &World| -> Vec<Action> {
@@ -266,6 +363,38 @@ pub fn run(args: WorldBenchArgs) -> Result<()> {
             json!(costs.restore_next_us),
             json!(costs.derived_share),
             json!(costs.restore_other_us),
+        ]);
+    }
+    const RECORDING_COLUMNS: &[Column] = &[
+        column("scenario", "scenario", 0),
+        column(
+            "cpu_us_per_step",
+            "recorder CPU per step, all threads (us)",
+            2,
+        ),
+        column(
+            "calling_thread_us_per_step",
+            "of which in record_step (us)",
+            2,
+        ),
+        column("bytes_per_step", "file bytes per step", 0),
+    ];
+    report.table(
+        "recording",
+        Some(&format!(
+            "writing a recording (`tender run --record`, what `tender record` does per state it draws), one \
+             thread stepping: {RECORDING_STEPS} steps of random actions, frames every 5 steps, CPU of runs \
+             with the recorder less the same runs without, medians of {RECORDING_ROUNDS}"
+        )),
+        RECORDING_COLUMNS,
+    );
+    for (name, scenario) in names.iter().zip(&scenarios) {
+        let costs = measure_recording(scenario)?;
+        report.row(&[
+            json!(name),
+            json!(costs.cpu_us),
+            json!(costs.calling_thread_us),
+            json!(costs.bytes_per_step),
         ]);
     }
     report.finish()

@@ -42,6 +42,10 @@ pub struct RecordArgs {
     json: bool,
 }
 
+/// Hand-overs of states (one per poll of the state stream, a millisecond apart when states keep coming)
+/// that may wait for the recorder: about a quarter of a second of them.
+const BACKLOG_POLLS: usize = 256;
+
 /// What the reader thread hands the recorder.
 enum Message {
     Scenario(Box<tender_world::Scenario>),
@@ -77,7 +81,9 @@ pub fn run(args: RecordArgs) -> Result<()> {
     let every = args.record_every.max(1);
     // A reader thread (iceoryx2 ports stay on the thread that made them) drains the state stream as fast as it
     // arrives, so that compressing the file never lets the bounded subscriber buffer overflow.
-    let (sender, messages) = std::sync::mpsc::channel();
+    // Bounded: a recorder that cannot keep up stops its reader, whose subscriber then loses states, and the
+    // recording ends on the gap, instead of holding more and more of them.
+    let (sender, messages) = std::sync::mpsc::sync_channel(BACKLOG_POLLS);
     // Snapshot buffers given back once recorded, for the reader to fill again.
     let (recycle, recycled) = std::sync::mpsc::channel::<Vec<u8>>();
     // The reader starts draining states once the recorder's world (its map, tens of milliseconds on a
