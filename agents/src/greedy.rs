@@ -210,7 +210,7 @@ impl GreedyPlanner {
                     - prefix[r0 * (cols + 1) + c1]
                     - prefix[r1 * (cols + 1) + c0];
                 self.window[r * cols + c] = sum;
-                let standable = nav.free[r * cols + c]
+                let standable = nav.is_free(r * cols + c)
                     && self.allowed.as_ref().is_none_or(|a| a.cells[r * cols + c]);
                 self.target[r * cols + c] = standable && sum > 0;
             }
@@ -251,7 +251,7 @@ impl GreedyPlanner {
                         for c in (c0 - span).max(0)..=(c0 + span).min(g.cols as i64 - 1) {
                             let cell = r as usize * g.cols + c as usize;
                             let standable = allowed.is_none_or(|a| a.cells[cell]);
-                            if nav.free[cell]
+                            if nav.is_free(cell)
                                 && standable
                                 && nav.centre_of(cell).distance(p) <= reach
                             {

@@ -21,7 +21,7 @@ const SWEEP_SWITCH: f32 = 0.2;
 
 /// Free navigation cells reachable from `start`, as a mask.
 fn reachable(nav: &crate::nav::NavGrid, start: Vec2) -> Vec<bool> {
-    let mut seen = vec![false; nav.free.len()];
+    let mut seen = vec![false; nav.free_cells().len()];
     let Some(s) = nav.nearest_free(start) else {
         return seen;
     };
@@ -31,7 +31,7 @@ fn reachable(nav: &crate::nav::NavGrid, start: Vec2) -> Vec<bool> {
     while let Some(c) = stack.pop() {
         let (col, row) = (c % cols, c / cols);
         let mut push = |n: usize| {
-            if nav.free[n] && !seen[n] {
+            if nav.is_free(n) && !seen[n] {
                 seen[n] = true;
                 stack.push(n);
             }

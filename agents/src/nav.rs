@@ -18,7 +18,15 @@ use tender_world::map::{Grid, Map};
 /// Free cells for a body of a given radius.
 pub struct NavGrid {
     pub grid: Grid,
-    pub free: Vec<bool>,
+    /// Whether a body stands in each cell ([`NavGrid::is_free`]); changed only by [`NavGrid::set_free`],
+    /// which keeps `moves` in step.
+    free: Vec<bool>,
+    /// The searches' moves out of each cell, bit `k` the one towards `EIGHT[k]`: into a free cell inside
+    /// the grid, a diagonal only past two free sides. One byte read per cell expanded instead of up to 16
+    /// bounds checks and loads of `free`; the bits in `EIGHT`'s order keep the order cells are visited in.
+    moves: Vec<u8>,
+    /// `EIGHT` as offsets of cell indices.
+    offsets: [isize; 8],
     /// Where a body stands in each bridge cell (its centre is blocked); other cells use their centre.
     anchors: std::collections::HashMap<usize, Vec2>,
     // BFS scratch, reused between searches.
@@ -48,6 +56,18 @@ const NEAR_WALL_COST: u32 = 400;
 
 const NONE: u32 = u32::MAX;
 const EIGHT: [(i64, i64); 8] = tender_world::map::NEIGHBOURS_8;
+/// The bits of [`NavGrid::move_bits`] that are diagonal moves.
+pub const DIAGONAL_MOVES: u8 = {
+    let mut bits = 0;
+    let mut k = 0;
+    while k < 8 {
+        if EIGHT[k].0 != 0 && EIGHT[k].1 != 0 {
+            bits |= 1 << k;
+        }
+        k += 1;
+    }
+    bits
+};
 
 /// Connected parts of a grid's free cells.
 struct Parts {
@@ -118,9 +138,12 @@ impl NavGrid {
             }
         }
         let len = grid.len();
+        let cols = grid.cols as isize;
         let mut nav = NavGrid {
+            offsets: EIGHT.map(|(dc, dr)| dr as isize * cols + dc as isize),
             grid,
             free,
+            moves: vec![0; len],
             anchors: std::collections::HashMap::new(),
             parent: vec![NONE; len],
             stamp: vec![0; len],
@@ -130,6 +153,7 @@ impl NavGrid {
             cost: vec![0; len],
             open: BinaryHeap::new(),
         };
+        nav.moves = (0..len).map(|cell| nav.moves_of(cell)).collect();
         nav.add_bridges(map, radius + margin);
         // A bridge cell's anchor is as near a wall as a body gets.
         for &cell in nav.anchors.keys() {
@@ -233,7 +257,7 @@ impl NavGrid {
                     continue;
                 };
                 loop {
-                    self.free[cell] = true;
+                    self.set_free(cell, true);
                     self.anchors.insert(cell, anchors[&cell]);
                     let up = parent[&cell];
                     if up == cell {
@@ -310,15 +334,73 @@ impl NavGrid {
 
     /// The free cells the search moves to from `cell`: 8-connected, a diagonal only past two free sides.
     fn moves(&self, cell: usize) -> impl Iterator<Item = usize> + '_ {
-        let cols = self.grid.cols;
-        let (col, row) = (cell % cols, cell / cols);
-        self.neighbours(cell).filter(move |&n| {
-            let (nc, nr) = (n % cols, n / cols);
-            self.free[n]
-                && (nc == col
-                    || nr == row
-                    || (self.free[row * cols + nc] && self.free[nr * cols + col]))
+        let mut moves = self.moves[cell];
+        std::iter::from_fn(move || {
+            (moves != 0).then(|| {
+                let k = moves.trailing_zeros() as usize;
+                moves &= moves - 1;
+                self.moved(cell, k)
+            })
         })
+    }
+
+    /// `moves[cell]` from `free` (its definition).
+    fn moves_of(&self, cell: usize) -> u8 {
+        let (cols, rows) = (self.grid.cols as i64, self.grid.rows as i64);
+        let (col, row) = ((cell as i64) % cols, (cell as i64) / cols);
+        let free = |c: i64, r: i64| self.free[(r * cols + c) as usize];
+        let mut moves = 0;
+        for (k, (dc, dr)) in EIGHT.into_iter().enumerate() {
+            let (nc, nr) = (col + dc, row + dr);
+            if nc < 0 || nr < 0 || nc >= cols || nr >= rows || !free(nc, nr) {
+                continue;
+            }
+            if dc != 0 && dr != 0 && !(free(nc, row) && free(col, nr)) {
+                continue;
+            }
+            moves |= 1 << k;
+        }
+        moves
+    }
+
+    /// The moves out of `cell`: bit `k` set when the search may step towards `tender_world::map::
+    /// NEIGHBOURS_8[k]` ([`NavGrid::moved`]), a diagonal one of [`DIAGONAL_MOVES`].
+    #[inline]
+    pub fn move_bits(&self, cell: usize) -> u8 {
+        self.moves[cell]
+    }
+
+    /// The cell move `k` out of `cell` leads to (a move [`NavGrid::move_bits`] allows).
+    #[inline]
+    pub fn moved(&self, cell: usize, k: usize) -> usize {
+        cell.wrapping_add_signed(self.offsets[k])
+    }
+
+    /// Whether a body stands in `cell`.
+    pub fn is_free(&self, cell: usize) -> bool {
+        self.free[cell]
+    }
+
+    /// Every cell's [`NavGrid::is_free`].
+    pub fn free_cells(&self) -> &[bool] {
+        &self.free
+    }
+
+    /// Opens or closes `cell` (a route closing cells to find another way), and updates the moves of the
+    /// cells around it.
+    pub fn set_free(&mut self, cell: usize, free: bool) {
+        if self.free[cell] == free {
+            return;
+        }
+        self.free[cell] = free;
+        let (cols, rows) = (self.grid.cols, self.grid.rows);
+        let (col, row) = (cell % cols, cell / cols);
+        for r in row.saturating_sub(1)..=(row + 1).min(rows - 1) {
+            for c in col.saturating_sub(1)..=(col + 1).min(cols - 1) {
+                let around = r * cols + c;
+                self.moves[around] = self.moves_of(around);
+            }
+        }
     }
 
     pub fn index(&self, col: usize, row: usize) -> usize {
@@ -383,7 +465,6 @@ impl NavGrid {
         self.stamp[start] = self.epoch;
         self.parent[start] = NONE;
         self.queue.push_back(start as u32);
-        let (cols, rows) = (self.grid.cols as i64, self.grid.rows as i64);
         let mut expanded = 0;
         while let Some(cell) = self.queue.pop_front() {
             let cell = cell as usize;
@@ -394,25 +475,13 @@ impl NavGrid {
             if expanded > max_expanded {
                 break;
             }
-            let (col, row) = (
-                (cell % self.grid.cols) as i64,
-                (cell / self.grid.cols) as i64,
-            );
-            for (dc, dr) in EIGHT {
-                let (nc, nr) = (col + dc, row + dr);
-                if nc < 0 || nr < 0 || nc >= cols || nr >= rows {
+            let mut moves = self.moves[cell];
+            while moves != 0 {
+                let k = moves.trailing_zeros() as usize;
+                moves &= moves - 1;
+                let next = self.moved(cell, k);
+                if self.stamp[next] == self.epoch {
                     continue;
-                }
-                let next = (nr * cols + nc) as usize;
-                if !self.free[next] || self.stamp[next] == self.epoch {
-                    continue;
-                }
-                if dc != 0 && dr != 0 {
-                    let side_a = (row * cols + nc) as usize;
-                    let side_b = (nr * cols + col) as usize;
-                    if !self.free[side_a] || !self.free[side_b] {
-                        continue;
-                    }
                 }
                 self.stamp[next] = self.epoch;
                 self.parent[next] = cell as u32;
@@ -493,7 +562,6 @@ impl NavGrid {
         self.parent[start] = NONE;
         self.cost[start] = 0;
         self.open.push(Reverse((heuristic(start), start as u32)));
-        let (cols_i, rows_i) = (cols as i64, self.grid.rows as i64);
         while let Some(Reverse((estimate, cell))) = self.open.pop() {
             let cell = cell as usize;
             // A stale entry: the cell was reached more cheaply after this one was pushed.
@@ -503,22 +571,12 @@ impl NavGrid {
             if cell == goal {
                 return Some(self.path_back_from(cell));
             }
-            let (col, row) = ((cell % cols) as i64, (cell / cols) as i64);
-            for (dc, dr) in EIGHT {
-                let (nc, nr) = (col + dc, row + dr);
-                if nc < 0 || nr < 0 || nc >= cols_i || nr >= rows_i {
-                    continue;
-                }
-                let next = (nr * cols_i + nc) as usize;
-                if !self.free[next] {
-                    continue;
-                }
-                let step = if dc != 0 && dr != 0 {
-                    let side_a = (row * cols_i + nc) as usize;
-                    let side_b = (nr * cols_i + col) as usize;
-                    if !self.free[side_a] || !self.free[side_b] {
-                        continue;
-                    }
+            let mut moves = self.moves[cell];
+            while moves != 0 {
+                let k = moves.trailing_zeros() as usize;
+                moves &= moves - 1;
+                let next = self.moved(cell, k);
+                let step = if DIAGONAL_MOVES & (1 << k) != 0 {
                     DIAGONAL_COST
                 } else {
                     SIDE_COST

@@ -100,27 +100,13 @@ impl StaticReach {
             if d > distance[cell] {
                 continue;
             }
-            // The moves of `NavGrid::search` (8-connected, no corner cutting), written out again: that search
-            // is the planners' inner loop, and a shared helper cost it 10-15% of a step
-            // (`tender bench planners --sizes medium`, two builds alternated in one session).
-            let (col, row) = ((cell % g.cols) as i64, (cell / g.cols) as i64);
-            for (dc, dr) in tender_world::map::NEIGHBOURS_8 {
-                let (nc, nr) = (col + dc, row + dr);
-                if nc < 0 || nr < 0 || nc >= g.cols as i64 || nr >= g.rows as i64 {
-                    continue;
-                }
-                let next = (nr * g.cols as i64 + nc) as usize;
-                if !nav.free[next] {
-                    continue;
-                }
-                if dc != 0 && dr != 0 {
-                    let side_a = (row * g.cols as i64 + nc) as usize;
-                    let side_b = (nr * g.cols as i64 + col) as usize;
-                    if !nav.free[side_a] || !nav.free[side_b] {
-                        continue;
-                    }
-                }
-                let step = if dc != 0 && dr != 0 {
+            // The moves of `NavGrid::search` (8-connected, no corner cutting), one byte per cell.
+            let mut moves = nav.move_bits(cell);
+            while moves != 0 {
+                let k = moves.trailing_zeros() as usize;
+                moves &= moves - 1;
+                let next = nav.moved(cell, k);
+                let step = if crate::nav::DIAGONAL_MOVES & (1 << k) != 0 {
                     g.resolution * std::f32::consts::SQRT_2
                 } else {
                     g.resolution

@@ -323,7 +323,7 @@ impl Mover {
             for c in (col - span).max(0)..=(col + span).min(g.cols as i64 - 1) {
                 let cell = r as usize * g.cols + c as usize;
                 if cell != start
-                    && self.nav.free[cell]
+                    && self.nav.is_free(cell)
                     && self.nav.centre_of(cell).distance(at) < keep
                 {
                     closed.push(cell);
@@ -337,11 +337,11 @@ impl Mover {
             return false;
         };
         for &cell in &closed {
-            self.nav.free[cell] = false;
+            self.nav.set_free(cell, false);
         }
         let cells = self.nav.path_to(start, goal);
         for &cell in &closed {
-            self.nav.free[cell] = true;
+            self.nav.set_free(cell, true);
         }
         let Some(cells) = cells else {
             return false;

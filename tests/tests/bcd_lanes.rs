@@ -40,7 +40,7 @@ fn lanes_reach_every_free_cell() {
         let reach = s.workers.cover_radius;
         let mut far = 0;
         let mut total = 0;
-        for (cell, &free) in nav.free.iter().enumerate() {
+        for (cell, &free) in nav.free_cells().iter().enumerate() {
             if !free {
                 continue;
             }

@@ -49,7 +49,7 @@ fn astar_paths_are_valid_and_as_short_as_dijkstra_on_the_campus() {
     let mut world = World::new(Scenario::load("cuhksz-2").unwrap(), EnergyMode::Hard);
     world.reset(0);
     let mut nav = NavGrid::new(world.map(), NAV_RESOLUTION, 0.35, WALL_MARGIN);
-    let free: Vec<usize> = (0..nav.grid.len()).filter(|&c| nav.free[c]).collect();
+    let free: Vec<usize> = (0..nav.grid.len()).filter(|&c| nav.is_free(c)).collect();
     assert!(free.len() > 1000, "the campus grid has free cells");
     // A fixed spread of pairs (a multiplicative hash of the pair number), some far apart, some close.
     let mut checked = 0;
@@ -79,11 +79,11 @@ fn astar_paths_are_valid_and_as_short_as_dijkstra_on_the_campus() {
                 (c1 - c0).abs() <= 1 && (r1 - r0).abs() <= 1 && w[0] != w[1],
                 "pair {k}: {w:?} are neighbours"
             );
-            assert!(nav.free[w[1]], "pair {k}: {} is free", w[1]);
+            assert!(nav.is_free(w[1]), "pair {k}: {} is free", w[1]);
             if c1 != c0 && r1 != r0 {
                 let corners = [(r0 * cols + c1) as usize, (r1 * cols + c0) as usize];
                 assert!(
-                    corners.iter().all(|&c| nav.free[c]),
+                    corners.iter().all(|&c| nav.is_free(c)),
                     "pair {k}: {w:?} cuts a corner"
                 );
             }
@@ -99,4 +99,96 @@ fn astar_paths_are_valid_and_as_short_as_dijkstra_on_the_campus() {
         checked += 1;
     }
     assert!(checked > 40, "most pairs are connected ({checked})");
+}
+
+/// Reference: the moves out of `cell` from the free cells alone (8-connected, a diagonal only past two
+/// free sides), in `NEIGHBOURS_8`'s order.
+fn reference_moves(nav: &NavGrid, cell: usize) -> Vec<usize> {
+    let (cols, rows) = (nav.grid.cols as i64, nav.grid.rows as i64);
+    let (c, r) = (cell as i64 % cols, cell as i64 / cols);
+    let free = |c: i64, r: i64| nav.is_free((r * cols + c) as usize);
+    tender_world::map::NEIGHBOURS_8
+        .iter()
+        .filter(|&&(dc, dr)| {
+            let (nc, nr) = (c + dc, r + dr);
+            nc >= 0
+                && nr >= 0
+                && nc < cols
+                && nr < rows
+                && free(nc, nr)
+                && (dc == 0 || dr == 0 || (free(nc, r) && free(c, nr)))
+        })
+        .map(|&(dc, dr)| ((r + dr) * cols + c + dc) as usize)
+        .collect()
+}
+
+/// Reference: breadth-first search over [`reference_moves`], the path to the first cell popped with `goal`.
+fn reference_bfs(nav: &NavGrid, start: usize, goal: usize) -> Option<Vec<usize>> {
+    let mut parent = vec![usize::MAX; nav.grid.len()];
+    let mut queue = std::collections::VecDeque::from([start]);
+    parent[start] = start;
+    while let Some(cell) = queue.pop_front() {
+        if cell == goal {
+            let mut path = vec![cell];
+            let mut c = cell;
+            while parent[c] != c {
+                c = parent[c];
+                path.push(c);
+            }
+            path.reverse();
+            return Some(path);
+        }
+        for next in reference_moves(nav, cell) {
+            if parent[next] == usize::MAX {
+                parent[next] = cell;
+                queue.push_back(next);
+            }
+        }
+    }
+    None
+}
+
+#[test]
+fn the_searches_moves_follow_the_free_cells_as_cells_close_and_open() {
+    let mut world = World::new(Scenario::load("cuhksz-2").unwrap(), EnergyMode::Hard);
+    world.reset(0);
+    let mut nav = NavGrid::new(world.map(), NAV_RESOLUTION, 0.35, WALL_MARGIN);
+    let moves_of = |nav: &NavGrid, cell: usize| {
+        let bits = nav.move_bits(cell);
+        (0..8)
+            .filter(|k| bits & (1 << k) != 0)
+            .map(|k| nav.moved(cell, k))
+            .collect::<Vec<_>>()
+    };
+    let check = |nav: &NavGrid| {
+        for cell in 0..nav.grid.len() {
+            assert_eq!(
+                moves_of(nav, cell),
+                reference_moves(nav, cell),
+                "cell {cell}"
+            );
+        }
+    };
+    check(&nav);
+    let free: Vec<usize> = (0..nav.grid.len()).filter(|&c| nav.is_free(c)).collect();
+    // Close every seventh free cell (walls of a maze through the campus), search, then open them again.
+    let closed: Vec<usize> = free.iter().copied().step_by(7).collect();
+    for &cell in &closed {
+        nav.set_free(cell, false);
+    }
+    check(&nav);
+    let open: Vec<usize> = (0..nav.grid.len()).filter(|&c| nav.is_free(c)).collect();
+    let mut found = 0;
+    for k in 0..40u64 {
+        let a = open[(k.wrapping_mul(2_654_435_761) % open.len() as u64) as usize];
+        let b = open[((k + 3).wrapping_mul(40_503) % open.len() as u64) as usize];
+        let path = nav.search(a, |c| c == b, usize::MAX);
+        assert_eq!(path, reference_bfs(&nav, a, b), "pair {k}: {a} -> {b}");
+        found += usize::from(path.is_some());
+    }
+    assert!(found > 10, "only {found} of 40 pairs connected");
+    for &cell in &closed {
+        nav.set_free(cell, true);
+    }
+    check(&nav);
 }
