@@ -37,9 +37,10 @@ pub struct NavGrid {
     /// Free cells within [`WALL_INFLATION`] of the nearest place a body cannot be (a wall less its
     /// clearance): A* pays [`NEAR_WALL_COST`] to enter one.
     near_wall: Vec<bool>,
-    // A* scratch: the cost so far of each cell stamped this epoch, and the open set.
+    // A* scratch: the cost so far of each cell stamped this epoch, and the open set: estimate and cell
+    // packed in one `u64` (`estimate << 32 | cell`), ordered as the pair is.
     cost: Vec<u32>,
-    open: BinaryHeap<Reverse<(u32, u32)>>,
+    open: BinaryHeap<Reverse<u64>>,
 }
 
 /// A* step costs: a side step and a diagonal one (1 and sqrt 2, in thousandths).
@@ -549,23 +550,31 @@ impl NavGrid {
         }
         let cols = self.grid.cols;
         let (goal_col, goal_row) = ((goal % cols) as i64, (goal / cols) as i64);
-        let heuristic = |cell: usize| {
+        // Of the cell at `col`, `row`: computed from the coordinates, not the index, to spare divisions.
+        let heuristic = |col: i64, row: i64| {
             let (dc, dr) = (
-                ((cell % cols) as i64 - goal_col).unsigned_abs() as u32,
-                ((cell / cols) as i64 - goal_row).unsigned_abs() as u32,
+                (col - goal_col).unsigned_abs() as u32,
+                (row - goal_row).unsigned_abs() as u32,
             );
             let (small, large) = (dc.min(dr), dc.max(dr));
             SIDE_COST * (large - small) + DIAGONAL_COST * small
         };
+        let entry = |estimate: u32, cell: usize| Reverse((u64::from(estimate) << 32) | cell as u64);
         self.open.clear();
         self.stamp[start] = self.epoch;
         self.parent[start] = NONE;
         self.cost[start] = 0;
-        self.open.push(Reverse((heuristic(start), start as u32)));
-        while let Some(Reverse((estimate, cell))) = self.open.pop() {
-            let cell = cell as usize;
+        let (start_col, start_row) = ((start % cols) as i64, (start / cols) as i64);
+        self.open
+            .push(entry(heuristic(start_col, start_row), start));
+        while let Some(Reverse(packed)) = self.open.pop() {
+            let (estimate, cell) = (
+                (packed >> 32) as u32,
+                (packed & u64::from(u32::MAX)) as usize,
+            );
+            let (col, row) = ((cell % cols) as i64, (cell / cols) as i64);
             // A stale entry: the cell was reached more cheaply after this one was pushed.
-            if estimate != self.cost[cell] + heuristic(cell) {
+            if estimate != self.cost[cell] + heuristic(col, row) {
                 continue;
             }
             if cell == goal {
@@ -588,8 +597,9 @@ impl NavGrid {
                 self.stamp[next] = self.epoch;
                 self.cost[next] = cost;
                 self.parent[next] = cell as u32;
+                let (dc, dr) = EIGHT[k];
                 self.open
-                    .push(Reverse((cost + heuristic(next), next as u32)));
+                    .push(entry(cost + heuristic(col + dc, row + dr), next));
             }
         }
         None
