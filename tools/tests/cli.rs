@@ -110,6 +110,17 @@ fn bench_world_prints_figures() {
             "{row}"
         );
     }
+    // The recording table: a file was written and the recorder's calls were timed.
+    let recording = &json(&stdout)["tables"]["recording"];
+    assert_eq!(recording[0]["scenario"], "star", "{stdout}");
+    assert!(
+        recording[0]["bytes_per_step"].as_f64().unwrap() > 10.0,
+        "{stdout}"
+    );
+    assert!(
+        recording[0]["calling_thread_us_per_step"].as_f64().unwrap() > 0.0,
+        "{stdout}"
+    );
 }
 
 #[test]

@@ -290,18 +290,6 @@ struct Measured {
     cpu_per_step_us: f64,
 }
 
-/// CPU time (user + system) of this process's waited-for children so far, in seconds.
-fn children_cpu_seconds() -> f64 {
-    // SAFETY: `getrusage` writes one `rusage` struct into the zeroed one we own; no other memory is touched.
-    let usage = unsafe {
-        let mut usage: libc::rusage = std::mem::zeroed();
-        libc::getrusage(libc::RUSAGE_CHILDREN, &mut usage);
-        usage
-    };
-    let seconds = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    seconds(usage.ru_utime) + seconds(usage.ru_stime)
-}
-
 /// Waits until a recorder has built its world and started reading (its "recording ..." line), so that the
 /// rate measured once the agents attach is the recorder's steady cost, not its start (building a campus
 /// map, tens of milliseconds of a core); its other lines are drained in the background.
@@ -342,7 +330,7 @@ fn cross_process_rate(c: Cluster) -> Result<Measured> {
         agents,
     } = c;
     let exe = std::env::current_exe()?;
-    let cpu_before = children_cpu_seconds();
+    let cpu_before = super::cpu_seconds(libc::RUSAGE_CHILDREN);
     let wake_up = wake_up.to_string();
     let cluster = format!("bench-{}-{scenario}-{worlds}", std::process::id());
     let server = Command::new(&exe)
@@ -449,7 +437,8 @@ fn cross_process_rate(c: Cluster) -> Result<Measured> {
         rate,
         p50_us: number("round_trip_p50_us").unwrap_or(f64::NAN),
         p99_us: number("round_trip_p99_us").unwrap_or(f64::NAN),
-        cpu_per_step_us: (children_cpu_seconds() - cpu_before) * 1e6 / steps as f64,
+        cpu_per_step_us: (super::cpu_seconds(libc::RUSAGE_CHILDREN) - cpu_before) * 1e6
+            / steps as f64,
     })
 }
 

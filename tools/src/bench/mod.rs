@@ -106,3 +106,16 @@ impl Report {
         Ok(())
     }
 }
+
+/// CPU time (user + system) so far, in seconds, of `who`: `libc::RUSAGE_SELF` (this process, every
+/// thread) or `libc::RUSAGE_CHILDREN` (its waited-for children).
+pub(crate) fn cpu_seconds(who: libc::c_int) -> f64 {
+    // SAFETY: `getrusage` writes one `rusage` struct into the zeroed one we own; no other memory is touched.
+    let usage = unsafe {
+        let mut usage: libc::rusage = std::mem::zeroed();
+        libc::getrusage(who, &mut usage);
+        usage
+    };
+    let seconds = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    seconds(usage.ru_utime) + seconds(usage.ru_stime)
+}

@@ -187,18 +187,6 @@ const RECORDING_STEPS: u32 = 2000;
 /// Runs with and without the recorder, alternating; the medians are reported.
 const RECORDING_ROUNDS: usize = 5;
 
-/// CPU time (user + system) of this process so far, all threads, in seconds.
-fn process_cpu_seconds() -> f64 {
-    // SAFETY: `getrusage` writes one `rusage` struct into the zeroed one we own; no other memory is touched.
-    let usage = unsafe {
-        let mut usage: libc::rusage = std::mem::zeroed();
-        libc::getrusage(libc::RUSAGE_SELF, &mut usage);
-        usage
-    };
-    let seconds = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    seconds(usage.ru_utime) + seconds(usage.ru_stime)
-}
-
 /// [`RecordingCosts`] of `scenario`: [`RECORDING_STEPS`] steps of random actions from one seed, frames
 /// every 5 steps (the default of `tender run --record` and `tender record`), written to a temporary file.
 fn measure_recording(scenario: &Scenario) -> Result<RecordingCosts> {
@@ -218,7 +206,7 @@ fn measure_recording(scenario: &Scenario) -> Result<RecordingCosts> {
             .then(|| crate::recording::Recorder::create(&path, &world, "bench", 5, None))
             .transpose()?;
         let mut in_recorder = Duration::ZERO;
-        let cpu = process_cpu_seconds();
+        let cpu = super::cpu_seconds(libc::RUSAGE_SELF);
         for _ in 0..RECORDING_STEPS {
             let actions: Vec<Action> = (0..world.agent_count())
                 .map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)])
@@ -242,7 +230,7 @@ fn measure_recording(scenario: &Scenario) -> Result<RecordingCosts> {
             bytes = std::fs::metadata(&path)?.len();
             std::fs::remove_file(&path)?;
         }
-        let cpu = process_cpu_seconds() - cpu;
+        let cpu = super::cpu_seconds(libc::RUSAGE_SELF) - cpu;
         let per_step = |seconds: f64| seconds * 1e6 / f64::from(steps.max(1));
         Ok((
             per_step(cpu),
