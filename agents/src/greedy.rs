@@ -58,6 +58,11 @@ pub struct GreedyPlanner {
     grid_reach: std::sync::OnceLock<crate::reach::GridReach>,
     worker_nav: Option<NavGrid>,
     station_nav: Option<NavGrid>,
+    /// What the navigation grids were built for: the map (by identity: worlds of one process share it) and
+    /// the two body radii, all they depend on. A reset for the same keeps them, which spares an agent
+    /// with many worlds two grids per world per episode (13 ms for both on cuhksz-2); greedy never changes
+    /// them, and its searches' scratch starts over each time.
+    nav_built_for: Option<(std::sync::Arc<tender_world::Map>, f32, f32)>,
     tracks: Vec<Track>,
     /// Per navigation cell: uncovered coverable points inside it...
     uncovered: Vec<u32>,
@@ -502,18 +507,27 @@ impl Planner for GreedyPlanner {
     fn reset(&mut self, world: &World) {
         self.grid_reach = std::sync::OnceLock::new();
         let s = world.scenario();
-        self.worker_nav = Some(NavGrid::new(
-            world.map(),
-            NAV_RESOLUTION,
-            s.workers.body_radius,
-            WALL_MARGIN,
-        ));
-        self.station_nav = Some(NavGrid::new(
-            world.map(),
-            NAV_RESOLUTION,
-            s.stations.body_radius,
-            WALL_MARGIN,
-        ));
+        let (worker_radius, station_radius) = (s.workers.body_radius, s.stations.body_radius);
+        let built = self.nav_built_for.as_ref().is_some_and(|(map, w, st)| {
+            std::sync::Arc::ptr_eq(map, world.map_arc())
+                && *w == worker_radius
+                && *st == station_radius
+        });
+        if !built || self.worker_nav.is_none() || self.station_nav.is_none() {
+            self.worker_nav = Some(NavGrid::new(
+                world.map(),
+                NAV_RESOLUTION,
+                worker_radius,
+                WALL_MARGIN,
+            ));
+            self.station_nav = Some(NavGrid::new(
+                world.map(),
+                NAV_RESOLUTION,
+                station_radius,
+                WALL_MARGIN,
+            ));
+            self.nav_built_for = Some((world.map_arc().clone(), worker_radius, station_radius));
+        }
         self.tracks = (0..world.agent_count()).map(|_| Track::NONE).collect();
         self.last_plan_step = None;
         self.counted_covered.clear();

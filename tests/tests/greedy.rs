@@ -42,3 +42,33 @@ fn unknown_planner_is_named() {
     let err = planner_by_name("grredy").err().unwrap();
     assert!(err.contains("grredy") && err.contains("greedy"), "{err}");
 }
+
+/// The actions of a whole episode of seed `seed` on `world` (reset to it), planned by `planner` after its
+/// reset.
+fn actions_of_episode(world: &mut World, planner: &mut dyn Planner, seed: u64) -> Vec<Action> {
+    world.reset(seed);
+    planner.reset(world);
+    let mut actions: Vec<Action> = vec![[0.0, 0.0]; world.agent_count()];
+    let mut all = Vec::new();
+    while !world.terminated() && !world.truncated() {
+        planner.act(world, &mut actions);
+        all.extend_from_slice(&actions);
+        world.step(&actions);
+    }
+    all
+}
+
+#[test]
+fn a_greedy_planner_reset_for_another_episode_plans_as_a_new_one() {
+    // It keeps its navigation grids across resets onto the same map: its second episode must be a fresh
+    // planner's, action for action.
+    let mut world = World::new(Scenario::load("star").unwrap(), EnergyMode::Hard);
+    let mut kept = planner_by_name("greedy").unwrap();
+    let first = actions_of_episode(&mut world, kept.as_mut(), 1);
+    let second = actions_of_episode(&mut world, kept.as_mut(), 2);
+    let mut fresh = planner_by_name("greedy").unwrap();
+    let again = actions_of_episode(&mut world, fresh.as_mut(), 2);
+    assert!(!first.is_empty());
+    let bits = |a: &[Action]| a.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&second), bits(&again));
+}
