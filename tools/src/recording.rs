@@ -83,12 +83,26 @@ pub(crate) mod messages {
         out.extend_from_slice(b"]}");
     }
 
+    /// Whole `f32`s below this are written by the fast path of [`write_exact_f32`]: serde_json writes
+    /// them with `.0` and no exponent (from 1e16 on it writes an exponent).
+    const WHOLE_F32_BELOW: f32 = 16_777_216.0;
+
     /// Appends `v` as the shortest text that reads back as the same `f32` the way replay reads it
     /// (`serde_json` parses a number to the nearest `f64`, then it is cast to `f32`; the cast rounds a
     /// second time, so the shortest `f32` text is checked by reading it back the same way, and written as
     /// the exact `f64` text of the value where the check fails). Both are plain JSON numbers: version-2
     /// readers read either.
     pub fn write_exact_f32(out: &mut Vec<u8>, v: f32) {
+        // Whole numbers (a planner's 0, 1 and -1 are half of its components) are exact in both types:
+        // written as serde_json writes them (`1.0`, `-0.0`), without formatting and reading back.
+        if v.fract() == 0.0 && v.abs() < WHOLE_F32_BELOW {
+            use std::io::Write as _;
+            if v.is_sign_negative() {
+                out.push(b'-');
+            }
+            let _ = write!(out, "{}.0", v.abs() as u32);
+            return;
+        }
         let start = out.len();
         let _ = serde_json::to_writer(&mut *out, &v);
         // Rust's parser rounds to the nearest `f64`, as serde_json's does with `float_roundtrip`.
@@ -224,7 +238,12 @@ impl Recorder {
             .emit_message_indexes(false)
             // zstd's fastest level: a quarter less CPU for the live recorder than the default (3), for
             // files 3-4% larger (docs/data/recorder/recorder-cpu-zstd-level.md).
-            .compression_level(1);
+            .compression_level(1)
+            // Compress on the writing thread: zstd's worker threads (one per physical CPU by default)
+            // woke and handed buffers over for every chunk, and on a machine whose cores the cluster
+            // keeps busy that cost the live recorder a quarter more CPU
+            // (docs/data/recorder/recorder-cpu-zstd-threads.md).
+            .compression_threads(0);
         let mut writer = options
             .create(BufWriter::new(file))
             .with_context(|| format!("{}: cannot start the MCAP file", path.display()))?;
@@ -547,6 +566,27 @@ mod tests {
             String::from_utf8(out).unwrap(),
             r#"{"first_step":7,"steps":[[[0.5,-1.0],[0.1,0.0]],[[1e-45,3.4028235e+38],[-0.0,0.3]]]}"#
         );
+    }
+
+    #[test]
+    fn whole_action_components_are_written_as_serde_json_writes_them() {
+        let whole = (-3000..3000).map(|i| i as f32).chain([
+            -0.0,
+            16_777_215.0,
+            -16_777_215.0,
+            16_777_216.0,
+            1e16,
+            65_536.0,
+        ]);
+        for v in whole {
+            let mut bytes = Vec::new();
+            write_exact_f32(&mut bytes, v);
+            assert_eq!(
+                String::from_utf8(bytes).unwrap(),
+                serde_json::to_string(&v).unwrap(),
+                "{v:e}"
+            );
+        }
     }
 
     #[test]
