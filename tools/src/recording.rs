@@ -8,9 +8,9 @@
 //!   the last message (`first_step`, then `steps`: one list of actions per step).
 //! - `/tf` (`foxglove.FrameTransforms`, every frame): `world` -> `worker_i` / `station_j` / `interferer_k`.
 //! - `/map` (`foxglove.SceneUpdate`, once): area outline and obstacles as line loops.
-//! - `/scene` (`foxglove.SceneUpdate`, every frame): robot bodies, heading arrows, labels; every
-//!   [`scene::TRAIL_EVERY_FRAMES`] frames also one trail segment per body (entity `<frame>/trail/<k>`, kept by
-//!   the viewer for its lifetime).
+//! - `/scene` (`foxglove.SceneUpdate`, every frame): robot bodies, heading arrows, labels, each in its
+//!   body's frame of `/tf`; every [`scene::TRAIL_EVERY_FRAMES`] frames also one trail segment per body
+//!   (entity `<frame>/trail/<k>`, kept by the viewer for its lifetime).
 //! - `/coverage` (`foxglove.Grid`, every 10 frames and at the end): covered percentage per cell.
 //! - `/paths` (`foxglove.SceneUpdate`, every 10 frames): planned paths of planners that have them, one line
 //!   entity `path/worker_<i>` each.

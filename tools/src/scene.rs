@@ -401,9 +401,10 @@ impl SceneFrames {
 }
 
 /// A body's marker: a cylinder coloured by its state, an arrow for its heading, a label with its charge.
+/// It is drawn in the body's own frame (`frame_locked`), which `/tf` moves and turns: the primitives'
+/// poses are the same every frame and mostly zeros, which protobuf leaves out (a third fewer bytes per
+/// frame to encode and compress than with the pose written three times in `world`).
 fn body_entity(world: &World, body: usize, name: String, nanos: u64) -> SceneEntity {
-    let p = world.position(body);
-    let h = world.heading(body);
     let r = world.body_radius(body);
     let (state, fill, label) = match world.kind(body) {
         BodyKind::Worker => {
@@ -428,7 +429,7 @@ fn body_entity(world: &World, body: usize, name: String, nanos: u64) -> SceneEnt
         Vec::new()
     } else {
         vec![TextPrimitive {
-            pose: pose(p[0], p[1], 0.8, 0.0),
+            pose: pose(0.0, 0.0, 0.8, 0.0),
             billboard: true,
             font_size: 14.0,
             scale_invariant: true,
@@ -442,7 +443,7 @@ fn body_entity(world: &World, body: usize, name: String, nanos: u64) -> SceneEnt
             value: state.into(),
         }],
         arrows: vec![ArrowPrimitive {
-            pose: pose(p[0], p[1], 0.35, h),
+            pose: pose(0.0, 0.0, 0.35, 0.0),
             shaft_length: f64::from(2.0 * r),
             shaft_diameter: 0.08,
             head_length: 0.3,
@@ -450,13 +451,15 @@ fn body_entity(world: &World, body: usize, name: String, nanos: u64) -> SceneEnt
             color: colour(0.0, 0.0, 0.0, 1.0),
         }],
         cylinders: vec![CylinderPrimitive {
-            pose: pose(p[0], p[1], 0.15, h),
+            pose: pose(0.0, 0.0, 0.15, 0.0),
             size: Some(vector(2.0 * r, 2.0 * r, 0.3)),
             bottom_scale: 1.0,
             top_scale: 1.0,
             color: fill,
         }],
         texts,
+        frame_id: name.clone(),
+        frame_locked: true,
         ..entity(nanos, name)
     }
 }

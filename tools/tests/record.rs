@@ -219,6 +219,9 @@ fn channels_schemas_and_counts_match_the_episode() {
                 segments += 1;
             } else {
                 assert_eq!(entity.cylinders.len(), 1, "{entity:?}");
+                // In the body's own frame, which `/tf` moves.
+                assert_eq!(entity.frame_id, entity.id, "{entity:?}");
+                assert!(entity.frame_locked, "{entity:?}");
                 bodies += 1;
             }
         }

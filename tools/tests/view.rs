@@ -162,9 +162,10 @@ fn serves_a_foxglove_client(label: &str, server_args: &[&str], frame_every: u64)
                         scene_times.push(log_time);
                         for entity in &update.entities {
                             if entity.id == "worker_0" {
-                                let pose = entity.cylinders[0].pose.unwrap();
-                                let p = pose.position.unwrap();
-                                worker_positions.push((p.x, p.y));
+                                // Drawn in the body's own frame, which `/tf` moves.
+                                assert_eq!(entity.frame_id, "worker_0", "{entity:?}");
+                                assert!(entity.frame_locked, "{entity:?}");
+                                assert_eq!(entity.cylinders.len(), 1, "{entity:?}");
                             }
                             if entity.id.starts_with("worker_0/trail/") {
                                 assert!(entity.lifetime.is_some_and(|l| l.sec() > 0), "{entity:?}");
@@ -175,13 +176,15 @@ fn serves_a_foxglove_client(label: &str, server_args: &[&str], frame_every: u64)
                     }
                     2 => {
                         let tf = FrameTransforms::decode(payload).expect("FrameTransforms");
-                        assert!(
-                            tf.transforms
-                                .iter()
-                                .any(|t| t.child_frame_id == "worker_0"
-                                    && t.parent_frame_id == "world"),
-                            "{tf:?}"
-                        );
+                        let worker = tf
+                            .transforms
+                            .iter()
+                            .find(|t| {
+                                t.child_frame_id == "worker_0" && t.parent_frame_id == "world"
+                            })
+                            .unwrap_or_else(|| panic!("no worker_0 in {tf:?}"));
+                        let p = worker.translation.unwrap();
+                        worker_positions.push((p.x, p.y));
                         transforms += 1;
                     }
                     3 => {
