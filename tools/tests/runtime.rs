@@ -805,3 +805,35 @@ fn bench_ipc_measures_both_agent_layouts() {
         }
     }
 }
+
+/// `tender bench ipc --tables` measures only the tables named, `--pairs` times each row; `--pairs 0` is an
+/// error that names it.
+#[test]
+fn bench_ipc_measures_only_the_tables_asked_for() {
+    let (ok, stdout, stderr) = tender(&[
+        "bench",
+        "ipc",
+        "--steps",
+        "200",
+        "--worlds",
+        "1",
+        "--scenarios",
+        "star",
+        "--tables",
+        "recorder",
+        "--pairs",
+        "1",
+        "--json",
+    ]);
+    assert!(ok, "{stderr}");
+    let report = json(&stdout);
+    let tables = report["tables"].as_object().unwrap();
+    assert_eq!(tables.keys().collect::<Vec<_>>(), ["recorder"], "{stdout}");
+    let rows = tables["recorder"].as_array().unwrap();
+    assert_eq!(rows.len(), 1, "{stdout}");
+    assert!(rows[0]["with_recorder"].as_f64().unwrap() > 0.0, "{stdout}");
+    assert!(rows[0]["ratio"].as_f64().unwrap() > 0.0, "{stdout}");
+
+    let (ok, _, stderr) = tender(&["bench", "ipc", "--pairs", "0"]);
+    assert!(!ok && stderr.contains("--pairs"), "{stderr}");
+}

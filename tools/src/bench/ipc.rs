@@ -37,9 +37,37 @@ pub struct IpcBenchArgs {
     /// agent, planning in parallel) and `team` (one agent process for the whole team, `--role team`).
     #[arg(long, value_delimiter = ',', default_values_t = [AgentLayout::Roles, AgentLayout::Team])]
     agents: Vec<AgentLayout>,
+    /// Tables to measure, comma separated (all by default): `cross-process`, `recorder`, `wake-up`.
+    #[arg(long, value_delimiter = ',', default_values_t = [IpcTable::CrossProcess, IpcTable::Recorder, IpcTable::WakeUp])]
+    tables: Vec<IpcTable>,
+    /// Alternating pairs of runs per row of the cross-process and recorder tables (in-process and
+    /// cross-process, or without and with the recorder): the figures are their medians. On the 2-core
+    /// machine of docs/runtime.md one run moved from the next by a fifth and more (one star world per
+    /// message stepped 14-36k times a second), so a ratio read against a target wants more pairs.
+    #[arg(long, default_value_t = 3)]
+    pairs: usize,
     /// Print one JSON object (the tables as arrays of rows) instead of markdown.
     #[arg(long)]
     json: bool,
+}
+
+/// A table of `tender bench ipc`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum IpcTable {
+    /// In-process against cross-process, every layout, with the transport floor.
+    CrossProcess,
+    /// The cluster without and with a live recorder attached.
+    Recorder,
+    /// The ways of waiting (`--wake-ups`).
+    WakeUp,
+}
+
+impl std::fmt::Display for IpcTable {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        use clap::ValueEnum as _;
+        let value = self.to_possible_value().expect("no variant is skipped");
+        f.write_str(value.get_name())
+    }
 }
 
 /// The echo side of the transport floor (`tender bench floor-echo`, started by `tender bench ipc`).
@@ -242,10 +270,6 @@ fn plain_cluster<'a>(args: &'a IpcBenchArgs, scenario: &'a str, worlds: usize) -
     }
 }
 
-/// In-process and cross-process runs per row of the cross-process table, alternating; the rates and
-/// latencies are their medians, the ratios the medians of each pair's ratio.
-const RATE_PAIRS: usize = 3;
-
 /// The agent layout of the recorder table: the team agent if `--agents` has it (the faster layout on this
 /// 2-core machine, `docs/runtime.md`), else the first given.
 fn recorder_agents(layouts: &[AgentLayout]) -> AgentLayout {
@@ -263,10 +287,6 @@ struct Pair {
     observing: Option<f64>,
     across: Measured,
 }
-
-/// Runs with and without the recorder per row of the recorder table: one pair moved the ratio by up to
-/// 1.5x on this 2-core machine (a star world per message steps at 14-36k a second from run to run).
-const RECORDER_PAIRS: usize = 3;
 
 /// The `q`-quantile: the value at index `len * q` once sorted (the upper middle of an even count for
 /// `q = 0.5`); NaN without any.
@@ -444,8 +464,8 @@ fn cross_process_rate(c: Cluster) -> Result<Measured> {
 
 pub fn run(args: IpcBenchArgs) -> Result<()> {
     tender_agents::planner_by_name(&args.planner).map_err(|e| anyhow::anyhow!("--planner: {e}"))?;
-    if args.steps == 0 || args.worlds.contains(&0) {
-        anyhow::bail!("--steps and every --worlds value must be at least 1");
+    if args.steps == 0 || args.worlds.contains(&0) || args.pairs == 0 {
+        anyhow::bail!("--steps, --pairs and every --worlds value must be at least 1");
     }
     let scenarios = args
         .scenarios
@@ -455,8 +475,8 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
     let mut report = Report::new(
         args.json,
         format!(
-            "tender bench ipc: planner {} in both, {} steps of the batch; cross-process = world-server + agent processes over iceoryx2 (`roles`: a worker agent and a station agent; `team`: one agent for the team); floor = the same services and processes with empty payloads and no work (tender_runtime::floor), measured after each row; in-process and cross-process alternate {RATE_PAIRS} times per row (medians, and the median of each pair's ratio)",
-            args.planner, args.steps
+            "tender bench ipc: planner {} in both, {} steps of the batch; cross-process = world-server + agent processes over iceoryx2 (`roles`: a worker agent and a station agent; `team`: one agent for the team); floor = the same services and processes with empty payloads and no work (tender_runtime::floor), measured after each row; in-process and cross-process alternate {} times per row (medians, and the median of each pair's ratio)",
+            args.planner, args.steps, args.pairs
         ),
     );
     const RATES: &[Column] = &[
@@ -497,84 +517,88 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
             2,
         ),
     ];
-    report.table("cross_process", None, RATES);
     let cluster = |scenario, worlds| plain_cluster(&args, scenario, worlds);
-    for (name, scenario) in args.scenarios.iter().zip(&scenarios) {
-        for &worlds in &args.worlds {
-            let planning = RolePlanning::measure(scenario, &args.planner, worlds, args.steps)?;
-            // With two or more worlds, the pipelined server too (its halves are the messages).
-            let pipelines: &[bool] = if worlds >= 2 {
-                &[false, true]
-            } else {
-                &[false]
-            };
-            let mut rows = Vec::new();
-            for &pipeline in pipelines {
-                for observations in [false, true] {
-                    rows.extend(args.agents.iter().map(|&a| (pipeline, observations, a)));
+    if args.tables.contains(&IpcTable::CrossProcess) {
+        report.table("cross_process", None, RATES);
+        for (name, scenario) in args.scenarios.iter().zip(&scenarios) {
+            for &worlds in &args.worlds {
+                let planning = RolePlanning::measure(scenario, &args.planner, worlds, args.steps)?;
+                // With two or more worlds, the pipelined server too (its halves are the messages).
+                let pipelines: &[bool] = if worlds >= 2 {
+                    &[false, true]
+                } else {
+                    &[false]
+                };
+                let mut rows = Vec::new();
+                for &pipeline in pipelines {
+                    for observations in [false, true] {
+                        rows.extend(args.agents.iter().map(|&a| (pipeline, observations, a)));
+                    }
                 }
-            }
-            for (pipeline, observations, agents) in rows {
-                // In-process and cross-process alternate, RATE_PAIRS times: the machine's speed moved
-                // one process's star rate from 162k to 256k steps/s between two runs a minute apart.
-                let mut pairs = Vec::new();
-                for _ in 0..RATE_PAIRS {
-                    let inside =
-                        in_process_rate(scenario, &args.planner, worlds, args.steps, false)?;
-                    let observing = observations
-                        .then(|| in_process_rate(scenario, &args.planner, worlds, args.steps, true))
-                        .transpose()?;
-                    let across = cross_process_rate(Cluster {
-                        observations,
-                        pipeline,
-                        agents,
-                        ..cluster(name, worlds)
-                    })?;
-                    pairs.push(Pair {
-                        inside,
-                        observing,
-                        across,
-                    });
+                for (pipeline, observations, agents) in rows {
+                    // In-process and cross-process alternate, `--pairs` times: the machine's speed moved
+                    // one process's star rate from 162k to 256k steps/s between two runs a minute apart.
+                    let mut pairs = Vec::new();
+                    for _ in 0..args.pairs {
+                        let inside =
+                            in_process_rate(scenario, &args.planner, worlds, args.steps, false)?;
+                        let observing = observations
+                            .then(|| {
+                                in_process_rate(scenario, &args.planner, worlds, args.steps, true)
+                            })
+                            .transpose()?;
+                        let across = cross_process_rate(Cluster {
+                            observations,
+                            pipeline,
+                            agents,
+                            ..cluster(name, worlds)
+                        })?;
+                        pairs.push(Pair {
+                            inside,
+                            observing,
+                            across,
+                        });
+                    }
+                    let of = |f: &dyn Fn(&Pair) -> f64| median(pairs.iter().map(f).collect());
+                    let inside = of(&|p| p.inside);
+                    let across = of(&|p| p.across.rate);
+                    let (p50, p99) = (of(&|p| p.across.p50_us), of(&|p| p.across.p99_us));
+                    let ratio = of(&|p| p.across.rate / p.inside);
+                    let observing = observations.then(|| of(&|p| p.observing.unwrap_or(f64::NAN)));
+                    let ratio_observing = observations
+                        .then(|| of(&|p| p.across.rate / p.observing.unwrap_or(f64::NAN)));
+                    // The floor right after the row, on the same machine state.
+                    let (floor50, floor99) = transport_floor(args.steps, args.wake_up)?;
+                    // A message carries the whole batch, or a pipelined half of it (the larger).
+                    let carried = tender_runtime::server::pipeline_groups(worlds, pipeline)
+                        .iter()
+                        .map(|g| g.len())
+                        .max()
+                        .unwrap_or(worlds);
+                    let (planning_us, planning_p99_us) = planning.per_message(carried, agents);
+                    report.row(&[
+                        json!(name),
+                        json!(worlds),
+                        json!(if observations { "yes" } else { "no" }),
+                        json!(if pipeline { "yes" } else { "no" }),
+                        json!(agents.to_string()),
+                        json!(inside),
+                        json!(across),
+                        json!(ratio),
+                        json!(observing),
+                        json!(ratio_observing),
+                        json!(p50),
+                        json!(p99),
+                        json!(floor50),
+                        json!(floor99),
+                        json!(p50 / floor50),
+                        json!(p99 / floor99),
+                        json!(planning_us),
+                        json!((floor50 + planning_us) / floor50),
+                        json!(planning_p99_us),
+                        json!((floor99 + planning_p99_us) / floor99),
+                    ]);
                 }
-                let of = |f: &dyn Fn(&Pair) -> f64| median(pairs.iter().map(f).collect());
-                let inside = of(&|p| p.inside);
-                let across = of(&|p| p.across.rate);
-                let (p50, p99) = (of(&|p| p.across.p50_us), of(&|p| p.across.p99_us));
-                let ratio = of(&|p| p.across.rate / p.inside);
-                let observing = observations.then(|| of(&|p| p.observing.unwrap_or(f64::NAN)));
-                let ratio_observing =
-                    observations.then(|| of(&|p| p.across.rate / p.observing.unwrap_or(f64::NAN)));
-                // The floor right after the row, on the same machine state.
-                let (floor50, floor99) = transport_floor(args.steps, args.wake_up)?;
-                // A message carries the whole batch, or a pipelined half of it (the larger).
-                let carried = tender_runtime::server::pipeline_groups(worlds, pipeline)
-                    .iter()
-                    .map(|g| g.len())
-                    .max()
-                    .unwrap_or(worlds);
-                let (planning_us, planning_p99_us) = planning.per_message(carried, agents);
-                report.row(&[
-                    json!(name),
-                    json!(worlds),
-                    json!(if observations { "yes" } else { "no" }),
-                    json!(if pipeline { "yes" } else { "no" }),
-                    json!(agents.to_string()),
-                    json!(inside),
-                    json!(across),
-                    json!(ratio),
-                    json!(observing),
-                    json!(ratio_observing),
-                    json!(p50),
-                    json!(p99),
-                    json!(floor50),
-                    json!(floor99),
-                    json!(p50 / floor50),
-                    json!(p99 / floor99),
-                    json!(planning_us),
-                    json!((floor50 + planning_us) / floor50),
-                    json!(planning_p99_us),
-                    json!((floor99 + planning_p99_us) / floor99),
-                ]);
             }
         }
     }
@@ -592,44 +616,47 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
             1,
         ),
     ];
-    report.table(
+    if args.tables.contains(&IpcTable::Recorder) {
+        report.table(
         "recorder",
         Some(&format!(
-            "Live recorder (`tender record --cluster`) attached, observations not published, world 0 recorded, {} agent processes, the server pipelined with 2 or more worlds, the agents started once the recorder records (its start, building the map, is not measured), every episode of the run recorded; medians of {RECORDER_PAIRS} runs without and with it, alternating (the ratio is the median of each pair's ratio; CPU is all processes' user + system time per step of the batch):",
-            recorder_agents(&args.agents)
+            "Live recorder (`tender record --cluster`) attached, observations not published, world 0 recorded, {} agent processes, the server pipelined with 2 or more worlds, the agents started once the recorder records (its start, building the map, is not measured), every episode of the run recorded; medians of {} runs without and with it, alternating (the ratio is the median of each pair's ratio; CPU is all processes' user + system time per step of the batch):",
+            recorder_agents(&args.agents),
+            args.pairs
         )),
         RECORDER,
     );
-    for name in &args.scenarios {
-        for &worlds in &args.worlds {
-            let (mut without, mut with, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
-            for _ in 0..RECORDER_PAIRS {
-                let plain = Cluster {
-                    pipeline: worlds >= 2,
-                    agents: recorder_agents(&args.agents),
-                    ..cluster(name, worlds)
-                };
-                let alone = cross_process_rate(plain)?;
-                let recorded = cross_process_rate(Cluster {
-                    recorder: true,
-                    ..plain
-                })?;
-                ratios.push(recorded.rate / alone.rate);
-                without.push(alone);
-                with.push(recorded);
+        for name in &args.scenarios {
+            for &worlds in &args.worlds {
+                let (mut without, mut with, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
+                for _ in 0..args.pairs {
+                    let plain = Cluster {
+                        pipeline: worlds >= 2,
+                        agents: recorder_agents(&args.agents),
+                        ..cluster(name, worlds)
+                    };
+                    let alone = cross_process_rate(plain)?;
+                    let recorded = cross_process_rate(Cluster {
+                        recorder: true,
+                        ..plain
+                    })?;
+                    ratios.push(recorded.rate / alone.rate);
+                    without.push(alone);
+                    with.push(recorded);
+                }
+                let rate = |m: &[Measured]| median(m.iter().map(|m| m.rate).collect());
+                let cpu = |m: &[Measured]| median(m.iter().map(|m| m.cpu_per_step_us).collect());
+                report.row(&[
+                    json!(name),
+                    json!(worlds),
+                    json!(rate(&without)),
+                    json!(rate(&with)),
+                    json!(median(ratios)),
+                    json!(cpu(&without)),
+                    json!(cpu(&with)),
+                    json!(cpu(&with) - cpu(&without)),
+                ]);
             }
-            let rate = |m: &[Measured]| median(m.iter().map(|m| m.rate).collect());
-            let cpu = |m: &[Measured]| median(m.iter().map(|m| m.cpu_per_step_us).collect());
-            report.row(&[
-                json!(name),
-                json!(worlds),
-                json!(rate(&without)),
-                json!(rate(&with)),
-                json!(median(ratios)),
-                json!(cpu(&without)),
-                json!(cpu(&with)),
-                json!(cpu(&with) - cpu(&without)),
-            ]);
         }
     }
     const WAKE_UPS: &[Column] = &[
@@ -645,38 +672,40 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
         column("p50_over_floor", "p50 / floor", 2),
         column("p50_over_event_floor", "p50 / event floor", 2),
     ];
-    report.table(
+    if args.tables.contains(&IpcTable::WakeUp) {
+        report.table(
         "wake_up",
         Some(
             "Wake-ups: no observations; server, agents and floor all wait the same way (`--wake-up`); the event floor is the floor measured with `event` for the same scenario and batch:",
         ),
         WAKE_UPS,
     );
-    for (name, &worlds) in args
-        .scenarios
-        .iter()
-        .flat_map(|n| args.worlds.iter().map(move |w| (n, w)))
-    {
-        let event_floor = transport_floor(args.steps, WakeUp::Event)?.0;
-        for &wake_up in &args.wake_ups {
-            let m = cross_process_rate(Cluster {
-                wake_up,
-                ..cluster(name, worlds)
-            })?;
-            let (floor50, floor99) = transport_floor(args.steps, wake_up)?;
-            report.row(&[
-                json!(name),
-                json!(worlds),
-                json!(wake_up.to_string()),
-                json!(m.rate),
-                json!(m.p50_us),
-                json!(m.p99_us),
-                json!(m.cpu_per_step_us),
-                json!(floor50),
-                json!(floor99),
-                json!(m.p50_us / floor50),
-                json!(m.p50_us / event_floor),
-            ]);
+        for (name, &worlds) in args
+            .scenarios
+            .iter()
+            .flat_map(|n| args.worlds.iter().map(move |w| (n, w)))
+        {
+            let event_floor = transport_floor(args.steps, WakeUp::Event)?.0;
+            for &wake_up in &args.wake_ups {
+                let m = cross_process_rate(Cluster {
+                    wake_up,
+                    ..cluster(name, worlds)
+                })?;
+                let (floor50, floor99) = transport_floor(args.steps, wake_up)?;
+                report.row(&[
+                    json!(name),
+                    json!(worlds),
+                    json!(wake_up.to_string()),
+                    json!(m.rate),
+                    json!(m.p50_us),
+                    json!(m.p99_us),
+                    json!(m.cpu_per_step_us),
+                    json!(floor50),
+                    json!(floor99),
+                    json!(m.p50_us / floor50),
+                    json!(m.p50_us / event_floor),
+                ]);
+            }
         }
     }
     report.finish()
