@@ -83,8 +83,8 @@ pub(crate) mod messages {
         out.extend_from_slice(b"]}");
     }
 
-    /// Whole `f32`s below this are written by the fast path of [`write_exact_f32`]: serde_json writes
-    /// them with `.0` and no exponent (from 1e16 on it writes an exponent).
+    /// Whole `f32`s below this (2^24) are written by the fast path of [`write_exact_f32`]: each fits a
+    /// `u32`, and serde_json writes it with `.0` and no exponent (it writes one from 1e16 on).
     const WHOLE_F32_BELOW: f32 = 16_777_216.0;
 
     /// Appends `v` as the shortest text that reads back as the same `f32` the way replay reads it
@@ -93,7 +93,7 @@ pub(crate) mod messages {
     /// the exact `f64` text of the value where the check fails). Both are plain JSON numbers: version-2
     /// readers read either.
     pub fn write_exact_f32(out: &mut Vec<u8>, v: f32) {
-        // Whole numbers (a planner's 0, 1 and -1 are half of its components) are exact in both types:
+        // Whole numbers (0, 1 and -1 are 45% of greedy's components on star) are exact in both types:
         // written as serde_json writes them (`1.0`, `-0.0`), without formatting and reading back.
         if v.fract() == 0.0 && v.abs() < WHOLE_F32_BELOW {
             use std::io::Write as _;
@@ -240,9 +240,8 @@ impl Recorder {
             // files 3-4% larger (docs/data/recorder/recorder-cpu-zstd-level.md).
             .compression_level(1)
             // Compress on the writing thread: zstd's worker threads (one per physical CPU by default)
-            // woke and handed buffers over for every chunk, and on a machine whose cores the cluster
-            // keeps busy that cost the live recorder a quarter more CPU
-            // (docs/data/recorder/recorder-cpu-zstd-threads.md).
+            // start with every file, and a live recorder writes one per episode; without them it used
+            // 21-26% less CPU on one star world (docs/data/recorder/recorder-cpu-zstd-threads.md).
             .compression_threads(0);
         let mut writer = options
             .create(BufWriter::new(file))

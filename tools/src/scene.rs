@@ -402,8 +402,9 @@ impl SceneFrames {
 
 /// A body's marker: a cylinder coloured by its state, an arrow for its heading, a label with its charge.
 /// It is drawn in the body's own frame (`frame_locked`), which `/tf` moves and turns: the primitives'
-/// poses are the same every frame and mostly zeros, which protobuf leaves out (a third fewer bytes per
-/// frame to encode and compress than with the pose written three times in `world`).
+/// poses are the same every frame and mostly zeros, which protobuf leaves out (15% fewer `/scene` bytes
+/// per frame to encode and compress on star and cuhksz-2 than with the pose written three times in
+/// `world`; docs/data/recorder/recording-body-frames.md).
 fn body_entity(world: &World, body: usize, name: String, nanos: u64) -> SceneEntity {
     let r = world.body_radius(body);
     let (state, fill, label) = match world.kind(body) {
