@@ -9,7 +9,7 @@ use tender_world::{Action, Role, World};
 
 use crate::Planner;
 use crate::control::steer_to;
-use crate::nav::NavGrid;
+use crate::nav::{NavGrid, Reached};
 use crate::route::{
     COVER_MARGIN, NAV_RESOLUTION, SHADOW_DISTANCE, WALL_MARGIN, dock_approach, make_way,
     return_slack, straight_line_clear,
@@ -339,9 +339,26 @@ impl GreedyPlanner {
             let any_target = self.target_count > 0;
             // The nearest target by greedy's own claims first; the wider claims search again only when
             // they take that one (a search that passes over many claimed targets is the dear part).
+            // The nearest target whatever the claims, for when every target is claimed: from the same
+            // search, which then passed over all of them.
+            let mut any_nearest = None;
             let mut nearest = any_target
-                .then(|| nav.search(start, |c| target[c] && claim_free(c, false), limit))
-                .flatten();
+                .then(|| {
+                    nav.search_or(
+                        start,
+                        |c| target[c] && claim_free(c, false),
+                        |c| target[c],
+                        limit,
+                    )
+                })
+                .flatten()
+                .and_then(|(path, reached)| match reached {
+                    Reached::Goal => Some(path),
+                    Reached::Fallback => {
+                        any_nearest = Some(path);
+                        None
+                    }
+                });
             chosen_wide = spread;
             let wide_claimed =
                 |path: &Vec<usize>| path.last().is_some_and(|&goal| !unclaimed(goal));
@@ -358,12 +375,9 @@ impl GreedyPlanner {
                     chosen_wide = true;
                 }
             }
-            let mut path = nearest.map(|path| (path, true));
-            if path.is_none() && any_target {
-                path = nav
-                    .search(start, |c| target[c], limit)
-                    .map(|path| (path, false));
-            }
+            let mut path = nearest
+                .map(|path| (path, true))
+                .or(any_nearest.map(|path| (path, false)));
             // When no window target is reachable, a cell near an uncovered point counts: a point beside a
             // wall may be in no window on this side of it (and the far side out of reach).
             if path.is_none() {
@@ -378,9 +392,8 @@ impl GreedyPlanner {
                 }
                 let near = &self.near_target;
                 path = nav
-                    .search(start, |c| near[c] && unclaimed(c), limit)
-                    .or_else(|| nav.search(start, |c| near[c], limit))
-                    .map(|path| (path, false));
+                    .search_or(start, |c| near[c] && unclaimed(c), |c| near[c], limit)
+                    .map(|(path, _)| (path, false));
             }
             path
         };

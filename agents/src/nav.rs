@@ -29,11 +29,21 @@ pub struct NavGrid {
     offsets: [isize; 8],
     /// Where a body stands in each bridge cell (its centre is blocked); other cells use their centre.
     anchors: std::collections::HashMap<usize, Vec2>,
-    // BFS scratch, reused between searches.
+    /// Per cell, the cell a search reached it from (breadth-first and A*; [`NONE`] at the start).
     parent: Vec<u32>,
+    /// A* scratch: the cells whose `cost` is this search's (`stamp == epoch`).
     stamp: Vec<u32>,
     epoch: u32,
-    queue: VecDeque<u32>,
+    /// Breadth-first scratch: the cells found, in the order found (a queue that never wraps: each cell
+    /// enters once), each with its bit in `seen` ...
+    found: Vec<(u32, u32)>,
+    /// ... the cells found as bits, all clear between searches: rows of `seen_stride` words with a blank
+    /// border (cell `col, row` is bit `(row + 1) * 64 * seen_stride + col + 1`), so that the 3 x 3 cells
+    /// around one are three reads of 3 bits each.
+    seen: Vec<u64>,
+    seen_stride: usize,
+    /// `EIGHT` as offsets of `seen` bits.
+    seen_offsets: [isize; 8],
     /// Free cells within [`WALL_INFLATION`] of the nearest place a body cannot be (a wall less its
     /// clearance): A* pays [`NEAR_WALL_COST`] to enter one.
     near_wall: Vec<bool>,
@@ -69,6 +79,55 @@ pub const DIAGONAL_MOVES: u8 = {
     }
     bits
 };
+
+/// A 3 x 3 block of cells as 9 bits: bit `3 * (dr + 1) + dc + 1` the cell at `dc, dr` from the middle.
+const fn block_bit(k: usize) -> u16 {
+    let (dc, dr) = EIGHT[k];
+    1 << (3 * (dr + 1) + dc + 1)
+}
+
+/// Per 3 x 3 block ([`block_bit`]): the moves (bit `k` towards `EIGHT[k]`) into its cells that are set.
+const SEEN_MOVES: [u8; 512] = {
+    let mut table = [0; 512];
+    let mut block = 0;
+    while block < 512 {
+        let mut k = 0;
+        while k < 8 {
+            if block as u16 & block_bit(k) != 0 {
+                table[block] |= 1 << k;
+            }
+            k += 1;
+        }
+        block += 1;
+    }
+    table
+};
+
+/// Per set of moves: the block of the cells they lead to.
+const MOVES_BLOCK: [u16; 256] = {
+    let mut table = [0; 256];
+    let mut moves = 0;
+    while moves < 256 {
+        let mut k = 0;
+        while k < 8 {
+            if moves & (1 << k) != 0 {
+                table[moves] |= block_bit(k);
+            }
+            k += 1;
+        }
+        moves += 1;
+    }
+    table
+};
+
+/// What a [`NavGrid::search_or`] reached.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Reached {
+    /// The nearest cell with the goal.
+    Goal,
+    /// No cell with the goal within reach: the nearest cell with the fallback.
+    Fallback,
+}
 
 /// Connected parts of a grid's free cells.
 struct Parts {
@@ -140,6 +199,7 @@ impl NavGrid {
         }
         let len = grid.len();
         let cols = grid.cols as isize;
+        let seen_stride = (grid.cols + 2).div_ceil(64);
         let mut nav = NavGrid {
             offsets: EIGHT.map(|(dc, dr)| dr as isize * cols + dc as isize),
             grid,
@@ -149,7 +209,13 @@ impl NavGrid {
             parent: vec![NONE; len],
             stamp: vec![0; len],
             epoch: 0,
-            queue: VecDeque::new(),
+            found: Vec::with_capacity(len),
+            // One word more than the rows: a read of the 3 bits from a row's last word reads the word
+            // after it too.
+            seen: vec![0; (grid.rows + 2) * seen_stride + 1],
+            seen_stride,
+            seen_offsets: EIGHT
+                .map(|(dc, dr)| dr as isize * seen_stride as isize * 64 + dc as isize),
             near_wall,
             cost: vec![0; len],
             open: BinaryHeap::new(),
@@ -457,39 +523,98 @@ impl NavGrid {
         goal: impl Fn(usize) -> bool,
         max_expanded: usize,
     ) -> Option<Vec<usize>> {
-        self.epoch = self.epoch.wrapping_add(1);
-        if self.epoch == 0 {
-            self.stamp.fill(0);
-            self.epoch = 1;
-        }
-        self.queue.clear();
-        self.stamp[start] = self.epoch;
+        self.search_or(start, goal, |_| false, max_expanded)
+            .map(|(path, _)| path)
+    }
+
+    /// [`NavGrid::search`] for `goal`, and when it finds none, the path to the nearest cell with
+    /// `fallback(cell)` instead ([`Reached::Fallback`]): the path a second search for `fallback` would give
+    /// (breadth-first parents do not depend on the goal, and the first search passed that cell), without
+    /// searching again. A search that finds no goal expands everything within reach, the dearest search
+    /// there is.
+    pub fn search_or(
+        &mut self,
+        start: usize,
+        goal: impl Fn(usize) -> bool,
+        fallback: impl Fn(usize) -> bool,
+        max_expanded: usize,
+    ) -> Option<(Vec<usize>, Reached)> {
+        debug_assert!(self.seen.iter().all(|&word| word == 0));
+        let row_bits = 64 * self.seen_stride;
+        let start_bit = (start / self.grid.cols + 1) * row_bits + start % self.grid.cols + 1;
+        self.set_seen(start_bit - 1 - row_bits, 1 << 4);
         self.parent[start] = NONE;
-        self.queue.push_back(start as u32);
-        let mut expanded = 0;
-        while let Some(cell) = self.queue.pop_front() {
-            let cell = cell as usize;
+        self.found.clear();
+        self.found.push((start as u32, start_bit as u32));
+        let (mut head, mut expanded) = (0, 0);
+        let mut reached = None;
+        let mut first_fallback = None;
+        while let Some(&(cell, bit)) = self.found.get(head) {
+            head += 1;
+            let (cell, bit) = (cell as usize, bit as usize);
             if goal(cell) {
-                return Some(self.path_back_from(cell));
+                reached = Some((cell, Reached::Goal));
+                break;
+            }
+            if first_fallback.is_none() && fallback(cell) {
+                first_fallback = Some(cell);
             }
             expanded += 1;
             if expanded > max_expanded {
                 break;
             }
-            let mut moves = self.moves[cell];
+            // The moves into cells not seen yet, from the 3 x 3 block of `seen` around the cell, with
+            // no branch on each neighbour (seen or not is a coin toss at the frontier): on cuhksz-2's
+            // greedy episode (seed 0) a branch per neighbour mispredicted 13.8 million times, this 1.1
+            // million (callgrind's branch simulation, docs/data/planners/bfs-seen-blocks.md).
+            let corner = bit - 1 - row_bits;
+            let fresh = self.moves[cell] & !SEEN_MOVES[self.seen_block(corner)];
+            self.set_seen(corner, MOVES_BLOCK[fresh as usize]);
+            let mut moves = fresh;
             while moves != 0 {
                 let k = moves.trailing_zeros() as usize;
                 moves &= moves - 1;
                 let next = self.moved(cell, k);
-                if self.stamp[next] == self.epoch {
-                    continue;
-                }
-                self.stamp[next] = self.epoch;
                 self.parent[next] = cell as u32;
-                self.queue.push_back(next as u32);
+                let next_bit = bit.wrapping_add_signed(self.seen_offsets[k]);
+                self.found.push((next as u32, next_bit as u32));
             }
         }
-        None
+        // Clear what this search set, which costs what it found and not the grid.
+        for &(_, bit) in &self.found {
+            self.seen[bit as usize / 64] = 0;
+        }
+        let reached = reached.or(first_fallback.map(|cell| (cell, Reached::Fallback)));
+        reached.map(|(cell, how)| (self.path_back_from(cell), how))
+    }
+
+    /// The 3 x 3 bits of `seen` whose top-left (lowest) bit is `corner`, as a block ([`SEEN_MOVES`]).
+    #[inline(always)]
+    fn seen_block(&self, corner: usize) -> usize {
+        // Rows are whole words apart, so the three rows' bits sit at one shift in their words. The bits
+        // from `shift` on, and those of the next word after them (shifted in two steps: a shift by 64 is
+        // not one).
+        let (word, shift) = (corner / 64, corner % 64);
+        let three = |w: usize| {
+            ((self.seen[w] >> shift | (self.seen[w + 1] << 1) << (63 - shift)) & 0b111) as usize
+        };
+        let stride = self.seen_stride;
+        three(word) | three(word + stride) << 3 | three(word + 2 * stride) << 6
+    }
+
+    /// Sets the bits of `block` in the 3 x 3 bits of `seen` whose top-left bit is `corner`.
+    #[inline(always)]
+    fn set_seen(&mut self, corner: usize, block: u16) {
+        let (word, shift) = (corner / 64, corner % 64);
+        let stride = self.seen_stride;
+        for (r, w) in [word, word + stride, word + 2 * stride]
+            .into_iter()
+            .enumerate()
+        {
+            let bits = u64::from((block >> (3 * r)) & 0b111);
+            self.seen[w] |= bits << shift;
+            self.seen[w + 1] |= (bits >> 1) >> (63 - shift);
+        }
     }
 
     /// The cells from the search's start to `end`, following the parents the last search set.

@@ -6,7 +6,7 @@
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
-use tender_agents::nav::NavGrid;
+use tender_agents::nav::{NavGrid, Reached};
 use tender_agents::route::{NAV_RESOLUTION, WALL_MARGIN};
 use tender_world::{EnergyMode, Scenario, World};
 
@@ -124,11 +124,20 @@ fn reference_moves(nav: &NavGrid, cell: usize) -> Vec<usize> {
 
 /// Reference: breadth-first search over [`reference_moves`], the path to the first cell popped with `goal`.
 fn reference_bfs(nav: &NavGrid, start: usize, goal: usize) -> Option<Vec<usize>> {
+    reference_bfs_to(nav, start, |c| c == goal)
+}
+
+/// [`reference_bfs`] to the first cell popped that satisfies `goal`.
+fn reference_bfs_to(
+    nav: &NavGrid,
+    start: usize,
+    goal: impl Fn(usize) -> bool,
+) -> Option<Vec<usize>> {
     let mut parent = vec![usize::MAX; nav.grid.len()];
     let mut queue = std::collections::VecDeque::from([start]);
     parent[start] = start;
     while let Some(cell) = queue.pop_front() {
-        if cell == goal {
+        if goal(cell) {
             let mut path = vec![cell];
             let mut c = cell;
             while parent[c] != c {
@@ -191,4 +200,53 @@ fn the_searches_moves_follow_the_free_cells_as_cells_close_and_open() {
         nav.set_free(cell, true);
     }
     check(&nav);
+}
+
+/// `NavGrid::search_or` finds the path the reference search finds to the nearest goal, and without a goal
+/// within reach the path a second reference search to the nearest fallback cell finds; searches one after
+/// another start clean (the cells found are cleared), whatever the one before found.
+#[test]
+fn search_or_finds_the_goal_or_the_fallback_a_second_search_would() {
+    let mut world = World::new(Scenario::load("cuhksz-2").unwrap(), EnergyMode::Hard);
+    world.reset(0);
+    let mut nav = NavGrid::new(world.map(), NAV_RESOLUTION, 0.35, WALL_MARGIN);
+    let free: Vec<usize> = (0..nav.grid.len()).filter(|&c| nav.is_free(c)).collect();
+    let (mut goals, mut fallbacks) = (0, 0);
+    for k in 0..40u64 {
+        let start = free[(k.wrapping_mul(2_654_435_761) % free.len() as u64) as usize];
+        // Sparse goals (some searches find one near, some far), none at all every third search, and
+        // fallbacks denser than goals.
+        let modulus = [977, 4093, usize::MAX][k as usize % 3];
+        let goal = |c: usize| c % modulus == 11;
+        let fallback = |c: usize| c % 613 == 7;
+        let found = nav.search_or(start, goal, fallback, usize::MAX);
+        let expected = match reference_bfs_to(&nav, start, goal) {
+            Some(path) => Some((path, Reached::Goal)),
+            None => reference_bfs_to(&nav, start, fallback).map(|path| (path, Reached::Fallback)),
+        };
+        assert_eq!(found, expected, "search {k} from {start}");
+        match found {
+            Some((_, Reached::Goal)) => goals += 1,
+            Some((_, Reached::Fallback)) => fallbacks += 1,
+            None => {}
+        }
+        assert_eq!(
+            nav.search(start, goal, usize::MAX),
+            reference_bfs_to(&nav, start, goal)
+        );
+    }
+    assert!(
+        goals > 10 && fallbacks > 5,
+        "{goals} goals, {fallbacks} fallbacks of 40 searches"
+    );
+    // A bound on the cells expanded: a goal beyond it is not found.
+    let start = free[free.len() / 2];
+    let far = reference_bfs_to(&nav, start, |c| c % 4093 == 11).expect("a goal within reach");
+    assert!(
+        far.len() > 5,
+        "the nearest goal is {} cells away",
+        far.len()
+    );
+    assert_eq!(nav.search(start, |c| c % 4093 == 11, far.len() / 2), None);
+    assert_eq!(nav.search(start, |c| c % 4093 == 11, usize::MAX), Some(far));
 }
