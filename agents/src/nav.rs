@@ -29,6 +29,10 @@ pub struct NavGrid {
     offsets: [isize; 8],
     /// Where a body stands in each bridge cell (its centre is blocked); other cells use their centre.
     anchors: std::collections::HashMap<usize, Vec2>,
+    /// Per cell: it has an anchor. Asked before `anchors` by [`NavGrid::centre_of`], which the planners
+    /// call for many cells per step: hashing every cell index was 13% of a team agent's time on star
+    /// (16 worlds), a map without a single bridge cell.
+    bridge: Vec<bool>,
     /// Per cell, the cell a search reached it from (breadth-first and A*; [`NONE`] at the start).
     parent: Vec<u32>,
     /// A* scratch: the cells whose `cost` is this search's (`stamp == epoch`).
@@ -206,6 +210,7 @@ impl NavGrid {
             free,
             moves: vec![0; len],
             anchors: std::collections::HashMap::new(),
+            bridge: vec![false; len],
             parent: vec![NONE; len],
             stamp: vec![0; len],
             epoch: 0,
@@ -326,6 +331,7 @@ impl NavGrid {
                 loop {
                     self.set_free(cell, true);
                     self.anchors.insert(cell, anchors[&cell]);
+                    self.bridge[cell] = true;
                     let up = parent[&cell];
                     if up == cell {
                         break;
@@ -476,11 +482,11 @@ impl NavGrid {
 
     /// Where a body stands in cell `index`: its centre, or a bridge cell's anchor.
     pub fn centre_of(&self, index: usize) -> Vec2 {
-        match self.anchors.get(&index) {
-            Some(&anchor) => anchor,
-            None => self
-                .grid
-                .centre(index % self.grid.cols, index / self.grid.cols),
+        if self.bridge[index] {
+            self.anchors[&index]
+        } else {
+            self.grid
+                .centre(index % self.grid.cols, index / self.grid.cols)
         }
     }
 
