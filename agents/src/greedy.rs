@@ -68,6 +68,11 @@ pub struct GreedyPlanner {
     uncovered: Vec<u32>,
     /// ... as of these covered words (empty: count again).
     counted_covered: Vec<u64>,
+    /// Per navigation cell: points covered since the last count, while the count is brought up to date
+    /// (zero between re-plans) ...
+    newly_covered: Vec<u32>,
+    /// ... and the cells with some, in the order first met.
+    touched: Vec<u32>,
     /// Per navigation cell: uncovered points in the square window of cells around it.
     window: Vec<u32>,
     /// Per navigation cell: uncovered points within reach (a free, allowed cell with `window > 0`) ...
@@ -139,6 +144,8 @@ impl GreedyPlanner {
         if recount {
             self.uncovered.clear();
             self.uncovered.resize(g.len(), 0);
+            self.newly_covered.clear();
+            self.newly_covered.resize(g.len(), 0);
         }
         // The window must lie inside the cover disc of a worker standing at the window's centre cell: a
         // window corner beyond the cover radius made cells whose uncovered points a worker standing there
@@ -169,25 +176,39 @@ impl GreedyPlanner {
                     bits &= bits - 1;
                     let x = raster.centre(col, row)[0];
                     let nc = (((x - g.origin[0]) / g.resolution) as usize).min(cols - 1);
+                    let cell = nr * cols + nc;
                     if recount {
-                        self.uncovered[nr * cols + nc] += 1;
+                        self.uncovered[cell] += 1;
                         continue;
                     }
-                    self.uncovered[nr * cols + nc] -= 1;
-                    // The point leaves the window of every cell around its own.
-                    for r in nr.saturating_sub(reach)..(nr + reach + 1).min(rows) {
-                        for c in nc.saturating_sub(reach)..(nc + reach + 1).min(cols) {
-                            let cell = r * cols + c;
-                            self.window[cell] -= 1;
-                            if self.window[cell] == 0 && self.target[cell] {
-                                self.target[cell] = false;
-                                self.target_count -= 1;
-                            }
-                        }
+                    self.uncovered[cell] -= 1;
+                    if self.newly_covered[cell] == 0 {
+                        self.touched.push(cell as u32);
+                    }
+                    self.newly_covered[cell] += 1;
+                }
+            }
+        }
+        // The points leave the window of every cell around their own, a cell's at once: the window's
+        // cells one by one per point were most of a team agent's planning on star (an 11 x 11 window,
+        // four raster points to a cell). Windows only shrink, so a cell whose window ends at 0 is one
+        // whose window reached 0 on the way, whatever the order.
+        for &cell in &self.touched {
+            let cell = cell as usize;
+            let count = std::mem::take(&mut self.newly_covered[cell]);
+            let (nr, nc) = (cell / cols, cell % cols);
+            for r in nr.saturating_sub(reach)..(nr + reach + 1).min(rows) {
+                for c in nc.saturating_sub(reach)..(nc + reach + 1).min(cols) {
+                    let around = r * cols + c;
+                    self.window[around] -= count;
+                    if self.window[around] == 0 && self.target[around] {
+                        self.target[around] = false;
+                        self.target_count -= 1;
                     }
                 }
             }
         }
+        self.touched.clear();
         self.counted_covered.clone_from(covered);
         self.near_target_fresh = false;
         if !recount {
