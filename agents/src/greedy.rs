@@ -479,16 +479,16 @@ impl GreedyPlanner {
             return None;
         }
         let p = world.position(body);
-        let nearest = path
-            .iter()
-            .enumerate()
-            .take(LOOKAHEAD * 4)
-            .min_by(|a, b| {
-                let da = nav.centre_of(*a.1).distance_squared(p);
-                let db = nav.centre_of(*b.1).distance_squared(p);
-                da.total_cmp(&db)
-            })
-            .map_or(0, |(i, _)| i);
+        // The first of the nearest, as `min_by` picks, with each cell's distance found once (not once per
+        // comparison: that was half of `centre_of`'s share of a team agent's time on star).
+        let mut nearest = 0;
+        let mut nearest_d2 = f32::INFINITY;
+        for (i, &cell) in path.iter().enumerate().take(LOOKAHEAD * 4) {
+            let d2 = nav.centre_of(cell).distance_squared(p);
+            if i == 0 || nearest_d2.total_cmp(&d2) == std::cmp::Ordering::Greater {
+                (nearest, nearest_d2) = (i, d2);
+            }
+        }
         let radius = world.body_radius(body) + WALL_MARGIN;
         let last = (nearest + LOOKAHEAD).min(path.len() - 1);
         for k in (nearest + 1..=last).rev() {

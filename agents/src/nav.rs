@@ -29,10 +29,11 @@ pub struct NavGrid {
     offsets: [isize; 8],
     /// Where a body stands in each bridge cell (its centre is blocked); other cells use their centre.
     anchors: std::collections::HashMap<usize, Vec2>,
-    /// Per cell: it has an anchor. Asked before `anchors` by [`NavGrid::centre_of`], which the planners
-    /// call for many cells per step: hashing every cell index was 13% of a team agent's time on star
-    /// (16 worlds), a map without a single bridge cell.
-    bridge: Vec<bool>,
+    /// Per cell, where a body stands in it: its centre, or its anchor. Read by [`NavGrid::centre_of`],
+    /// which the planners call for many cells per step: hashing every cell index in `anchors` was 13% of
+    /// a team agent's time on star (16 worlds, a map without a single bridge cell), and finding a cell's
+    /// row and column by division 4% after that.
+    centres: Vec<Vec2>,
     /// Per cell, the cell a search reached it from (breadth-first and A*; [`NONE`] at the start).
     parent: Vec<u32>,
     /// A* scratch: the cells whose `cost` is this search's (`stamp == epoch`).
@@ -204,13 +205,16 @@ impl NavGrid {
         let len = grid.len();
         let cols = grid.cols as isize;
         let seen_stride = (grid.cols + 2).div_ceil(64);
+        let centres = (0..len)
+            .map(|cell| grid.centre(cell % grid.cols, cell / grid.cols))
+            .collect();
         let mut nav = NavGrid {
             offsets: EIGHT.map(|(dc, dr)| dr as isize * cols + dc as isize),
             grid,
             free,
             moves: vec![0; len],
             anchors: std::collections::HashMap::new(),
-            bridge: vec![false; len],
+            centres,
             parent: vec![NONE; len],
             stamp: vec![0; len],
             epoch: 0,
@@ -331,7 +335,7 @@ impl NavGrid {
                 loop {
                     self.set_free(cell, true);
                     self.anchors.insert(cell, anchors[&cell]);
-                    self.bridge[cell] = true;
+                    self.centres[cell] = anchors[&cell];
                     let up = parent[&cell];
                     if up == cell {
                         break;
@@ -482,12 +486,7 @@ impl NavGrid {
 
     /// Where a body stands in cell `index`: its centre, or a bridge cell's anchor.
     pub fn centre_of(&self, index: usize) -> Vec2 {
-        if self.bridge[index] {
-            self.anchors[&index]
-        } else {
-            self.grid
-                .centre(index % self.grid.cols, index / self.grid.cols)
-        }
+        self.centres[index]
     }
 
     /// Cells added as bridges (module doc).
