@@ -136,6 +136,56 @@ pub fn disc_row_span(grid: &Grid, centre: Vec2, radius: f32, row: usize) -> Opti
     Some((lo.max(0.0) as usize, (hi as usize).min(grid.cols - 1)))
 }
 
+/// Rows whose spans [`for_each_disc_span`] finds together.
+const DISC_ROW_CHUNK: usize = 16;
+
+/// Calls `span(row, lo, hi)` for every row of the disc of `radius` around `centre` with columns `lo..=hi`
+/// inside it, in row order: the same spans as [`disc_row_span`] row by row, bit for bit (the same
+/// operations on each row), found a chunk of rows at a time without a branch between them, so the
+/// compiler does the square roots and divisions of four rows per instruction. Covering discs row by row
+/// was 16-18% of a team agent's time on star (16 worlds, each snapshot restored by covering the workers'
+/// discs: 32 rows each), 10-11% in chunks (perf, two runs each).
+#[inline]
+pub fn for_each_disc_span(
+    grid: &Grid,
+    centre: Vec2,
+    radius: f32,
+    mut span: impl FnMut(usize, usize, usize),
+) {
+    let rows = disc_rows(grid, centre, radius);
+    let last_col = (grid.cols - 1) as f32;
+    let mut start = rows.start;
+    while start < rows.end {
+        let (mut h2, mut lo, mut hi) = (
+            [0f32; DISC_ROW_CHUNK],
+            [0f32; DISC_ROW_CHUNK],
+            [0f32; DISC_ROW_CHUNK],
+        );
+        for k in 0..DISC_ROW_CHUNK {
+            // A row index is below 2^24 (the raster is of bounded size), where `as i32 as f32` and
+            // `as f32` are the same number; the first converts four at a time.
+            let y = grid.origin[1] + (((start + k) as i32) as f32 + 0.5) * grid.resolution;
+            let dy = y - centre[1];
+            h2[k] = radius * radius - dy * dy;
+            let half = h2[k].sqrt();
+            lo[k] = ((centre[0] - half - grid.origin[0]) / grid.resolution - 0.5).ceil();
+            hi[k] = ((centre[0] + half - grid.origin[0]) / grid.resolution - 0.5).floor();
+        }
+        let n = (rows.end - start).min(DISC_ROW_CHUNK);
+        for k in 0..n {
+            if h2[k] < 0.0 || hi[k] < 0.0 || lo[k] > last_col || lo[k] > hi[k] {
+                continue;
+            }
+            span(
+                start + k,
+                lo[k].max(0.0) as usize,
+                (hi[k] as usize).min(grid.cols - 1),
+            );
+        }
+        start += n;
+    }
+}
+
 /// The rows whose centres may lie within `radius` of `centre`.
 #[inline]
 pub fn disc_rows(grid: &Grid, centre: Vec2, radius: f32) -> std::ops::Range<usize> {
@@ -152,16 +202,14 @@ pub fn disc_rows(grid: &Grid, centre: Vec2, radius: f32) -> std::ops::Range<usiz
 
 /// Sets every bit of `bits` whose cell centre is within `radius` of `centre`.
 pub fn stamp_disc(grid: &Grid, bits: &mut RowBits, centre: Vec2, radius: f32) {
-    for row in disc_rows(grid, centre, radius) {
-        if let Some((lo, hi)) = disc_row_span(grid, centre, radius, row) {
-            let base = row * bits.words_per_row;
-            for word in lo / 64..=hi / 64 {
-                let a = if word == lo / 64 { lo % 64 } else { 0 };
-                let b = if word == hi / 64 { hi % 64 } else { 63 };
-                bits.words[base + word] |= span_mask(a, b);
-            }
+    for_each_disc_span(grid, centre, radius, |row, lo, hi| {
+        let base = row * bits.words_per_row;
+        for word in lo / 64..=hi / 64 {
+            let a = if word == lo / 64 { lo % 64 } else { 0 };
+            let b = if word == hi / 64 { hi % 64 } else { 63 };
+            bits.words[base + word] |= span_mask(a, b);
         }
-    }
+    });
 }
 
 /// Everything about a scenario that does not change during an episode.
@@ -375,6 +423,31 @@ mod tests {
                     assert_eq!(bits.get(col, row), d2 < 16.0, "cell {col},{row}");
                 }
             }
+        }
+    }
+
+    #[test]
+    fn chunked_disc_spans_are_the_row_by_row_spans() {
+        use rand::{RngExt, SeedableRng};
+        let grid = Grid::covering(Vec2::new(-3.0, 2.0), Vec2::new(37.0, 52.0), 0.25);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for case in 0..2000 {
+            // Centres inside, near and beyond the edges; radii from under a cell to several chunks of rows.
+            let centre = Vec2::new(rng.random_range(-10.0..45.0), rng.random_range(-5.0..60.0));
+            let radius = rng.random_range(0.05..20.0);
+            let mut chunked = Vec::new();
+            for_each_disc_span(&grid, centre, radius, |row, lo, hi| {
+                chunked.push((row, lo, hi))
+            });
+            let row_by_row: Vec<_> = disc_rows(&grid, centre, radius)
+                .filter_map(|row| {
+                    disc_row_span(&grid, centre, radius, row).map(|(lo, hi)| (row, lo, hi))
+                })
+                .collect();
+            assert_eq!(
+                chunked, row_by_row,
+                "case {case}: centre {centre}, radius {radius}"
+            );
         }
     }
 }

@@ -10,7 +10,7 @@ use glam::Vec2;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::map::{Map, RowBits, disc_row_span, disc_rows, span_mask};
+use crate::map::{Map, RowBits, for_each_disc_span, span_mask};
 use crate::scenario::{CoverReward, Scenario};
 
 /// An agent's action: (linear, angular) velocity, each in [-1, 1], scaled by the robot's max speeds.
@@ -590,10 +590,7 @@ impl World {
         let grid = &map.raster;
         let wpr = self.covered.words_per_row;
         let mut newly = 0;
-        for row in disc_rows(grid, centre, radius) {
-            let Some((lo, hi)) = disc_row_span(grid, centre, radius, row) else {
-                continue;
-            };
+        for_each_disc_span(grid, centre, radius, |row, lo, hi| {
             let comm_row = map.comm_row_of[row] as usize * map.comm.cols;
             for word in lo / 64..=hi / 64 {
                 let a = if word == lo / 64 { lo % 64 } else { 0 };
@@ -628,7 +625,7 @@ impl World {
                         self.comm_uncovered[cell] as f32 / map.comm_coverable[cell] as f32;
                 }
             }
-        }
+        });
         self.covered_count += newly as u64;
         newly
     }
@@ -672,16 +669,13 @@ impl World {
         let wpr = self.covered.words_per_row;
         let mut keep = vec![0u64; self.covered.words.len()];
         for &(centre, radius) in holes {
-            for row in disc_rows(grid, centre, radius) {
-                let Some((lo, hi)) = disc_row_span(grid, centre, radius, row) else {
-                    continue;
-                };
+            for_each_disc_span(grid, centre, radius, |row, lo, hi| {
                 for word in lo / 64..=hi / 64 {
                     let a = if word == lo / 64 { lo % 64 } else { 0 };
                     let b = if word == hi / 64 { hi % 64 } else { 63 };
                     keep[row * wpr + word] |= span_mask(a, b);
                 }
-            }
+            });
         }
         for row in 0..grid.rows {
             let comm_row = map.comm_row_of[row] as usize * map.comm.cols;
