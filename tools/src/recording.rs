@@ -322,12 +322,9 @@ impl Recorder {
     }
 
     fn write(&mut self, nanos: u64, channel: u16, message: &impl serde::Serialize) -> Result<()> {
-        let mut data = std::mem::take(&mut self.buffer);
-        data.clear();
-        let encoded = serde_json::to_writer(&mut data, message);
-        self.buffer = data;
-        encoded?;
-        self.write_bytes(nanos, channel)
+        self.write_with(nanos, channel, |_, data| {
+            Ok(serde_json::to_writer(data, message)?)
+        })
     }
 
     /// Writes one message of Foxglove's schemas, protobuf-encoded.
@@ -337,11 +334,25 @@ impl Recorder {
         channel: u16,
         message: &impl foxglove::Encode,
     ) -> Result<()> {
+        self.write_with(nanos, channel, |_, data| {
+            message
+                .encode(data)
+                .map_err(|e| anyhow::anyhow!("cannot encode a message: {e}"))
+        })
+    }
+
+    /// Writes to `channel` the message `encode` puts into the buffer (whose allocation is kept).
+    fn write_with(
+        &mut self,
+        nanos: u64,
+        channel: u16,
+        encode: impl FnOnce(&mut Recorder, &mut Vec<u8>) -> Result<()>,
+    ) -> Result<()> {
         let mut data = std::mem::take(&mut self.buffer);
         data.clear();
-        let encoded = message.encode(&mut data);
+        let encoded = encode(self, &mut data);
         self.buffer = data;
-        encoded.map_err(|e| anyhow::anyhow!("cannot encode a message: {e}"))?;
+        encoded?;
         self.write_bytes(nanos, channel)
     }
 
@@ -372,8 +383,11 @@ impl Recorder {
             .frames()
             .is_multiple_of(scene::COVERAGE_EVERY_FRAMES);
         self.write_proto(nanos, self.channels.tf, &scene::transforms(world))?;
-        let frame = self.scene.frame(world);
-        self.write_proto(nanos, self.channels.scene, &frame)?;
+        // The bodies' markers from their last encoding: the same bytes as the frame's message encoded,
+        // at 38% of the instructions (docs/data/recorder/scene-markers-encoded-once.md).
+        self.write_with(nanos, self.channels.scene, |recorder, data| {
+            recorder.scene.frame_encoded(world, data)
+        })?;
         let metrics = metrics(world, self.last_reward);
         self.write(nanos, self.channels.metrics, &metrics)?;
         if every_tenth {
@@ -484,17 +498,17 @@ impl Recorder {
         if self.pending_actions.is_empty() {
             return Ok(());
         }
-        let mut data = std::mem::take(&mut self.buffer);
-        data.clear();
-        messages::write_actions(
-            &mut data,
-            self.pending_from,
-            self.agents,
-            &self.pending_actions,
-        );
-        self.buffer = data;
-        self.pending_actions.clear();
-        self.write_bytes(nanos, self.channels.actions)
+        let channel = self.channels.actions;
+        self.write_with(nanos, channel, |recorder, data| {
+            messages::write_actions(
+                data,
+                recorder.pending_from,
+                recorder.agents,
+                &recorder.pending_actions,
+            );
+            recorder.pending_actions.clear();
+            Ok(())
+        })
     }
 
     fn writer(&mut self) -> &mut mcap::Writer<BufWriter<File>> {

@@ -299,7 +299,8 @@ pub fn paths(world: &World, paths: &[(usize, Vec<Vec2>)]) -> SceneUpdate {
 
 /// The `/scene` channel frame by frame: bodies (cylinder, heading arrow, label) every frame, and every
 /// [`TRAIL_EVERY_FRAMES`] frames one trail segment per body, kept by the viewer for
-/// [`TRAIL_SEGMENTS`] segments.
+/// [`TRAIL_SEGMENTS`] segments. [`SceneFrames::frame`] builds the message, [`SceneFrames::frame_encoded`]
+/// its protobuf bytes (the same bytes) from each body's marker as last encoded.
 pub struct SceneFrames {
     frames: u32,
     /// Each body's positions since its last trail segment, starting with that segment's last point.
@@ -309,6 +310,58 @@ pub struct SceneFrames {
     /// A segment's lifetime: [`TRAIL_SEGMENTS`] segments' worth of simulated time.
     trail_lifetime: Duration,
     coverage: CoverageGrid,
+    /// Each body's frame name ([`frame_name`]).
+    names: Vec<String>,
+    /// Each body's marker as last encoded, for [`SceneFrames::frame_encoded`].
+    markers: Vec<Option<EncodedMarker>>,
+}
+
+/// A body's marker encoded without its timestamp (the rest of a `SceneEntity`'s fields, as protobuf
+/// bytes), and the look it was encoded for: the marker changes only with the look, the timestamp every
+/// frame.
+struct EncodedMarker {
+    look: Look,
+    bytes: Vec<u8>,
+}
+
+/// What a body's marker shows that changes: its state (its metadata and colour) and its label.
+#[derive(Clone, PartialEq)]
+struct Look {
+    state: BodyState,
+    label: String,
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum BodyState {
+    Docked,
+    Exhausted,
+    Normal,
+    Station,
+    Interferer,
+}
+
+impl BodyState {
+    /// The entity's `state` metadata.
+    fn name(self) -> &'static str {
+        match self {
+            BodyState::Docked => "docked",
+            BodyState::Exhausted => "exhausted",
+            BodyState::Normal => "normal",
+            BodyState::Station => "station",
+            BodyState::Interferer => "interferer",
+        }
+    }
+
+    /// The cylinder's colour.
+    fn fill(self) -> Option<Color> {
+        match self {
+            BodyState::Docked => colour(0.5, 0.3, 0.9, 1.0),
+            BodyState::Exhausted => colour(0.9, 0.5, 0.1, 1.0),
+            BodyState::Normal => colour(0.12, 0.35, 0.8, 1.0),
+            BodyState::Station => colour(0.9, 0.6, 0.1, 1.0),
+            BodyState::Interferer => colour(0.85, 0.15, 0.15, 0.9),
+        }
+    }
 }
 
 impl SceneFrames {
@@ -327,6 +380,10 @@ impl SceneFrames {
                 (lifetime.fract() * 1e9) as u32,
             ),
             coverage: CoverageGrid::new(world),
+            names: (0..world.body_count())
+                .map(|body| frame_name(world, body))
+                .collect(),
+            markers: (0..world.body_count()).map(|_| None).collect(),
         }
     }
 
@@ -360,43 +417,191 @@ impl SceneFrames {
         let with_trails = self.frames.is_multiple_of(TRAIL_EVERY_FRAMES);
         let mut entities = Vec::with_capacity(world.body_count() * 2);
         for body in 0..world.body_count() {
-            let name = frame_name(world, body);
-            let p = world.position(body);
-            self.pending[body].push_back(p);
-            if with_trails && self.pending[body].len() > 1 {
-                let points = self.pending[body]
-                    .iter()
-                    .map(|q| point(q[0], q[1], 0.02))
-                    .collect();
-                entities.push(SceneEntity {
-                    lifetime: Some(self.trail_lifetime),
-                    lines: vec![line(
-                        line_primitive::Type::LineStrip,
-                        points,
-                        0.06,
-                        colour(0.2, 0.2, 0.2, 0.6),
-                    )],
-                    ..entity(
-                        nanos,
-                        format!("{name}/trail/{}", self.segments % TRAIL_SEGMENTS),
-                    )
-                });
+            if let Some(trail) = self.trail_segment(world, body, with_trails, nanos) {
+                entities.push(trail);
             }
-            if with_trails {
-                // The next segment starts where this one ended.
-                self.pending[body].clear();
-                self.pending[body].push_back(p);
-            }
-            entities.push(body_entity(world, body, name, nanos));
+            let look = look(world, body);
+            entities.push(body_entity(
+                world,
+                body,
+                look,
+                self.names[body].clone(),
+                nanos,
+            ));
         }
-        if with_trails {
-            self.segments += 1;
-        }
-        self.frames += 1;
+        self.end_frame(with_trails);
         SceneUpdate {
             deletions: Vec::new(),
             entities,
         }
+    }
+
+    /// The next frame of `/scene` as protobuf, appended to `out`: the bytes of [`SceneFrames::frame`]'s
+    /// message, at a fraction of the work. A `SceneUpdate` is its `entities` fields one after another, and an
+    /// entity's timestamp is its first field, so each body's entity is the frame's timestamp field followed
+    /// by the body's marker as last encoded, re-encoded only when its look changes.
+    pub fn frame_encoded(&mut self, world: &World, out: &mut Vec<u8>) -> anyhow::Result<()> {
+        let nanos = time_nanos(world);
+        let with_trails = self.frames.is_multiple_of(TRAIL_EVERY_FRAMES);
+        let stamp = {
+            let mut field = Vec::new();
+            encode_entity_field(
+                SceneEntity {
+                    timestamp: Some(timestamp(nanos)),
+                    ..SceneEntity::default()
+                },
+                &mut field,
+            )?;
+            entity_bytes(&field)?.to_vec()
+        };
+        for body in 0..world.body_count() {
+            if let Some(trail) = self.trail_segment(world, body, with_trails, nanos) {
+                encode_entity_field(trail, out)?;
+            }
+            let look = look(world, body);
+            let marker = match &mut self.markers[body] {
+                Some(marker) if marker.look == look => marker,
+                slot => {
+                    let mut field = Vec::new();
+                    let name = self.names[body].clone();
+                    let entity = SceneEntity {
+                        timestamp: None,
+                        ..body_entity(world, body, look.clone(), name, nanos)
+                    };
+                    encode_entity_field(entity, &mut field)?;
+                    let bytes = entity_bytes(&field)?.to_vec();
+                    slot.insert(EncodedMarker { look, bytes })
+                }
+            };
+            out.push(ENTITIES_FIELD_TAG);
+            encode_varint((stamp.len() + marker.bytes.len()) as u64, out);
+            out.extend_from_slice(&stamp);
+            out.extend_from_slice(&marker.bytes);
+        }
+        self.end_frame(with_trails);
+        Ok(())
+    }
+
+    /// Adds the body's position to its trail, and every [`TRAIL_EVERY_FRAMES`] frames (`with_trails`)
+    /// returns the trail's segment since the last.
+    fn trail_segment(
+        &mut self,
+        world: &World,
+        body: usize,
+        with_trails: bool,
+        nanos: u64,
+    ) -> Option<SceneEntity> {
+        let p = world.position(body);
+        let pending = &mut self.pending[body];
+        pending.push_back(p);
+        let segment = (with_trails && pending.len() > 1).then(|| SceneEntity {
+            lifetime: Some(self.trail_lifetime),
+            lines: vec![line(
+                line_primitive::Type::LineStrip,
+                pending.iter().map(|q| point(q[0], q[1], 0.02)).collect(),
+                0.06,
+                colour(0.2, 0.2, 0.2, 0.6),
+            )],
+            ..entity(
+                nanos,
+                format!(
+                    "{}/trail/{}",
+                    self.names[body],
+                    self.segments % TRAIL_SEGMENTS
+                ),
+            )
+        });
+        if with_trails {
+            // The next segment starts where this one ended.
+            pending.clear();
+            pending.push_back(p);
+        }
+        segment
+    }
+
+    fn end_frame(&mut self, with_trails: bool) {
+        if with_trails {
+            self.segments += 1;
+        }
+        self.frames += 1;
+    }
+}
+
+/// The tag of a `SceneUpdate`'s `entities` field (field 2, length-delimited).
+const ENTITIES_FIELD_TAG: u8 = 2 << 3 | 2;
+
+/// Appends `entity` as one `entities` field of a `SceneUpdate`: a `SceneUpdate` of that one entity.
+fn encode_entity_field(entity: SceneEntity, out: &mut Vec<u8>) -> anyhow::Result<()> {
+    use foxglove::Encode as _;
+    SceneUpdate {
+        deletions: Vec::new(),
+        entities: vec![entity],
+    }
+    .encode(out)
+    .map_err(|e| anyhow::anyhow!("cannot encode a scene entity: {e}"))
+}
+
+/// The entity's own bytes in an `entities` field ([`encode_entity_field`]): what follows the tag and the
+/// length.
+fn entity_bytes(field: &[u8]) -> anyhow::Result<&[u8]> {
+    let malformed = || {
+        anyhow::anyhow!(
+            "a scene entity encoded as {} bytes, not one field",
+            field.len()
+        )
+    };
+    if field.first() != Some(&ENTITIES_FIELD_TAG) {
+        return Err(malformed());
+    }
+    let (mut len, mut at) = (0u64, 1);
+    for shift in (0..64).step_by(7) {
+        let byte = *field.get(at).ok_or_else(malformed)?;
+        len |= u64::from(byte & 0x7f) << shift;
+        at += 1;
+        if byte & 0x80 == 0 {
+            break;
+        }
+    }
+    let rest = &field[at..];
+    if rest.len() as u64 != len {
+        return Err(malformed());
+    }
+    Ok(rest)
+}
+
+/// Appends `value` as a protobuf varint.
+fn encode_varint(mut value: u64, out: &mut Vec<u8>) {
+    while value >= 0x80 {
+        out.push((value as u8 & 0x7f) | 0x80);
+        value >>= 7;
+    }
+    out.push(value as u8);
+}
+
+/// A body's state and label ([`body_entity`]).
+fn look(world: &World, body: usize) -> Look {
+    match world.kind(body) {
+        BodyKind::Worker => {
+            let state = if world.docked_on(body).is_some() {
+                BodyState::Docked
+            } else if world.is_exhausted(body) {
+                BodyState::Exhausted
+            } else {
+                BodyState::Normal
+            };
+            Look {
+                state,
+                label: format!("W{body} {:.0}%", world.charge(body) * 100.0),
+            }
+        }
+        BodyKind::Station => Look {
+            state: BodyState::Station,
+            label: format!("S{}", body - world.worker_count()),
+        },
+        BodyKind::Interferer => Look {
+            state: BodyState::Interferer,
+            label: String::new(),
+        },
     }
 }
 
@@ -405,27 +610,9 @@ impl SceneFrames {
 /// poses are the same every frame and mostly zeros, which protobuf leaves out (15% fewer `/scene` bytes
 /// per frame to encode and compress on star and cuhksz-2 than with the pose written three times in
 /// `world`; docs/data/recorder/recording-body-frames.md).
-fn body_entity(world: &World, body: usize, name: String, nanos: u64) -> SceneEntity {
+fn body_entity(world: &World, body: usize, look: Look, name: String, nanos: u64) -> SceneEntity {
     let r = world.body_radius(body);
-    let (state, fill, label) = match world.kind(body) {
-        BodyKind::Worker => {
-            let (state, fill) = if world.docked_on(body).is_some() {
-                ("docked", colour(0.5, 0.3, 0.9, 1.0))
-            } else if world.is_exhausted(body) {
-                ("exhausted", colour(0.9, 0.5, 0.1, 1.0))
-            } else {
-                ("normal", colour(0.12, 0.35, 0.8, 1.0))
-            };
-            let label = format!("W{body} {:.0}%", world.charge(body) * 100.0);
-            (state, fill, label)
-        }
-        BodyKind::Station => (
-            "station",
-            colour(0.9, 0.6, 0.1, 1.0),
-            format!("S{}", body - world.worker_count()),
-        ),
-        BodyKind::Interferer => ("interferer", colour(0.85, 0.15, 0.15, 0.9), String::new()),
-    };
+    let Look { state, label } = look;
     let texts = if label.is_empty() {
         Vec::new()
     } else {
@@ -441,7 +628,7 @@ fn body_entity(world: &World, body: usize, name: String, nanos: u64) -> SceneEnt
     SceneEntity {
         metadata: vec![KeyValuePair {
             key: "state".into(),
-            value: state.into(),
+            value: state.name().into(),
         }],
         arrows: vec![ArrowPrimitive {
             pose: pose(0.0, 0.0, 0.35, 0.0),
@@ -456,7 +643,7 @@ fn body_entity(world: &World, body: usize, name: String, nanos: u64) -> SceneEnt
             size: Some(vector(2.0 * r, 2.0 * r, 0.3)),
             bottom_scale: 1.0,
             top_scale: 1.0,
-            color: fill,
+            color: state.fill(),
         }],
         texts,
         frame_id: name.clone(),
@@ -529,5 +716,49 @@ mod tests {
                 world.reset(1);
             }
         }
+    }
+
+    /// `frame_encoded` writes the bytes of `frame`'s message, frame after frame, through every state a
+    /// worker's marker shows (normal, exhausted, docked), labels that change with the charge, trails, and
+    /// a new episode.
+    #[test]
+    fn encoded_frames_are_the_frames_encoded() {
+        use foxglove::Encode as _;
+        use tender_agents::Planner as _;
+        let mut world = World::new(Scenario::load("star").unwrap(), EnergyMode::Hard);
+        let mut planner = tender_agents::GreedyPlanner::default();
+        let mut built = super::SceneFrames::new(&world, 5);
+        let mut encoded = super::SceneFrames::new(&world, 5);
+        let mut actions = vec![[0.0, 0.0]; world.agent_count()];
+        let mut states = std::collections::BTreeSet::new();
+        let (mut expected, mut got) = (Vec::new(), Vec::new());
+        for episode in 0..2 {
+            world.reset(episode);
+            planner.reset(&world);
+            built.reset(&world);
+            encoded.reset(&world);
+            for step in 0..2000 {
+                planner.act(&world, &mut actions);
+                world.step(&actions);
+                if step % 5 != 4 {
+                    continue;
+                }
+                expected.clear();
+                built.frame(&world).encode(&mut expected).unwrap();
+                got.clear();
+                encoded.frame_encoded(&world, &mut got).unwrap();
+                assert_eq!(got, expected, "episode {episode}, step {step}");
+                for body in 0..world.worker_count() {
+                    states.insert(super::look(&world, body).state.name());
+                }
+                if world.terminated() {
+                    break;
+                }
+            }
+        }
+        assert_eq!(
+            states.into_iter().collect::<Vec<_>>(),
+            ["docked", "exhausted", "normal"]
+        );
     }
 }
