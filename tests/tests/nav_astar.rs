@@ -10,6 +10,17 @@ use tender_agents::nav::{NavGrid, Reached};
 use tender_agents::route::{NAV_RESOLUTION, WALL_MARGIN};
 use tender_world::{EnergyMode, Scenario, World};
 
+/// The navigation grid of the campus map (cuhksz-2) for a body of 0.35 m.
+fn campus_nav() -> NavGrid {
+    let mut world = World::new(Scenario::load("cuhksz-2").unwrap(), EnergyMode::Hard);
+    world.reset(0);
+    NavGrid::new(world.map(), NAV_RESOLUTION, 0.35, WALL_MARGIN)
+}
+
+fn free_cells(nav: &NavGrid) -> Vec<usize> {
+    (0..nav.grid.len()).filter(|&c| nav.is_free(c)).collect()
+}
+
 /// Reference: Dijkstra from `start`, the least cost to `goal`.
 fn dijkstra(nav: &NavGrid, start: usize, goal: usize) -> Option<u32> {
     let (cols, rows) = (nav.grid.cols as i64, nav.grid.rows as i64);
@@ -46,10 +57,8 @@ fn dijkstra(nav: &NavGrid, start: usize, goal: usize) -> Option<u32> {
 
 #[test]
 fn astar_paths_are_valid_and_as_short_as_dijkstra_on_the_campus() {
-    let mut world = World::new(Scenario::load("cuhksz-2").unwrap(), EnergyMode::Hard);
-    world.reset(0);
-    let mut nav = NavGrid::new(world.map(), NAV_RESOLUTION, 0.35, WALL_MARGIN);
-    let free: Vec<usize> = (0..nav.grid.len()).filter(|&c| nav.is_free(c)).collect();
+    let mut nav = campus_nav();
+    let free = free_cells(&nav);
     assert!(free.len() > 1000, "the campus grid has free cells");
     // A fixed spread of pairs (a multiplicative hash of the pair number), some far apart, some close.
     let mut checked = 0;
@@ -159,9 +168,7 @@ fn reference_bfs_to(
 
 #[test]
 fn the_searches_moves_follow_the_free_cells_as_cells_close_and_open() {
-    let mut world = World::new(Scenario::load("cuhksz-2").unwrap(), EnergyMode::Hard);
-    world.reset(0);
-    let mut nav = NavGrid::new(world.map(), NAV_RESOLUTION, 0.35, WALL_MARGIN);
+    let mut nav = campus_nav();
     let moves_of = |nav: &NavGrid, cell: usize| {
         let bits = nav.move_bits(cell);
         (0..8)
@@ -179,7 +186,7 @@ fn the_searches_moves_follow_the_free_cells_as_cells_close_and_open() {
         }
     };
     check(&nav);
-    let free: Vec<usize> = (0..nav.grid.len()).filter(|&c| nav.is_free(c)).collect();
+    let free = free_cells(&nav);
     // Close every seventh free cell (walls of a maze through the campus), search, then open them again.
     let closed: Vec<usize> = free.iter().copied().step_by(7).collect();
     for &cell in &closed {
@@ -207,10 +214,8 @@ fn the_searches_moves_follow_the_free_cells_as_cells_close_and_open() {
 /// another start clean (the cells found are cleared), whatever the one before found.
 #[test]
 fn search_or_finds_the_goal_or_the_fallback_a_second_search_would() {
-    let mut world = World::new(Scenario::load("cuhksz-2").unwrap(), EnergyMode::Hard);
-    world.reset(0);
-    let mut nav = NavGrid::new(world.map(), NAV_RESOLUTION, 0.35, WALL_MARGIN);
-    let free: Vec<usize> = (0..nav.grid.len()).filter(|&c| nav.is_free(c)).collect();
+    let mut nav = campus_nav();
+    let free = free_cells(&nav);
     let (mut goals, mut fallbacks) = (0, 0);
     for k in 0..40u64 {
         let start = free[(k.wrapping_mul(2_654_435_761) % free.len() as u64) as usize];

@@ -474,7 +474,7 @@ impl SceneFrames {
                 }
             };
             out.push(ENTITIES_FIELD_TAG);
-            encode_varint((stamp.len() + marker.bytes.len()) as u64, out);
+            prost::encoding::encode_varint((stamp.len() + marker.bytes.len()) as u64, out);
             out.extend_from_slice(&stamp);
             out.extend_from_slice(&marker.bytes);
         }
@@ -550,32 +550,12 @@ fn entity_bytes(field: &[u8]) -> anyhow::Result<&[u8]> {
             field.len()
         )
     };
-    if field.first() != Some(&ENTITIES_FIELD_TAG) {
-        return Err(malformed());
-    }
-    let (mut len, mut at) = (0u64, 1);
-    for shift in (0..64).step_by(7) {
-        let byte = *field.get(at).ok_or_else(malformed)?;
-        len |= u64::from(byte & 0x7f) << shift;
-        at += 1;
-        if byte & 0x80 == 0 {
-            break;
-        }
-    }
-    let rest = &field[at..];
-    if rest.len() as u64 != len {
+    let (&tag, mut rest) = field.split_first().ok_or_else(malformed)?;
+    let len = prost::encoding::decode_varint(&mut rest).map_err(|_| malformed())?;
+    if tag != ENTITIES_FIELD_TAG || rest.len() as u64 != len {
         return Err(malformed());
     }
     Ok(rest)
-}
-
-/// Appends `value` as a protobuf varint.
-fn encode_varint(mut value: u64, out: &mut Vec<u8>) {
-    while value >= 0x80 {
-        out.push((value as u8 & 0x7f) | 0x80);
-        value >>= 7;
-    }
-    out.push(value as u8);
 }
 
 /// A body's state and label ([`body_entity`]).
