@@ -397,8 +397,11 @@ fn fell_behind(recorded: &serde_json::Value) -> bool {
 
 /// Attempts at a live recording: on a loaded machine the recorder may fall behind and stop at a gap, but
 /// one of these must record the whole episode (a recorder that took a pipelined world's own alternate
-/// states for a gap stopped at its second state every time).
-const RECORDING_ATTEMPTS: usize = 3;
+/// states for a gap stopped at its second state every time). Six, not three: with three, the every-episode
+/// test fell behind in every attempt in 6 of 40 runs of it alone on this 2-core machine (a server of 2
+/// pipelined worlds, two recorders and two agents on two cores; a state buffer of 128 is a few ms of
+/// slack), and once in CI.
+const RECORDING_ATTEMPTS: usize = 6;
 
 fn live_recording_replays_and_verifies(label: &str, server_args: &[&str], world: &str) {
     let finished = (0..RECORDING_ATTEMPTS)
