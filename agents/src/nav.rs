@@ -10,8 +10,7 @@
 
 use glam::Vec2;
 
-use std::cmp::Reverse;
-use std::collections::{BinaryHeap, VecDeque};
+use std::collections::VecDeque;
 
 use tender_world::map::{Grid, Map};
 
@@ -55,7 +54,7 @@ pub struct NavGrid {
     // A* scratch: the cost so far of each cell stamped this epoch, and the open set: estimate and cell
     // packed in one `u64` (`estimate << 32 | cell`), ordered as the pair is.
     cost: Vec<u32>,
-    open: BinaryHeap<Reverse<u64>>,
+    open: OpenSet,
 }
 
 /// A* step costs: a side step and a diagonal one (1 and sqrt 2, in thousandths).
@@ -227,7 +226,7 @@ impl NavGrid {
                 .map(|(dc, dr)| dr as isize * seen_stride as isize * 64 + dc as isize),
             near_wall,
             cost: vec![0; len],
-            open: BinaryHeap::new(),
+            open: OpenSet::with_cells(len),
         };
         nav.moves = (0..len).map(|cell| nav.moves_of(cell)).collect();
         nav.add_bridges(map, radius + margin);
@@ -669,6 +668,12 @@ impl NavGrid {
     /// no corner cutting) from `start` to `goal`, as cell indices from start to goal; A* with the octile
     /// distance, a lower bound of every step's cost, so the search expands only cells near the way. Ties
     /// are broken by cell index (deterministic).
+    ///
+    /// A cell reached more cheaply has its open key lowered in place ([`OpenSet::decrease`]). The octile
+    /// distance is consistent (no step costs less than its octile length), so a cell taken from the open
+    /// set has its least cost and is never reached more cheaply after. Keys are unique (a cell holds one),
+    /// so the cells are taken in the order a heap with a stale key per improvement takes its live ones, and
+    /// the paths are that heap's, cell for cell (`tests/tests/nav_astar.rs`).
     pub fn path_to(&mut self, start: usize, goal: usize) -> Option<Vec<usize>> {
         if !self.free[start] || !self.free[goal] {
             return None;
@@ -689,7 +694,7 @@ impl NavGrid {
             let (small, large) = (dc.min(dr), dc.max(dr));
             SIDE_COST * (large - small) + DIAGONAL_COST * small
         };
-        let entry = |estimate: u32, cell: usize| Reverse((u64::from(estimate) << 32) | cell as u64);
+        let entry = |estimate: u32, cell: usize| (u64::from(estimate) << 32) | cell as u64;
         self.open.clear();
         self.stamp[start] = self.epoch;
         self.parent[start] = NONE;
@@ -697,16 +702,13 @@ impl NavGrid {
         let (start_col, start_row) = ((start % cols) as i64, (start / cols) as i64);
         self.open
             .push(entry(heuristic(start_col, start_row), start));
-        while let Some(Reverse(packed)) = self.open.pop() {
-            let (estimate, cell) = (
-                (packed >> 32) as u32,
-                (packed & u64::from(u32::MAX)) as usize,
-            );
+        while let Some(packed) = self.open.pop() {
+            let cell = OpenSet::cell_of(packed);
             let (col, row) = ((cell % cols) as i64, (cell / cols) as i64);
-            // A stale entry: the cell was reached more cheaply after this one was pushed.
-            if estimate != self.cost[cell] + heuristic(col, row) {
-                continue;
-            }
+            debug_assert_eq!(
+                packed >> 32,
+                u64::from(self.cost[cell] + heuristic(col, row))
+            );
             if cell == goal {
                 return Some(self.path_back_from(cell));
             }
@@ -721,17 +723,180 @@ impl NavGrid {
                     SIDE_COST
                 } + self.entry_cost(next);
                 let cost = self.cost[cell] + step;
-                if self.stamp[next] == self.epoch && self.cost[next] <= cost {
+                let seen = self.stamp[next] == self.epoch;
+                if seen && self.cost[next] <= cost {
                     continue;
                 }
                 self.stamp[next] = self.epoch;
                 self.cost[next] = cost;
                 self.parent[next] = cell as u32;
                 let (dc, dr) = EIGHT[k];
-                self.open
-                    .push(entry(cost + heuristic(col + dc, row + dr), next));
+                let key = entry(cost + heuristic(col + dc, row + dr), next);
+                if seen {
+                    self.open.decrease(next, key);
+                } else {
+                    self.open.push(key);
+                }
             }
         }
         None
+    }
+}
+
+/// A* open set: a binary min-heap of packed `estimate << 32 | cell` keys that knows where each open cell's
+/// key sits, so that a cell reached more cheaply has its key lowered in place (decrease-key) instead of a
+/// second key pushed and the stale one taken and skipped later. With stale keys, about 40% of the keys
+/// taken for a long station path on the campus were stale, and 3,000 campus station paths took 1.47x the
+/// time (docs/data/planners/astar-decrease-key.md).
+#[derive(Default)]
+struct OpenSet {
+    keys: Vec<u64>,
+    /// Per cell, its key's index in `keys` while it is open this search.
+    at: Vec<u32>,
+}
+
+impl OpenSet {
+    fn with_cells(len: usize) -> OpenSet {
+        OpenSet {
+            keys: Vec::new(),
+            at: vec![0; len],
+        }
+    }
+
+    fn clear(&mut self) {
+        self.keys.clear();
+    }
+
+    #[inline]
+    fn cell_of(key: u64) -> usize {
+        (key & u64::from(u32::MAX)) as usize
+    }
+
+    /// Moves `key`, written at index `i`, up past every larger parent.
+    #[inline]
+    fn sift_up(&mut self, mut i: usize, key: u64) {
+        while i > 0 {
+            let parent = (i - 1) / 2;
+            let above = self.keys[parent];
+            if above <= key {
+                break;
+            }
+            self.keys[i] = above;
+            self.at[Self::cell_of(above)] = i as u32;
+            i = parent;
+        }
+        self.keys[i] = key;
+        self.at[Self::cell_of(key)] = i as u32;
+    }
+
+    #[inline]
+    fn push(&mut self, key: u64) {
+        self.keys.push(key);
+        self.sift_up(self.keys.len() - 1, key);
+    }
+
+    /// Lowers the key of `cell`, which is open, to `key`.
+    #[inline]
+    fn decrease(&mut self, cell: usize, key: u64) {
+        let i = self.at[cell] as usize;
+        debug_assert_eq!(Self::cell_of(self.keys[i]), cell);
+        debug_assert!(key < self.keys[i]);
+        self.sift_up(i, key);
+    }
+
+    /// Takes the least key.
+    #[inline]
+    fn pop(&mut self) -> Option<u64> {
+        let last = self.keys.pop()?;
+        let len = self.keys.len();
+        if len == 0 {
+            return Some(last);
+        }
+        let top = self.keys[0];
+        // Floyd's bottom-up sift: the hole at the root goes down along the smaller children to a leaf,
+        // then `last` goes up from there (it usually belongs near the bottom).
+        let mut hole = 0;
+        let mut child = 1;
+        while child + 1 < len {
+            let smaller = child + usize::from(self.keys[child + 1] < self.keys[child]);
+            let key = self.keys[smaller];
+            self.keys[hole] = key;
+            self.at[Self::cell_of(key)] = hole as u32;
+            hole = smaller;
+            child = 2 * hole + 1;
+        }
+        if child < len {
+            let key = self.keys[child];
+            self.keys[hole] = key;
+            self.at[Self::cell_of(key)] = hole as u32;
+            hole = child;
+        }
+        self.sift_up(hole, last);
+        Some(top)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::OpenSet;
+    use std::collections::BTreeSet;
+
+    /// Keys pushed, lowered and taken in a random order come out least first, as from an ordered set of
+    /// the same keys, and each cell's recorded place stays where its key is.
+    #[test]
+    fn the_open_set_takes_the_least_key_through_pushes_and_decreases() {
+        const CELLS: usize = 500;
+        let mut open = OpenSet::with_cells(CELLS);
+        let mut reference = BTreeSet::new();
+        // Per cell, its key while open.
+        let mut keys: Vec<Option<u64>> = vec![None; CELLS];
+        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut random = move |below: u64| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state % below
+        };
+        let mut taken = 0;
+        for _ in 0..20_000 {
+            let cell = random(CELLS as u64) as usize;
+            match (random(3), keys[cell]) {
+                (0, _) => {
+                    let least = open.pop();
+                    assert_eq!(least, reference.pop_first());
+                    if let Some(key) = least {
+                        keys[OpenSet::cell_of(key)] = None;
+                        taken += 1;
+                    }
+                }
+                (_, None) => {
+                    let key = (random(1 << 20) << 32) | cell as u64;
+                    open.push(key);
+                    reference.insert(key);
+                    keys[cell] = Some(key);
+                }
+                (_, Some(key)) if key >> 32 > 0 => {
+                    let lower = (random(key >> 32) << 32) | cell as u64;
+                    open.decrease(cell, lower);
+                    reference.remove(&key);
+                    reference.insert(lower);
+                    keys[cell] = Some(lower);
+                }
+                _ => {}
+            }
+            for (cell, key) in keys.iter().enumerate() {
+                if let Some(key) = key {
+                    assert_eq!(
+                        open.keys[open.at[cell] as usize], *key,
+                        "cell {cell}'s place"
+                    );
+                }
+            }
+        }
+        assert!(taken > 3000, "many keys taken ({taken})");
+        while let Some(key) = open.pop() {
+            assert_eq!(Some(key), reference.pop_first());
+        }
+        assert!(reference.is_empty());
     }
 }

@@ -110,6 +110,105 @@ fn astar_paths_are_valid_and_as_short_as_dijkstra_on_the_campus() {
     assert!(checked > 40, "most pairs are connected ({checked})");
 }
 
+/// Reference: A* as it was written with a plain binary heap, a key pushed per improvement and the stale
+/// ones skipped when taken (the same octile estimate, in the same thousandths as `NavGrid::step_cost`, and
+/// the same ties: the lesser `estimate << 32 | cell` first); its path, start to goal.
+fn lazy_astar(nav: &NavGrid, start: usize, goal: usize) -> Option<Vec<usize>> {
+    let (cols, rows) = (nav.grid.cols as i64, nav.grid.rows as i64);
+    let (goal_col, goal_row) = (goal as i64 % cols, goal as i64 / cols);
+    let estimate = |cell: usize| {
+        let (dc, dr) = (
+            (cell as i64 % cols - goal_col).unsigned_abs(),
+            (cell as i64 / cols - goal_row).unsigned_abs(),
+        );
+        (1000 * (dc.max(dr) - dc.min(dr)) + 1414 * dc.min(dr)) as u32
+    };
+    let mut best = vec![u32::MAX; nav.grid.len()];
+    let mut parent = vec![usize::MAX; nav.grid.len()];
+    let mut open = BinaryHeap::new();
+    best[start] = 0;
+    open.push(Reverse((u64::from(estimate(start)) << 32) | start as u64));
+    while let Some(Reverse(key)) = open.pop() {
+        let cell = (key & u64::from(u32::MAX)) as usize;
+        if key >> 32 != u64::from(best[cell] + estimate(cell)) {
+            continue;
+        }
+        if cell == goal {
+            let mut path = vec![goal];
+            while let Some(&last) = path.last()
+                && parent[last] != usize::MAX
+            {
+                path.push(parent[last]);
+            }
+            path.reverse();
+            return Some(path);
+        }
+        let (c, r) = (cell as i64 % cols, cell as i64 / cols);
+        for (dc, dr) in tender_world::map::NEIGHBOURS_8 {
+            let (nc, nr) = (c + dc, r + dr);
+            if nc < 0 || nr < 0 || nc >= cols || nr >= rows {
+                continue;
+            }
+            let next = (nr * cols + nc) as usize;
+            if let Some(step) = nav.step_cost(cell, next)
+                && best[cell] + step < best[next]
+            {
+                best[next] = best[cell] + step;
+                parent[next] = cell;
+                open.push(Reverse(
+                    (u64::from(best[next] + estimate(next)) << 32) | next as u64,
+                ));
+            }
+        }
+    }
+    None
+}
+
+/// The open set that lowers keys in place takes cells in the order the heap with stale keys takes its live
+/// ones, so the paths are that heap's, cell for cell: on the campus's station grid (where 40% of that
+/// heap's keys were stale), for pairs near and far, and again after cells close.
+#[test]
+fn astar_paths_are_the_paths_of_a_heap_with_stale_keys() {
+    let mut world = World::new(Scenario::load("cuhksz-2").unwrap(), EnergyMode::Hard);
+    world.reset(0);
+    let radius = world.scenario().stations.body_radius;
+    let mut nav = NavGrid::new(world.map(), NAV_RESOLUTION, radius, WALL_MARGIN);
+    let free = free_cells(&nav);
+    let pairs = |k: u64| {
+        let a = free[(k.wrapping_mul(2_654_435_761) % free.len() as u64) as usize];
+        // Every third pair close by: a few cells along the free list.
+        let b = if k % 3 == 0 {
+            free[(free.iter().position(|&c| c == a).unwrap() + 40) % free.len()]
+        } else {
+            free[((k + 7).wrapping_mul(40_503) % free.len() as u64) as usize]
+        };
+        (a, b)
+    };
+    let mut long = 0;
+    for k in 0..150 {
+        let (a, b) = pairs(k);
+        let path = nav.path_to(a, b);
+        assert_eq!(path, lazy_astar(&nav, a, b), "pair {k}: {a} -> {b}");
+        long += usize::from(path.is_some_and(|p| p.len() > 100));
+    }
+    assert!(long > 30, "many paths cross the campus ({long})");
+    // Close a band of cells across the middle rows: the paths go round it.
+    let (cols, rows) = (nav.grid.cols, nav.grid.rows);
+    for col in cols / 4..cols * 3 / 4 {
+        nav.set_free((rows / 2) * cols + col, false);
+    }
+    for k in 150..200 {
+        let (a, b) = pairs(k);
+        if nav.is_free(a) && nav.is_free(b) {
+            assert_eq!(
+                nav.path_to(a, b),
+                lazy_astar(&nav, a, b),
+                "closed band, pair {k}"
+            );
+        }
+    }
+}
+
 /// Reference: the moves out of `cell` from the free cells alone (8-connected, a diagonal only past two
 /// free sides), in `NEIGHBOURS_8`'s order.
 fn reference_moves(nav: &NavGrid, cell: usize) -> Vec<usize> {
