@@ -66,8 +66,16 @@ pub struct GreedyPlanner {
     tracks: Vec<Track>,
     /// Per navigation cell: uncovered coverable points inside it...
     uncovered: Vec<u32>,
-    /// ... as of these covered words (empty: count again).
+    /// ... as of these covered words (empty: count again) ...
     counted_covered: Vec<u64>,
+    /// ... and these uncovered points per coarse cell ([`World::comm_uncovered`]): only where one changed
+    /// were points covered since. Reading the whole raster's covered words at every re-plan was 15 us of
+    /// greedy's 20 us median re-plan on cuhksz-2, and copying them after.
+    counted_comm: Vec<u32>,
+    /// Per coarse row, its raster rows; per coarse column, the words of raster row bits holding its points
+    /// (a word on the border between two columns is in both).
+    comm_rows: Vec<std::ops::Range<usize>>,
+    comm_words: Vec<std::ops::Range<usize>>,
     /// Per navigation cell: points covered since the last count, while the count is brought up to date
     /// (zero between re-plans) ...
     newly_covered: Vec<u32>,
@@ -146,6 +154,27 @@ impl GreedyPlanner {
             self.uncovered.resize(g.len(), 0);
             self.newly_covered.clear();
             self.newly_covered.resize(g.len(), 0);
+            self.counted_comm.clear();
+            self.counted_comm.resize(map.comm.len(), 0);
+            // The raster rows (and columns) of a coarse row (column) are consecutive.
+            let spans = |coarse_of: &[u32], count: usize| {
+                let mut spans = vec![0..0; count];
+                for (fine, &coarse) in coarse_of.iter().enumerate() {
+                    let span = &mut spans[coarse as usize];
+                    // Unset until its first fine index (whose span ends after 0).
+                    *span = if span.end == 0 {
+                        fine..fine + 1
+                    } else {
+                        span.start..fine + 1
+                    };
+                }
+                spans
+            };
+            self.comm_rows = spans(&map.comm_row_of, map.comm.rows);
+            self.comm_words = spans(&map.comm_col_of, map.comm.cols)
+                .into_iter()
+                .map(|cols| cols.start / 64..cols.end.div_ceil(64))
+                .collect();
         }
         // The window must lie inside the cover disc of a worker standing at the window's centre cell: a
         // window corner beyond the cover radius made cells whose uncovered points a worker standing there
@@ -158,37 +187,76 @@ impl GreedyPlanner {
             .min(inside_disc.max(0.0) as usize);
         let (cols, rows) = (g.cols, g.rows);
         let wpr = map.coverable.words_per_row;
-        for row in 0..raster.rows {
-            let y = raster.centre(0, row)[1];
-            let nr = (((y - g.origin[1]) / g.resolution) as usize).min(rows - 1);
-            for word in 0..wpr {
-                let i = row * wpr + word;
-                let mut bits = if recount {
-                    map.coverable.words[i] & !covered[i]
-                } else {
-                    map.coverable.words[i] & covered[i] & !self.counted_covered[i]
-                };
-                if let Some(allowed) = &self.allowed {
-                    bits &= allowed.points.words[i];
+        let GreedyPlanner {
+            uncovered,
+            counted_covered,
+            newly_covered,
+            touched,
+            allowed,
+            ..
+        } = self;
+        // Counts the points of raster word `word` of row `row`: every uncovered one (`recount`), else the
+        // ones covered since it was last counted.
+        let mut count_word = |row: usize, nr: usize, word: usize| {
+            let i = row * wpr + word;
+            let mut bits = if recount {
+                map.coverable.words[i] & !covered[i]
+            } else {
+                map.coverable.words[i] & covered[i] & !counted_covered[i]
+            };
+            if !recount {
+                counted_covered[i] = covered[i];
+            }
+            if let Some(allowed) = allowed {
+                bits &= allowed.points.words[i];
+            }
+            while bits != 0 {
+                let col = word * 64 + bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                let x = raster.centre(col, row)[0];
+                let nc = (((x - g.origin[0]) / g.resolution) as usize).min(cols - 1);
+                let cell = nr * cols + nc;
+                if recount {
+                    uncovered[cell] += 1;
+                    continue;
                 }
-                while bits != 0 {
-                    let col = word * 64 + bits.trailing_zeros() as usize;
-                    bits &= bits - 1;
-                    let x = raster.centre(col, row)[0];
-                    let nc = (((x - g.origin[0]) / g.resolution) as usize).min(cols - 1);
-                    let cell = nr * cols + nc;
-                    if recount {
-                        self.uncovered[cell] += 1;
-                        continue;
+                uncovered[cell] -= 1;
+                if newly_covered[cell] == 0 {
+                    touched.push(cell as u32);
+                }
+                newly_covered[cell] += 1;
+            }
+        };
+        let nav_row = |row: usize| {
+            let y = raster.centre(0, row)[1];
+            (((y - g.origin[1]) / g.resolution) as usize).min(rows - 1)
+        };
+        let comm_uncovered = world.comm_uncovered();
+        if recount {
+            for row in 0..raster.rows {
+                let nr = nav_row(row);
+                for word in 0..wpr {
+                    count_word(row, nr, word);
+                }
+            }
+        } else {
+            // Words are counted once: a word read again (on the border of two coarse cells) has no point
+            // covered since.
+            let comm_cols = map.comm.cols;
+            for (cell, (&now, &then)) in comm_uncovered.iter().zip(&self.counted_comm).enumerate() {
+                if now == then {
+                    continue;
+                }
+                for row in self.comm_rows[cell / comm_cols].clone() {
+                    let nr = nav_row(row);
+                    for word in self.comm_words[cell % comm_cols].clone() {
+                        count_word(row, nr, word);
                     }
-                    self.uncovered[cell] -= 1;
-                    if self.newly_covered[cell] == 0 {
-                        self.touched.push(cell as u32);
-                    }
-                    self.newly_covered[cell] += 1;
                 }
             }
         }
+        self.counted_comm.clone_from_slice(comm_uncovered);
+
         // The points leave the window of every cell around their own, a cell's at once: the window's
         // cells one by one per point were most of a team agent's planning on star (an 11 x 11 window,
         // four raster points to a cell). Windows only shrink, so a cell whose window ends at 0 is one
@@ -209,11 +277,11 @@ impl GreedyPlanner {
             }
         }
         self.touched.clear();
-        self.counted_covered.clone_from(covered);
         self.near_target_fresh = false;
         if !recount {
             return;
         }
+        self.counted_covered.clone_from(covered);
         // Window sums by a 2-D prefix sum.
         let mut prefix = vec![0u32; (cols + 1) * (rows + 1)];
         for r in 0..rows {

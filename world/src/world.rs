@@ -838,6 +838,12 @@ impl World {
     pub fn covered_count(&self) -> u64 {
         self.covered_count
     }
+    /// Coverable points not yet covered, per coarse cell of [`Map::comm`]. Covering a point lowers its
+    /// cell's count by one, so within an episode a cell whose count is unchanged has had no point covered:
+    /// a planner keeping counts of its own looks again only where one changed.
+    pub fn comm_uncovered(&self) -> &[u32] {
+        &self.comm_uncovered
+    }
     /// The covered set's fingerprint: the XOR over covered points of a hash of each point's index in
     /// [`World::covered`] (SplitMix64's output function). Equal sets have equal digests.
     pub fn coverage_digest(&self) -> u64 {
