@@ -69,8 +69,9 @@ pub struct GreedyPlanner {
     /// ... as of these covered words (empty: count again) ...
     counted_covered: Vec<u64>,
     /// ... and these uncovered points per coarse cell ([`World::comm_uncovered`]): only where one changed
-    /// were points covered since. Reading the whole raster's covered words at every re-plan was 15 us of
-    /// greedy's 20 us median re-plan on cuhksz-2, and copying them after.
+    /// were points covered since. Reading (and then copying) the whole raster's covered words at every
+    /// re-plan took 8-17 us a re-plan on cuhksz-2, most of a median one (docs/data/planners/
+    /// greedy-replan-timed.md).
     counted_comm: Vec<u32>,
     /// Per coarse row, its raster rows; per coarse column, the words of raster row bits holding its points
     /// (a word on the border between two columns is in both).
