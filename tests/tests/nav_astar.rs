@@ -177,7 +177,7 @@ fn astar_paths_are_the_paths_of_a_heap_with_stale_keys() {
     let pairs = |k: u64| {
         let a = free[(k.wrapping_mul(2_654_435_761) % free.len() as u64) as usize];
         // Every third pair close by: a few cells along the free list.
-        let b = if k % 3 == 0 {
+        let b = if k.is_multiple_of(3) {
             free[(free.iter().position(|&c| c == a).unwrap() + 40) % free.len()]
         } else {
             free[((k + 7).wrapping_mul(40_503) % free.len() as u64) as usize]
