@@ -799,6 +799,17 @@ fn bench_ipc_measures_both_agent_layouts() {
     }
     for row in &rows {
         assert!(row["cross_process"].as_f64().unwrap() > 0.0, "{row}");
+        // The median pair's ratio lies between the lowest and the highest pair's; each round trip is read
+        // against its own pair's floor.
+        let ratio = |key: &str| row[key].as_f64().unwrap();
+        assert!(
+            ratio("ratio_low") <= ratio("ratio") && ratio("ratio") <= ratio("ratio_high"),
+            "{row}"
+        );
+        assert!(
+            ratio("floor_p50_us") > 0.0 && ratio("p50_over_floor") > 0.0,
+            "{row}"
+        );
         let observing = row["in_process_observing"].as_f64();
         if row["observations"] == "yes" {
             assert!(observing.unwrap() > 0.0, "{row}");
@@ -836,6 +847,9 @@ fn bench_ipc_measures_only_the_tables_asked_for() {
     assert_eq!(rows.len(), 1, "{stdout}");
     assert!(rows[0]["with_recorder"].as_f64().unwrap() > 0.0, "{stdout}");
     assert!(rows[0]["ratio"].as_f64().unwrap() > 0.0, "{stdout}");
+    // One pair: its ratio is the lowest and the highest.
+    assert_eq!(rows[0]["ratio_low"], rows[0]["ratio"], "{stdout}");
+    assert_eq!(rows[0]["ratio_high"], rows[0]["ratio"], "{stdout}");
 
     let (ok, _, stderr) = tender(&["bench", "ipc", "--pairs", "0"]);
     assert!(!ok && stderr.contains("--pairs"), "{stderr}");

@@ -281,11 +281,24 @@ fn recorder_agents(layouts: &[AgentLayout]) -> AgentLayout {
 }
 
 /// One pair of the cross-process table: the in-process rate (and, with observations, the rate writing
-/// them), then the cluster's.
+/// them), then the cluster's, then the transport floor right after it (p50 us, p99 us): each round trip is
+/// read against the floor of its own pair, since the floor moves with the machine as much as the round trip
+/// does (docs/runtime.md).
 struct Pair {
     inside: f64,
     observing: Option<f64>,
     across: Measured,
+    floor: (f64, f64),
+}
+
+/// The lowest and the highest of `values` (NaN for none): how far the pairs of a row are apart.
+fn spread(values: impl IntoIterator<Item = f64>) -> (f64, f64) {
+    values
+        .into_iter()
+        .fold(None, |range: Option<(f64, f64)>, v| {
+            Some(range.map_or((v, v), |(lo, hi)| (lo.min(v), hi.max(v))))
+        })
+        .unwrap_or((f64::NAN, f64::NAN))
 }
 
 /// The `q`-quantile: the value at index `len * q` once sorted (the upper middle of an even count for
@@ -475,7 +488,7 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
     let mut report = Report::new(
         args.json,
         format!(
-            "tender bench ipc: planner {} in both, {} steps of the batch; cross-process = world-server + agent processes over iceoryx2 (`roles`: a worker agent and a station agent; `team`: one agent for the team); floor = the same services and processes with empty payloads and no work (tender_runtime::floor), measured after each row; in-process and cross-process alternate {} times per row (medians, and the median of each pair's ratio)",
+            "tender bench ipc: planner {} in both, {} steps of the batch; cross-process = world-server + agent processes over iceoryx2 (`roles`: a worker agent and a station agent; `team`: one agent for the team); floor = the same services and processes with empty payloads and no work (tender_runtime::floor), measured right after each cross-process run; in-process, cross-process and floor alternate {} times per row (medians; a ratio is the median of each pair's, and the lowest and highest pair's ratio show the spread)",
             args.planner, args.steps, args.pairs
         ),
     );
@@ -488,6 +501,8 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
         column("in_process", "in-process env-steps/s", 0),
         column("cross_process", "cross-process env-steps/s", 0),
         column("ratio", "ratio", 2),
+        column("ratio_low", "lowest pair's ratio", 2),
+        column("ratio_high", "highest pair's ratio", 2),
         column(
             "in_process_observing",
             "in-process, observations written (env-steps/s)",
@@ -553,10 +568,12 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                             agents,
                             ..cluster(name, worlds)
                         })?;
+                        let floor = transport_floor(args.steps, args.wake_up)?;
                         pairs.push(Pair {
                             inside,
                             observing,
                             across,
+                            floor,
                         });
                     }
                     let of = |f: &dyn Fn(&Pair) -> f64| median(pairs.iter().map(f).collect());
@@ -564,11 +581,12 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                     let across = of(&|p| p.across.rate);
                     let (p50, p99) = (of(&|p| p.across.p50_us), of(&|p| p.across.p99_us));
                     let ratio = of(&|p| p.across.rate / p.inside);
+                    let (ratio_low, ratio_high) =
+                        spread(pairs.iter().map(|p| p.across.rate / p.inside));
                     let observing = observations.then(|| of(&|p| p.observing.unwrap_or(f64::NAN)));
                     let ratio_observing = observations
                         .then(|| of(&|p| p.across.rate / p.observing.unwrap_or(f64::NAN)));
-                    // The floor right after the row, on the same machine state.
-                    let (floor50, floor99) = transport_floor(args.steps, args.wake_up)?;
+                    let (floor50, floor99) = (of(&|p| p.floor.0), of(&|p| p.floor.1));
                     // A message carries the whole batch, or a pipelined half of it (the larger).
                     let carried = tender_runtime::server::pipeline_groups(worlds, pipeline)
                         .iter()
@@ -585,14 +603,16 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                         json!(inside),
                         json!(across),
                         json!(ratio),
+                        json!(ratio_low),
+                        json!(ratio_high),
                         json!(observing),
                         json!(ratio_observing),
                         json!(p50),
                         json!(p99),
                         json!(floor50),
                         json!(floor99),
-                        json!(p50 / floor50),
-                        json!(p99 / floor99),
+                        json!(of(&|p| p.across.p50_us / p.floor.0)),
+                        json!(of(&|p| p.across.p99_us / p.floor.1)),
                         json!(planning_us),
                         json!((floor50 + planning_us) / floor50),
                         json!(planning_p99_us),
@@ -608,6 +628,8 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
         column("without_recorder", "without recorder env-steps/s", 0),
         column("with_recorder", "with recorder", 0),
         column("ratio", "ratio", 2),
+        column("ratio_low", "lowest pair's ratio", 2),
+        column("ratio_high", "highest pair's ratio", 2),
         column("cpu_per_step_without_us", "CPU per step without (us)", 1),
         column("cpu_per_step_with_us", "with (us)", 1),
         column(
@@ -620,7 +642,7 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
         report.table(
         "recorder",
         Some(&format!(
-            "Live recorder (`tender record --cluster`) attached, observations not published, world 0 recorded, {} agent processes, the server pipelined with 2 or more worlds, the agents started once the recorder records (its start, building the map, is not measured), every episode of the run recorded; medians of {} runs without and with it, alternating (the ratio is the median of each pair's ratio; CPU is all processes' user + system time per step of the batch):",
+            "Live recorder (`tender record --cluster`) attached, observations not published, world 0 recorded, {} agent processes, the server pipelined with 2 or more worlds, the agents started once the recorder records (its start, building the map, is not measured), every episode of the run recorded; medians of {} runs without and with it, alternating (the ratio is the median of each pair's ratio, beside the lowest and highest pair's; CPU is all processes' user + system time per step of the batch):",
             recorder_agents(&args.agents),
             args.pairs
         )),
@@ -646,12 +668,15 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                 }
                 let rate = |m: &[Measured]| median(m.iter().map(|m| m.rate).collect());
                 let cpu = |m: &[Measured]| median(m.iter().map(|m| m.cpu_per_step_us).collect());
+                let (ratio_low, ratio_high) = spread(ratios.iter().copied());
                 report.row(&[
                     json!(name),
                     json!(worlds),
                     json!(rate(&without)),
                     json!(rate(&with)),
                     json!(median(ratios)),
+                    json!(ratio_low),
+                    json!(ratio_high),
                     json!(cpu(&without)),
                     json!(cpu(&with)),
                     json!(cpu(&with) - cpu(&without)),
