@@ -813,9 +813,15 @@ fn bench_ipc_measures_both_agent_layouts() {
         let observing = row["in_process_observing"].as_f64();
         if row["observations"] == "yes" {
             assert!(observing.unwrap() > 0.0, "{row}");
-            assert!(row["ratio_observing"].as_f64().unwrap() > 0.0, "{row}");
+            assert!(ratio("ratio_observing") > 0.0, "{row}");
+            assert!(
+                ratio("ratio_observing_low") <= ratio("ratio_observing")
+                    && ratio("ratio_observing") <= ratio("ratio_observing_high"),
+                "{row}"
+            );
         } else {
             assert!(observing.is_none(), "{row}");
+            assert!(row["ratio_observing_low"].is_null(), "{row}");
         }
     }
 }

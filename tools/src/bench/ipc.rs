@@ -509,6 +509,8 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
             0,
         ),
         column("ratio_observing", "ratio to it", 2),
+        column("ratio_observing_low", "lowest pair's", 2),
+        column("ratio_observing_high", "highest pair's", 2),
         column("round_trip_p50_us", "round trip p50 (us)", 0),
         column("round_trip_p99_us", "p99 (us)", 0),
         column("floor_p50_us", "floor p50 (us)", 0),
@@ -586,6 +588,15 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                     let observing = observations.then(|| of(&|p| p.observing.unwrap_or(f64::NAN)));
                     let ratio_observing = observations
                         .then(|| of(&|p| p.across.rate / p.observing.unwrap_or(f64::NAN)));
+                    let (ratio_observing_low, ratio_observing_high) = if observations {
+                        spread(
+                            pairs
+                                .iter()
+                                .map(|p| p.across.rate / p.observing.unwrap_or(f64::NAN)),
+                        )
+                    } else {
+                        (f64::NAN, f64::NAN)
+                    };
                     let (floor50, floor99) = (of(&|p| p.floor.0), of(&|p| p.floor.1));
                     // A message carries the whole batch, or a pipelined half of it (the larger).
                     let carried = tender_runtime::server::pipeline_groups(worlds, pipeline)
@@ -607,6 +618,8 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                         json!(ratio_high),
                         json!(observing),
                         json!(ratio_observing),
+                        json!(observations.then_some(ratio_observing_low)),
+                        json!(observations.then_some(ratio_observing_high)),
                         json!(p50),
                         json!(p99),
                         json!(floor50),
