@@ -795,13 +795,19 @@ impl OpenSet {
         self.sift_up(self.keys.len() - 1, key);
     }
 
-    /// Lowers the key of `cell`, which is open, to `key`.
+    /// Lowers the key of `cell` to `key` where it is open. A cell not open (taken already, and reached
+    /// more cheaply after: never under a consistent estimate, but then A* must expand it again) is opened
+    /// again with `key`. `at` of a cell not open may point anywhere: the key there names another cell.
     #[inline]
     fn decrease(&mut self, cell: usize, key: u64) {
         let i = self.at[cell] as usize;
-        debug_assert_eq!(Self::cell_of(self.keys[i]), cell);
-        debug_assert!(key < self.keys[i]);
-        self.sift_up(i, key);
+        match self.keys.get(i) {
+            Some(&open) if Self::cell_of(open) == cell => {
+                debug_assert!(key < open);
+                self.sift_up(i, key);
+            }
+            _ => self.push(key),
+        }
     }
 
     /// Takes the least key.
@@ -869,9 +875,14 @@ mod tests {
                         taken += 1;
                     }
                 }
-                (_, None) => {
+                (k, None) => {
                     let key = (random(1 << 20) << 32) | cell as u64;
-                    open.push(key);
+                    // A cell not open, lowered, is opened again.
+                    if k == 1 {
+                        open.decrease(cell, key);
+                    } else {
+                        open.push(key);
+                    }
                     reference.insert(key);
                     keys[cell] = Some(key);
                 }
