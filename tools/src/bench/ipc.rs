@@ -588,15 +588,13 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                     let observing = observations.then(|| of(&|p| p.observing.unwrap_or(f64::NAN)));
                     let ratio_observing = observations
                         .then(|| of(&|p| p.across.rate / p.observing.unwrap_or(f64::NAN)));
-                    let (ratio_observing_low, ratio_observing_high) = if observations {
+                    let observing_spread = observations.then(|| {
                         spread(
                             pairs
                                 .iter()
                                 .map(|p| p.across.rate / p.observing.unwrap_or(f64::NAN)),
                         )
-                    } else {
-                        (f64::NAN, f64::NAN)
-                    };
+                    });
                     let (floor50, floor99) = (of(&|p| p.floor.0), of(&|p| p.floor.1));
                     // A message carries the whole batch, or a pipelined half of it (the larger).
                     let carried = tender_runtime::server::pipeline_groups(worlds, pipeline)
@@ -618,8 +616,8 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                         json!(ratio_high),
                         json!(observing),
                         json!(ratio_observing),
-                        json!(observations.then_some(ratio_observing_low)),
-                        json!(observations.then_some(ratio_observing_high)),
+                        json!(observing_spread.map(|(low, _)| low)),
+                        json!(observing_spread.map(|(_, high)| high)),
                         json!(p50),
                         json!(p99),
                         json!(floor50),
