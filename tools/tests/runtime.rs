@@ -843,6 +843,8 @@ fn bench_ipc_measures_only_the_tables_asked_for() {
         "recorder",
         "--pairs",
         "1",
+        "--record-every",
+        "5,50",
         "--json",
     ]);
     assert!(ok, "{stderr}");
@@ -850,13 +852,19 @@ fn bench_ipc_measures_only_the_tables_asked_for() {
     let tables = report["tables"].as_object().unwrap();
     assert_eq!(tables.keys().collect::<Vec<_>>(), ["recorder"], "{stdout}");
     let rows = tables["recorder"].as_array().unwrap();
-    assert_eq!(rows.len(), 1, "{stdout}");
-    assert!(rows[0]["with_recorder"].as_f64().unwrap() > 0.0, "{stdout}");
-    assert!(rows[0]["ratio"].as_f64().unwrap() > 0.0, "{stdout}");
-    // One pair: its ratio is the lowest and the highest.
-    assert_eq!(rows[0]["ratio_low"], rows[0]["ratio"], "{stdout}");
-    assert_eq!(rows[0]["ratio_high"], rows[0]["ratio"], "{stdout}");
+    // One row per frame interval asked for.
+    assert_eq!(rows.len(), 2, "{stdout}");
+    for (row, every) in rows.iter().zip([5, 50]) {
+        assert_eq!(row["record_every"], every, "{stdout}");
+        assert!(row["with_recorder"].as_f64().unwrap() > 0.0, "{stdout}");
+        assert!(row["ratio"].as_f64().unwrap() > 0.0, "{stdout}");
+        // One pair: its ratio is the lowest and the highest.
+        assert_eq!(row["ratio_low"], row["ratio"], "{stdout}");
+        assert_eq!(row["ratio_high"], row["ratio"], "{stdout}");
+    }
 
     let (ok, _, stderr) = tender(&["bench", "ipc", "--pairs", "0"]);
     assert!(!ok && stderr.contains("--pairs"), "{stderr}");
+    let (ok, _, stderr) = tender(&["bench", "ipc", "--record-every", "0"]);
+    assert!(!ok && stderr.contains("--record-every"), "{stderr}");
 }

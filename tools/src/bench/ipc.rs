@@ -46,6 +46,11 @@ pub struct IpcBenchArgs {
     /// message stepped 14-36k times a second), so a ratio read against a target wants more pairs.
     #[arg(long, default_value_t = 3)]
     pairs: usize,
+    /// Steps between the recorded frames of the recorder table (`tender record --record-every`), comma
+    /// separated: one row per value. Actions are recorded every step whatever the value; fewer frames
+    /// cost the recorder less (the trade-off is measured in docs/runtime.md).
+    #[arg(long, value_delimiter = ',', default_values_t = [5u32], value_parser = clap::value_parser!(u32).range(1..))]
+    record_every: Vec<u32>,
     /// Print one JSON object (the tables as arrays of rows) instead of markdown.
     #[arg(long)]
     json: bool,
@@ -248,7 +253,8 @@ struct Cluster<'a> {
     worlds: usize,
     steps: u64,
     observations: bool,
-    recorder: bool,
+    /// A live recorder attached, recording a frame every this many steps.
+    recorder: Option<u32>,
     wake_up: WakeUp,
     /// The world-server pipelines its batch (`--pipeline`).
     pipeline: bool,
@@ -263,7 +269,7 @@ fn plain_cluster<'a>(args: &'a IpcBenchArgs, scenario: &'a str, worlds: usize) -
         worlds,
         steps: args.steps,
         observations: false,
-        recorder: false,
+        recorder: None,
         wake_up: args.wake_up,
         pipeline: false,
         agents: AgentLayout::Roles,
@@ -403,13 +409,13 @@ fn cross_process_rate(c: Cluster) -> Result<Measured> {
     // The recorder records every episode of world 0 for as long as the server runs, one file each, into a
     // folder removed afterwards.
     let recordings = std::env::temp_dir().join(format!("{cluster}-recordings"));
-    if recorder {
+    if recorder.is_some() {
         std::fs::create_dir_all(&recordings)
             .with_context(|| format!("{}: cannot create", recordings.display()))?;
     }
     let recording = recordings.join("episode-{episode}.mcap");
     let recorder = recorder
-        .then(|| {
+        .map(|every| {
             Command::new(&exe)
                 .args([
                     "record",
@@ -417,6 +423,8 @@ fn cross_process_rate(c: Cluster) -> Result<Measured> {
                     &cluster,
                     "--episodes",
                     "0",
+                    "--record-every",
+                    &every.to_string(),
                     "--out",
                     recording.to_str().unwrap_or("episode-{episode}.mcap"),
                 ])
@@ -636,6 +644,7 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
     const RECORDER: &[Column] = &[
         column("scenario", "scenario", 0),
         column("worlds", "worlds per message", 0),
+        column("record_every", "frame every (steps)", 0),
         column("without_recorder", "without recorder env-steps/s", 0),
         column("with_recorder", "with recorder", 0),
         column("ratio", "ratio", 2),
@@ -653,14 +662,18 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
         report.table(
         "recorder",
         Some(&format!(
-            "Live recorder (`tender record --cluster`) attached, observations not published, world 0 recorded, {} agent processes, the server pipelined with 2 or more worlds, the agents started once the recorder records (its start, building the map, is not measured), every episode of the run recorded; medians of {} runs without and with it, alternating (the ratio is the median of each pair's ratio, beside the lowest and highest pair's; CPU is all processes' user + system time per step of the batch):",
+            "Live recorder (`tender record --cluster`) attached, observations not published, world 0 recorded (a frame every `frame every` steps, the actions of every step), {} agent processes, the server pipelined with 2 or more worlds, the agents started once the recorder records (its start, building the map, is not measured), every episode of the run recorded; medians of {} runs without and with it, alternating (the ratio is the median of each pair's ratio, beside the lowest and highest pair's; CPU is all processes' user + system time per step of the batch):",
             recorder_agents(&args.agents),
             args.pairs
         )),
         RECORDER,
     );
         for name in &args.scenarios {
-            for &worlds in &args.worlds {
+            for (&worlds, &every) in args
+                .worlds
+                .iter()
+                .flat_map(|w| args.record_every.iter().map(move |e| (w, e)))
+            {
                 let (mut without, mut with, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
                 for _ in 0..args.pairs {
                     let plain = Cluster {
@@ -670,7 +683,7 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                     };
                     let alone = cross_process_rate(plain)?;
                     let recorded = cross_process_rate(Cluster {
-                        recorder: true,
+                        recorder: Some(every),
                         ..plain
                     })?;
                     ratios.push(recorded.rate / alone.rate);
@@ -683,6 +696,7 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                 report.row(&[
                     json!(name),
                     json!(worlds),
+                    json!(every),
                     json!(rate(&without)),
                     json!(rate(&with)),
                     json!(median(ratios)),
