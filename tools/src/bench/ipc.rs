@@ -297,14 +297,12 @@ struct Pair {
     floor: (f64, f64),
 }
 
-/// The lowest and the highest of `values` (NaN for none): how far the pairs of a row are apart.
-fn spread(values: impl IntoIterator<Item = f64>) -> (f64, f64) {
-    values
-        .into_iter()
-        .fold(None, |range: Option<(f64, f64)>, v| {
-            Some(range.map_or((v, v), |(lo, hi)| (lo.min(v), hi.max(v))))
-        })
-        .unwrap_or((f64::NAN, f64::NAN))
+/// The median of the pairs' `ratios`, then the lowest and the highest of them (how far the pairs of a row
+/// are apart); NaN for none.
+fn median_and_spread(ratios: Vec<f64>) -> (f64, f64, f64) {
+    let low = ratios.iter().copied().reduce(f64::min).unwrap_or(f64::NAN);
+    let high = ratios.iter().copied().reduce(f64::max).unwrap_or(f64::NAN);
+    (median(ratios), low, high)
 }
 
 /// The `q`-quantile: the value at index `len * q` once sorted (the upper middle of an even count for
@@ -590,17 +588,15 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                     let inside = of(&|p| p.inside);
                     let across = of(&|p| p.across.rate);
                     let (p50, p99) = (of(&|p| p.across.p50_us), of(&|p| p.across.p99_us));
-                    let ratio = of(&|p| p.across.rate / p.inside);
-                    let (ratio_low, ratio_high) =
-                        spread(pairs.iter().map(|p| p.across.rate / p.inside));
+                    let (ratio, ratio_low, ratio_high) =
+                        median_and_spread(pairs.iter().map(|p| p.across.rate / p.inside).collect());
                     let observing = observations.then(|| of(&|p| p.observing.unwrap_or(f64::NAN)));
-                    let ratio_observing = observations
-                        .then(|| of(&|p| p.across.rate / p.observing.unwrap_or(f64::NAN)));
-                    let observing_spread = observations.then(|| {
-                        spread(
+                    let observing_ratios = observations.then(|| {
+                        median_and_spread(
                             pairs
                                 .iter()
-                                .map(|p| p.across.rate / p.observing.unwrap_or(f64::NAN)),
+                                .map(|p| p.across.rate / p.observing.unwrap_or(f64::NAN))
+                                .collect(),
                         )
                     });
                     let (floor50, floor99) = (of(&|p| p.floor.0), of(&|p| p.floor.1));
@@ -623,9 +619,9 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                         json!(ratio_low),
                         json!(ratio_high),
                         json!(observing),
-                        json!(ratio_observing),
-                        json!(observing_spread.map(|(low, _)| low)),
-                        json!(observing_spread.map(|(_, high)| high)),
+                        json!(observing_ratios.map(|(median, _, _)| median)),
+                        json!(observing_ratios.map(|(_, low, _)| low)),
+                        json!(observing_ratios.map(|(_, _, high)| high)),
                         json!(p50),
                         json!(p99),
                         json!(floor50),
@@ -692,14 +688,14 @@ pub fn run(args: IpcBenchArgs) -> Result<()> {
                 }
                 let rate = |m: &[Measured]| median(m.iter().map(|m| m.rate).collect());
                 let cpu = |m: &[Measured]| median(m.iter().map(|m| m.cpu_per_step_us).collect());
-                let (ratio_low, ratio_high) = spread(ratios.iter().copied());
+                let (ratio, ratio_low, ratio_high) = median_and_spread(ratios);
                 report.row(&[
                     json!(name),
                     json!(worlds),
                     json!(every),
                     json!(rate(&without)),
                     json!(rate(&with)),
-                    json!(median(ratios)),
+                    json!(ratio),
                     json!(ratio_low),
                     json!(ratio_high),
                     json!(cpu(&without)),
